@@ -8,7 +8,9 @@
    step) against PettingZoo MPE ``simple_spread`` (N = 3) measured in the same
    process when the ``mpe2`` package is importable.
 3. The batched vector env at B = 1, 64 and 1024.
-4. SB3 PPO training: the share of the training wall time spent in the env.
+4. SB3 PPO training: the share of the training wall time spent in the env,
+   beside its floor: what drawing the odometry noise alone costs per env step
+   (:func:`bench_noise_floor`), against the time PPO spends per step outside the env.
 
 Figures are measured on the machine that runs the command; the README table
 names the machine it came from.
@@ -25,7 +27,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["filterpy_table1_run", "bench_table1", "bench_filterpy", "bench_env", "bench_mpe",
-           "bench_vector", "bench_ppo", "run_all", "machine"]
+           "bench_vector", "bench_ppo", "bench_noise_floor", "run_all", "machine"]
 
 
 def machine() -> dict[str, Any]:
@@ -267,6 +269,35 @@ def bench_ppo(timesteps: int = 61440, n_envs: int = 64, estimator: str = "alg2")
             "env_s": venv.env_seconds, "env_time_fraction": venv.env_seconds / wall}
 
 
+def bench_noise_floor(B: int = 64, seconds: float = 1.0) -> dict[str, Any]:
+    """What the odometry noise alone costs per env step and copy, drawn as the env draws it.
+
+    Every copy owns its own numpy generator (a run's numbers depend on its seed
+    alone), and every sub-step of every vehicle needs three normal draws: at 50
+    sub-steps and 4 AUVs, 600 float32 normals per copy and env step, made through
+    the same :class:`~coopnav_env.rng.StreamBank` (threads included) as the env.
+    No env can step faster than this without changing the random numbers.
+    """
+    from .config import preset
+    from .rng import RunStreams, run_seeds
+
+    cfg = preset("paper_table1")
+    N, T = cfg.n_auvs, cfg.slot_steps
+    bank = RunStreams(run_seeds(0, B)).bank("odometry", (N, 3), "normal", chunk=T * 8,
+                                            dtype=np.float32)
+    for _ in range(16):  # warm-up: both buffers allocated and mapped
+        bank.take(T)
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        bank.take(T)
+        n += 1
+    wall = time.perf_counter() - t0
+    draws = T * N * 3
+    return {"B": B, "draws_per_copy_step": draws,
+            "us_per_copy_step": 1e6 * wall / (n * B),
+            "ns_per_draw": 1e9 * wall / (n * B * draws)}
+
+
 def run_all(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     """Every benchmark of ``coopnav bench`` (quick: smaller sizes, for tests)."""
     say = (lambda m: print(m, flush=True)) if progress else (lambda m: None)
@@ -297,7 +328,16 @@ def run_all(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     try:
         ppo = bench_ppo(timesteps=480 if quick else 61440, n_envs=4 if quick else 64)
         out["ppo_env_time_fraction"] = ppo["env_time_fraction"]
+        # the floor of that share: the env's noise draws alone against PPO's own time
+        floor = bench_noise_floor(B=ppo["n_envs"], seconds=0.2 if quick else 1.0)
+        ppo["non_env_us_per_step"] = 1e6 * (ppo["wall_s"] - ppo["env_s"]) / ppo["timesteps"]
+        ppo["env_us_per_step"] = 1e6 * ppo["env_s"] / ppo["timesteps"]
+        floor["ppo_env_time_fraction_floor"] = floor["us_per_copy_step"] / (
+            floor["us_per_copy_step"] + ppo["non_env_us_per_step"])
+        # an env share of 10 % allows the env a ninth of PPO's own time per step
+        ppo["env_budget_us_per_step_at_10pct"] = ppo["non_env_us_per_step"] / 9.0
         out["ppo"] = ppo
+        out["noise_floor"] = floor
     except ImportError:
         out["ppo_env_time_fraction"] = None
         out["ppo_note"] = "stable-baselines3 is not installed: pip install 'coopnav[rl]'"

@@ -23,6 +23,14 @@ def test_bench_json_has_every_figure(capsys, tmp_path):
     assert r["mpe_steps_per_s"] is None or r["mpe_steps_per_s"] > 0
     assert r["ppo_env_time_fraction"] is None or 0 < r["ppo_env_time_fraction"] < 1
     assert json.loads(out.read_text())["machine"]["cpus"] >= 1
+    if r["ppo_env_time_fraction"] is not None:
+        d = r["details"]
+        fl = d["noise_floor"]
+        assert fl["draws_per_copy_step"] == 50 * 4 * 3  # sub-steps x AUVs x 3 odometry components
+        assert fl["us_per_copy_step"] > 0
+        # the floor counts part of the env's work only: below the measured share
+        assert 0 < fl["ppo_env_time_fraction_floor"] < r["ppo_env_time_fraction"]
+        assert d["ppo"]["env_us_per_step"] > fl["us_per_copy_step"]
 
 
 def test_filterpy_baseline_is_a_real_filter():

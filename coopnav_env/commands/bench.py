@@ -63,6 +63,15 @@ def run(args: argparse.Namespace) -> int:
         f"{100 * f:.1f} % ({r['ppo']['timesteps']} timesteps, {r['ppo']['n_envs']} envs, "
         f"{r['ppo']['wall_s']:.1f} s)" + _target(100 * f, 10, " %", higher=False, show=full)
         if f is not None else r.get("ppo_note", "skipped")))
+    fl = r.get("noise_floor")
+    if fl is not None:
+        p = r["ppo"]
+        print(f"  per env step and copy: {p['env_us_per_step']:.1f} us in the env, "
+              f"{p['non_env_us_per_step']:.1f} us in PPO itself; 10 % would leave the env "
+              f"{p['env_budget_us_per_step_at_10pct']:.1f} us, and drawing its odometry noise "
+              f"alone ({fl['draws_per_copy_step']} normals, {fl['ns_per_draw']:.1f} ns each) "
+              f"takes {fl['us_per_copy_step']:.1f} us (floor of the share: "
+              f"{100 * fl['ppo_env_time_fraction_floor']:.1f} %)")
     return 0
 
 
