@@ -85,3 +85,18 @@ def test_bad_sweep_files(tmp_path, text, msg):
     p.write_text(text)
     with pytest.raises(ValueError, match=msg):
         load_sweep(p)
+
+
+def test_example_sweep_file_covers_the_study_axes():
+    # examples/sweep.toml: observation time x AUVs x estimator x outlier rate x seeds
+    from pathlib import Path
+
+    spec = load_sweep(Path(__file__).parent.parent / "examples" / "sweep.toml")
+    assert set(spec.grid) == {"observation_time", "n_auvs", "acoustic.outlier_prob"}
+    assert len(spec.estimators) >= 2 and len(spec.seeds) >= 2
+    tasks = plan_tasks(spec)
+    points = 1
+    for values in spec.grid.values():
+        points *= len(values)
+    assert len(tasks) == points * len(spec.seeds) * -(-spec.runs // spec.chunk_runs)
+    assert len({t["id"] for t in tasks}) == len(tasks)
