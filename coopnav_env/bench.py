@@ -9,8 +9,8 @@
    process when the ``mpe2`` package is importable.
 3. The batched vector env at B = 1, 64 and 1024.
 4. SB3 PPO training: the share of the training wall time spent in the env,
-   beside its floor: what drawing the odometry noise alone costs per env step
-   (:func:`bench_noise_floor`), against the time PPO spends per step outside the env.
+   beside its floor: what the odometry noise and the measured-control chain alone
+   cost per env step (:func:`bench_noise_floor`), against PPO's own time per step.
 
 Figures are measured on the machine that runs the command; the README table
 names the machine it came from.
@@ -270,19 +270,25 @@ def bench_ppo(timesteps: int = 61440, n_envs: int = 64, estimator: str = "alg2")
 
 
 def bench_noise_floor(B: int = 64, seconds: float = 1.0) -> dict[str, Any]:
-    """What the odometry noise alone costs per env step and copy, drawn as the env draws it.
+    """What an env step costs per copy before any estimator runs: the floor of the env's time.
 
-    Every copy owns its own numpy generator (a run's numbers depend on its seed
-    alone), and every sub-step of every vehicle needs three normal draws: at 50
-    sub-steps and 4 AUVs, 600 float32 normals per copy and env step, made through
-    the same :class:`~coopnav_env.rng.StreamBank` (threads included) as the env.
-    No env can step faster than this without changing the random numbers.
+    Two pieces no env of this model can skip, each timed as the env runs it (the same
+    code, threads included), at 50 sub-steps and 4 AUVs:
+
+    * the odometry noise: every copy owns its own numpy generator (a run's numbers
+      depend on its seed alone) and every sub-step of every vehicle needs three normal
+      draws, 600 float32 normals per copy and env step (``draws_us_per_copy_step``);
+    * the measured controls and their dead-reckoning chain, which every estimator
+      reads: one cosine and one sine per vehicle and sub-step (``chain_us_per_copy_step``).
     """
+    from estimators.threads import call_split
+
     from .config import preset
     from .rng import RunStreams, run_seeds
+    from .world import _measure_kernel
 
     cfg = preset("paper_table1")
-    N, T = cfg.n_auvs, cfg.slot_steps
+    N, T, dt = cfg.n_auvs, cfg.slot_steps, cfg.dt
     bank = RunStreams(run_seeds(0, B)).bank("odometry", (N, 3), "normal", chunk=T * 8,
                                             dtype=np.float32)
     for _ in range(16):  # warm-up: both buffers allocated and mapped
@@ -291,11 +297,27 @@ def bench_noise_floor(B: int = 64, seconds: float = 1.0) -> dict[str, Any]:
     while time.perf_counter() - t0 < seconds:
         bank.take(T)
         n += 1
-    wall = time.perf_counter() - t0
+    draws_s = (time.perf_counter() - t0) / (n * B)
+    # the chain, on noise and controls of the right shapes (the values do not matter)
+    u = np.full((1, T, N, 3), 0.5)
+    noise = bank.take(T)
+    sq, bias = np.sqrt(np.array(cfg.odometry.q, float)), np.zeros((B, N))
+    out, raw = np.empty((B, T, N, 3)), np.empty((B, T + 1, N, 3))
+
+    def chain():
+        call_split(_measure_kernel, B, 8 * B * T * N, "-b-b-bb", u, noise, sq, bias, dt, out,
+                   raw)
+
+    chain()
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds / 2:
+        chain()
+        n += 1
+    chain_s = (time.perf_counter() - t0) / (n * B)
     draws = T * N * 3
-    return {"B": B, "draws_per_copy_step": draws,
-            "us_per_copy_step": 1e6 * wall / (n * B),
-            "ns_per_draw": 1e9 * wall / (n * B * draws)}
+    return {"B": B, "draws_per_copy_step": draws, "ns_per_draw": 1e9 * draws_s / draws,
+            "draws_us_per_copy_step": 1e6 * draws_s, "chain_us_per_copy_step": 1e6 * chain_s,
+            "us_per_copy_step": 1e6 * (draws_s + chain_s)}
 
 
 def run_all(quick: bool = False, progress: bool = True) -> dict[str, Any]:
@@ -328,7 +350,7 @@ def run_all(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     try:
         ppo = bench_ppo(timesteps=480 if quick else 61440, n_envs=4 if quick else 64)
         out["ppo_env_time_fraction"] = ppo["env_time_fraction"]
-        # the floor of that share: the env's noise draws alone against PPO's own time
+        # the floor of that share: the env's noise draws and odometry chain against PPO's time
         floor = bench_noise_floor(B=ppo["n_envs"], seconds=0.2 if quick else 1.0)
         ppo["non_env_us_per_step"] = 1e6 * (ppo["wall_s"] - ppo["env_s"]) / ppo["timesteps"]
         ppo["env_us_per_step"] = 1e6 * ppo["env_s"] / ppo["timesteps"]

@@ -27,7 +27,9 @@ def test_bench_json_has_every_figure(capsys, tmp_path):
         d = r["details"]
         fl = d["noise_floor"]
         assert fl["draws_per_copy_step"] == 50 * 4 * 3  # sub-steps x AUVs x 3 odometry components
-        assert fl["us_per_copy_step"] > 0
+        assert fl["draws_us_per_copy_step"] > 0 and fl["chain_us_per_copy_step"] > 0
+        assert abs(fl["us_per_copy_step"] - fl["draws_us_per_copy_step"]
+                   - fl["chain_us_per_copy_step"]) < 1e-9
         # the floor counts part of the env's work only: below the measured share
         assert 0 < fl["ppo_env_time_fraction_floor"] < r["ppo_env_time_fraction"]
         assert d["ppo"]["env_us_per_step"] > fl["us_per_copy_step"]

@@ -67,10 +67,11 @@ def run(args: argparse.Namespace) -> int:
     if fl is not None:
         p = r["ppo"]
         print(f"  per env step and copy: {p['env_us_per_step']:.1f} us in the env, "
-              f"{p['non_env_us_per_step']:.1f} us in PPO itself; 10 % would leave the env "
-              f"{p['env_budget_us_per_step_at_10pct']:.1f} us, and drawing its odometry noise "
-              f"alone ({fl['draws_per_copy_step']} normals, {fl['ns_per_draw']:.1f} ns each) "
-              f"takes {fl['us_per_copy_step']:.1f} us (floor of the share: "
+              f"{p['non_env_us_per_step']:.1f} us in PPO itself, so 10 % would leave the env "
+              f"{p['env_budget_us_per_step_at_10pct']:.1f} us; before any estimator runs, its "
+              f"odometry noise ({fl['draws_per_copy_step']} normals, {fl['ns_per_draw']:.1f} ns "
+              f"each) takes {fl['draws_us_per_copy_step']:.1f} us and the measured-control "
+              f"chain {fl['chain_us_per_copy_step']:.1f} us (floor of the share: "
               f"{100 * fl['ppo_env_time_fraction_floor']:.1f} %)")
     return 0
 
