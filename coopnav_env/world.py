@@ -25,11 +25,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from estimators.events import GpsEvent, RangeEvent, TxEvent
 from estimators.models import OdometryBlock, _first_outside, _integrate_vehicle, integrate
-from estimators.threads import call_split, get_threads
+from estimators.threads import call_split, chunk, get_threads, parallel_twin
 
 from .config import ScenarioConfig
 from .missions import Mission, make_mission
@@ -118,6 +118,14 @@ def _truth_complex_kernel(truth, out):
                 out[b, n, t - 1] = complex(truth[b, t, n, 0], truth[b, t, n, 1])
 
 
+@parallel_twin(_truth_complex_kernel)
+@njit(cache=True, nogil=True, parallel=True)
+def _truth_complex_par(n, truth, out):
+    for i in prange(n):
+        lo, hi = chunk(out.shape[0], n, i)
+        _truth_complex_kernel(truth[lo:hi], out[lo:hi])
+
+
 @njit(cache=True, nogil=True)
 def _compose_kernel(pose0, raw, out):
     B, T1, N, _ = out.shape
@@ -129,6 +137,14 @@ def _compose_kernel(pose0, raw, out):
                 out[b, t, n, 0] = pose0[b, n, 0] + c * px - s * py
                 out[b, t, n, 1] = pose0[b, n, 1] + s * px + c * py
                 out[b, t, n, 2] = pose0[b, n, 2] + raw[0, t, n, 2]
+
+
+@parallel_twin(_compose_kernel)
+@njit(cache=True, nogil=True, parallel=True)
+def _compose_par(n, pose0, raw, out):
+    for i in prange(n):
+        lo, hi = chunk(out.shape[0], n, i)
+        _compose_kernel(pose0[lo:hi], raw, out[lo:hi])
 
 
 def _compose_chain(pose0: np.ndarray, raw: np.ndarray) -> np.ndarray:
@@ -163,6 +179,17 @@ def _measure_kernel(u_true, noise, sq, bias, dt, out, raw):
             _integrate_vehicle(out, b, n, 0.0, 0.0, 0.0, dt, raw)
 
 
+@parallel_twin(_measure_kernel)
+@njit(cache=True, nogil=True, parallel=True)
+def _measure_par(n, u_true, noise, sq, bias, dt, out, raw):
+    B = out.shape[0]
+    per_run = u_true.shape[0] == B and B > 1  # else one control sequence shared by all
+    for i in prange(n):
+        lo, hi = chunk(B, n, i)
+        u = u_true[lo:hi] if per_run else u_true
+        _measure_kernel(u, noise[lo:hi], sq, bias[lo:hi], dt, out[lo:hi], raw[lo:hi])
+
+
 @njit(cache=True, nogil=True)
 def _surface_kernel(progress, surface, up, down, inst_up, inst_down, dt, prog_end, surfaced,
                     away, away_steps):
@@ -193,6 +220,16 @@ def _surface_kernel(progress, surface, up, down, inst_up, inst_down, dt, prog_en
                         away_steps[b, n] += 1
                 if t == T1 - 1:
                     prog_end[b, n] = p
+
+
+@parallel_twin(_surface_kernel)
+@njit(cache=True, nogil=True, parallel=True)
+def _surface_par(n, progress, surface, up, down, inst_up, inst_down, dt, prog_end, surfaced,
+                 away, away_steps):
+    for i in prange(n):
+        lo, hi = chunk(surfaced.shape[0], n, i)
+        _surface_kernel(progress[lo:hi], surface[lo:hi], up, down, inst_up, inst_down, dt,
+                        prog_end[lo:hi], surfaced[lo:hi], away[lo:hi], away_steps[lo:hi])
 
 
 @njit(cache=True)

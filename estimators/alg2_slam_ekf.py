@@ -75,7 +75,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .base import POSE_COV_REPLY, Estimator
 from .centralized_ekf import _joint_propagate_run
@@ -83,7 +83,7 @@ from .ekf import joseph_update, range_measurement
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
 from .models import _f64, _wrap1, wrap
-from .threads import call_split
+from .threads import call_split, chunk, parallel_twin
 
 __all__ = ["Alg2SlamEKF", "ALG2_UPLINK", "FLAG_ABSOLUTE"]
 
@@ -170,6 +170,18 @@ def _sekf_predict_kernel(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_m
             for r in range(3):
                 for q in range(3):
                     P_out[b, o + r, o + q] = m_cov[b, r, q]
+
+
+@parallel_twin(_sekf_predict_kernel)
+@njit(cache=True, nogil=True, parallel=True)
+def _sekf_predict_par(n, x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_msg, m_jac,
+                      m_theta, m_cov, m_abs, m_x, m_y, x_out, P_out):
+    for i in prange(n):
+        lo, hi = chunk(x.shape[0], n, i)
+        _sekf_predict_kernel(x[lo:hi], P[lo:hi], anchor[lo:hi], rekf_d[lo:hi], rekf_P[lo:hi],
+                             heading0[lo:hi], table[lo:hi], s[lo:hi], has_msg, m_jac[lo:hi],
+                             m_theta[lo:hi], m_cov[lo:hi], m_abs[lo:hi], m_x[lo:hi],
+                             m_y[lo:hi], x_out[lo:hi], P_out[lo:hi])
 
 
 @njit(cache=True)

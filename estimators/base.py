@@ -26,13 +26,13 @@ import math
 from dataclasses import replace
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .ekf import chi2_threshold, joseph_update, symmetrize
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
 from .models import _ALL, OdometryBlock, _f64, wrap
-from .threads import call_split
+from .threads import call_split, chunk, parallel_twin
 
 __all__ = ["Estimator", "Track", "drive_block", "POSE_COV_UPLINK", "POSE_COV_REPLY"]
 
@@ -441,6 +441,15 @@ def _track_error_kernel(raw, jk, starts, mark_k, marks, truth_c, sum_over_time, 
             else:
                 for i in range(T):
                     out[b, v, i] = err[i]
+
+
+@parallel_twin(_track_error_kernel)
+@njit(cache=True, nogil=True, parallel=True)
+def _track_error_par(n, raw, jk, starts, mark_k, marks, truth_c, sum_over_time, out):
+    for i in prange(n):
+        lo, hi = chunk(raw.shape[0], n, i)
+        _track_error_kernel(raw[lo:hi], jk, starts[lo:hi], mark_k, marks[lo:hi],
+                            truth_c[lo:hi], sum_over_time, out[lo:hi])
 
 
 def drive_block(est: Estimator, odo: OdometryBlock, events,

@@ -19,10 +19,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .models import _batch, _f64
-from .threads import call_split
+from .threads import call_split, chunk, parallel_twin
 
 __all__ = ["symmetrize", "joseph_update", "range_measurement", "chi2_threshold", "nees",
            "UpdateResult"]
@@ -231,6 +231,21 @@ def _joseph_kernel(x, P, H, y, R, mask, gate, angle, all_runs, x_out, P_out, app
                 s = 0.5 * (P_out[b, i, j] + P_out[b, j, i])
                 P_out[b, i, j] = s
                 P_out[b, j, i] = s
+
+
+@parallel_twin(_joseph_kernel)
+@njit(cache=True, nogil=True, parallel=True)
+def _joseph_par(n, x, P, H, y, R, mask, gate, angle, all_runs, x_out, P_out, applied, nis,
+                S_out):
+    B = x.shape[0]
+    per_run_H, per_run_R = H.shape[0] == B, R.shape[0] == B  # else one for every run
+    for i in prange(n):
+        lo, hi = chunk(B, n, i)
+        Hs = H[lo:hi] if per_run_H else H
+        Rs = R[lo:hi] if per_run_R else R
+        _joseph_kernel(x[lo:hi], P[lo:hi], Hs, y[lo:hi], Rs, mask[lo:hi], gate, angle,
+                       all_runs, x_out[lo:hi], P_out[lo:hi], applied[lo:hi], nis[lo:hi],
+                       S_out[lo:hi])
 
 
 _ANGLE_ROWS: dict[tuple, np.ndarray] = {}

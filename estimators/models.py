@@ -39,9 +39,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
-from .threads import call_split
+from .threads import call_split, chunk, parallel_twin, slice_runs
 
 __all__ = ["rot", "wrap", "integrate", "OdometryBlock", "apply_phi"]
 
@@ -235,6 +235,14 @@ def _window_sums_kernel(raw, j, k, c1, c2):
             c2[b, n, 2] = syy
 
 
+@parallel_twin(_window_sums_kernel)
+@njit(cache=True, nogil=True, parallel=True)
+def _window_sums_par(n, raw, j, k, c1, c2):
+    for i in prange(n):
+        lo, hi = chunk(raw.shape[0], n, i)
+        _window_sums_kernel(raw[lo:hi], j, k, c1[lo:hi], c2[lo:hi])
+
+
 @njit(cache=True)
 def _aniso_kernel(raw, j, k, out):
     """Sums over i = j..k-1 of cos(2 Theta_i) and sin(2 Theta_i), (B, N, 2)."""
@@ -367,6 +375,20 @@ def _window_kernel(raw, c1, c2, an, mean, vehicle, j, k, qa, qb, qt, ncov, covs,
             for i in range(ncov):
                 _phi_entry(covs[i][b, m], d[b, m, 0], d[b, m, 1], S[b, m], True,
                            covs_out[i][b, m])
+
+
+@parallel_twin(_window_kernel)
+@njit(cache=True, nogil=True, parallel=True)
+def _window_par(n, raw, c1, c2, an, mean, vehicle, j, k, qa, qb, qt, ncov, covs, out, d, S,
+                covs_out):
+    B = raw.shape[0]
+    per_run = vehicle.shape[0] == B  # one vehicle per run, else every vehicle (empty)
+    for i in prange(n):
+        lo, hi = chunk(B, n, i)
+        v = vehicle[lo:hi] if per_run else vehicle
+        _window_kernel(raw[lo:hi], c1[lo:hi], c2[lo:hi], an[lo:hi], mean[lo:hi], v, j, k, qa,
+                       qb, qt, ncov, slice_runs(covs, lo, hi), out[lo:hi], d[lo:hi], S[lo:hi],
+                       slice_runs(covs_out, lo, hi))
 
 
 @njit(cache=True)

@@ -1,14 +1,21 @@
-"""Threads for the batch axis: big per-run loops split over a per-process pool.
+"""Threads for the batch axis: per-run loops cut into contiguous slices of runs.
 
-numpy's generators and coopnav's ``nogil`` numba kernels release the GIL, so a
-loop over runs ``b`` can be cut into contiguous slices that threads fill at
-once. Every run is still computed by one thread in the same order, so results
-are bit-identical for any thread count; only the speed changes.
+A loop over runs ``b`` can be cut into contiguous slices computed at once. Every
+run is still computed by one thread in the same order, by the same scalar code,
+so results are bit-identical for any thread count; only the speed changes. Two
+mechanisms do the cutting:
+
+* numba kernels registered with a *parallel twin* (:func:`parallel_twin`): the
+  twin, compiled with ``parallel=True``, calls the serial kernel on each slice
+  from numba's own threads. A launch costs a few microseconds, so loops from
+  :data:`PAR_MIN_WORK` on are split.
+* everything else (numpy's generators, kernels without a twin): a per-process
+  Python thread pool (both release the GIL). Waking a pool thread costs ~100 us on
+  a small VM, so only loops from :data:`MIN_WORK` on are split.
 
 ``COOPNAV_THREADS`` (or :func:`set_threads`) sets the count; the default is the
 number of CPUs this process may use. Callers state their ``work`` in rough
-floating-point operations; below :data:`MIN_WORK` a loop stays on the calling
-thread (handing off costs ~20 us).
+floating-point operations.
 """
 
 from __future__ import annotations
@@ -18,9 +25,17 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
-__all__ = ["get_threads", "set_threads", "run_split", "call_split", "MIN_WORK"]
+from numba import njit, types
+from numba.extending import overload
 
-MIN_WORK = 400_000  # ~flops below which a batch loop is not split
+__all__ = ["get_threads", "set_threads", "run_split", "call_split", "parallel_twin",
+           "chunk", "slice_runs", "MIN_WORK", "PAR_MIN_WORK"]
+
+MIN_WORK = 400_000  # ~flops below which a loop is not handed to the thread pool
+PAR_MIN_WORK = 20_000  # ~flops below which a kernel's parallel twin is not used
+
+#: serial kernel -> its parallel twin, ``twin(n_slices, *kernel_args)``
+_TWINS: dict[Callable, Callable] = {}
 
 _lock = threading.Lock()
 _pool: tuple[int, ThreadPoolExecutor] | None = None  # (threads, pool)
@@ -28,10 +43,17 @@ _threads: int | None = None  # set_threads(); None: the default below
 _default: int | None = None  # COOPNAV_THREADS or the CPUs, read once per process
 
 
+_twins_ok = True  # False in a forked child (see _after_fork)
+
+
 def _after_fork() -> None:  # a child inherits neither the pool's threads nor its affinity
-    global _pool, _default
+    global _pool, _default, _twins_ok
     _pool = None
     _default = None
+    # numba's OpenMP layer aborts a forked child that launches a parallel region once the
+    # parent has used it ("fork() called from a process already using GNU OpenMP"): the
+    # child splits through the thread pool instead
+    _twins_ok = False
 
 
 os.register_at_fork(after_in_child=_after_fork)
@@ -83,11 +105,60 @@ def _executor(n: int) -> ThreadPoolExecutor:
         return _pool[1]
 
 
-def _slices(B: int, work: int) -> int:
+def _slices(B: int, work: int, min_work: int | None = None) -> int:
     """How many slices a loop of ``work`` over ``B`` runs is cut into (1: not split)."""
-    if work < MIN_WORK or threading.current_thread().name.startswith("coopnav"):
+    if work < (MIN_WORK if min_work is None else min_work) \
+            or threading.current_thread().name.startswith("coopnav"):
         return 1  # small, or already on a pool thread (no nested hand-offs)
     return min(get_threads(), B)
+
+
+def parallel_twin(kernel: Callable) -> Callable:
+    """Decorator: register a ``parallel=True`` numba function as ``kernel``'s twin.
+
+    The twin takes the number of slices first, then ``kernel``'s arguments, and
+    calls ``kernel`` on each slice of runs (:func:`chunk`, :func:`slice_runs`)
+    in a ``prange`` loop; :func:`call_split` then uses it instead of the pool.
+    """
+    def register(twin: Callable) -> Callable:
+        _TWINS[kernel] = twin
+        return twin
+    return register
+
+
+@njit(cache=True, nogil=True)
+def chunk(B, n, i):
+    """Runs ``lo .. hi - 1`` of slice ``i`` of ``n`` (the same cut as :func:`run_split`)."""
+    return B * i // n, B * (i + 1) // n
+
+
+def slice_runs(arrays, lo, hi):  # pragma: no cover - only called from numba
+    """A tuple of arrays, each cut to runs ``lo .. hi - 1`` (numba only)."""
+    raise NotImplementedError
+
+
+def _cut1(arrays, lo, hi):
+    return (arrays[0][lo:hi],)
+
+
+def _cut2(arrays, lo, hi):
+    return (arrays[0][lo:hi], arrays[1][lo:hi])
+
+
+def _cut3(arrays, lo, hi):
+    return (arrays[0][lo:hi], arrays[1][lo:hi], arrays[2][lo:hi])
+
+
+def _cut4(arrays, lo, hi):
+    return (arrays[0][lo:hi], arrays[1][lo:hi], arrays[2][lo:hi], arrays[3][lo:hi])
+
+
+@overload(slice_runs, jit_options={"cache": True})
+def _slice_runs(arrays, lo, hi):
+    # one implementation per tuple length (a tuple's length is part of its type)
+    if isinstance(arrays, types.BaseTuple) and 1 <= len(arrays) <= 4:
+        return (_cut1, _cut2, _cut3, _cut4)[len(arrays) - 1]
+    return None
 
 
 def run_split(fn: Callable[[int, int], None], B: int, work: int) -> None:
@@ -112,6 +183,14 @@ def call_split(kernel: Callable, B: int, work: int, layout: str, *args) -> None:
     batch (sliced), ``t`` a tuple of such arrays, ``-`` shared (passed whole). An
     unsplit call goes straight to the kernel, with no slicing.
     """
+    twin = _TWINS.get(kernel) if _twins_ok else None
+    if twin is not None:
+        k = _slices(B, work, PAR_MIN_WORK)
+        if k > 1:
+            twin(k, *args)
+        else:
+            kernel(*args)
+        return
     if _slices(B, work) <= 1:
         kernel(*args)
         return

@@ -11,11 +11,15 @@ from coopnav_env.vector_env import CoopNavVectorEnv
 from estimators import available, threads
 
 
-@pytest.fixture
-def always_split(monkeypatch):
-    """Every batch loop goes to the pool, however small."""
+@pytest.fixture(params=["twins", "pool"])
+def always_split(monkeypatch, request):
+    """Every batch loop is split, however small: kernels with a parallel twin through
+    numba's threads ("twins"), or every loop through the thread pool ("pool")."""
     monkeypatch.setattr(threads, "MIN_WORK", 0)
-    yield
+    monkeypatch.setattr(threads, "PAR_MIN_WORK", 0)
+    if request.param == "pool":
+        monkeypatch.setattr(threads, "_TWINS", {})
+    yield request.param
     threads.set_threads(None)
 
 
@@ -65,3 +69,23 @@ def test_thread_count_is_validated(monkeypatch):
     threads.set_threads(None)
     monkeypatch.setenv("COOPNAV_THREADS", "3")
     assert threads.get_threads() == 3
+
+
+def _fork_episode(_=None):
+    return [x.tolist() for x in _episode(2)[-4:]]
+
+
+def test_forked_child_splits_without_numba_threads(monkeypatch):
+    # numba's OpenMP layer aborts a forked child that launches a parallel region after
+    # the parent did: the child must fall back to the thread pool, with the same numbers
+    import multiprocessing as mp
+
+    monkeypatch.setattr(threads, "PAR_MIN_WORK", 0)
+    monkeypatch.setattr(threads, "MIN_WORK", 0)
+    try:
+        parent = _fork_episode()  # launches the parallel twins here
+        with mp.get_context("fork").Pool(1) as pool:
+            child = pool.apply_async(_fork_episode).get(timeout=60)
+    finally:
+        threads.set_threads(None)
+    assert child == parent
