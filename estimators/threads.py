@@ -8,7 +8,13 @@ mechanisms do the cutting:
 * numba kernels registered with a *parallel twin* (:func:`parallel_twin`): the
   twin, compiled with ``parallel=True``, calls the serial kernel on each slice
   from numba's own threads. A launch costs a few microseconds, so loops from
-  :data:`PAR_MIN_WORK` on are split.
+  :data:`PAR_MIN_WORK` on are split. Twins run only on numba's TBB threading
+  layer (the ``tbb`` package, a dependency on x86-64 Linux and Windows): it is
+  thread- and fork-safe, and it does not share an OpenMP runtime with torch.
+  numba's OpenMP layer does, and once numba has launched through it first,
+  torch's ops run ~100x slower in the same process (measured: a 1920 x 64 tanh,
+  21 us -> 3 ms). Without TBB, or with ``NUMBA_THREADING_LAYER`` set to another
+  layer, the pool below does all the splitting.
 * everything else (numpy's generators, kernels without a twin): a per-process
   Python thread pool (both release the GIL). Waking a pool thread costs ~100 us on
   a small VM, so only loops from :data:`MIN_WORK` on are split.
@@ -43,7 +49,7 @@ _threads: int | None = None  # set_threads(); None: the default below
 _default: int | None = None  # COOPNAV_THREADS or the CPUs, read once per process
 
 
-_twins_ok = True  # False in a forked child (see _after_fork)
+_twins_ok: bool | None = None  # None: not decided yet (_twins_ready); False in a forked child
 
 
 def _after_fork() -> None:  # a child inherits neither the pool's threads nor its affinity
@@ -57,6 +63,46 @@ def _after_fork() -> None:  # a child inherits neither the pool's threads nor it
 
 
 os.register_at_fork(after_in_child=_after_fork)
+
+
+def _twins_ready() -> bool:
+    """Whether parallel twins may run: numba's TBB layer is (or will be) the one in use."""
+    global _twins_ok
+    if _twins_ok is None:
+        _twins_ok = _select_tbb()
+    return _twins_ok
+
+
+def _select_tbb() -> bool:
+    import ctypes
+    import glob
+    import sys
+
+    import numba
+    from numba.core import config
+
+    chosen = os.environ.get("NUMBA_THREADING_LAYER")
+    if chosen is not None and chosen not in ("tbb", "safe"):
+        return False  # the user picked another layer
+    try:
+        from numba.np.ufunc import parallel as npar
+
+        if npar._is_initialized:  # somebody launched already: use it only if it is TBB
+            return numba.threading_layer() == "tbb"
+        # pip's tbb wheel puts libtbb.so.12 in <prefix>/lib, where the loader may not look
+        # (a virtualenv): load it by path first, so that numba finds it by name
+        for prefix in dict.fromkeys((sys.prefix, sys.base_prefix)):
+            for path in sorted(glob.glob(os.path.join(prefix, "lib", "libtbb.so.12*"))):
+                try:
+                    ctypes.CDLL(path, mode=ctypes.RTLD_GLOBAL)
+                    break
+                except OSError:
+                    continue
+        npar._check_tbb_version_compatible()  # ImportError: missing or too old
+    except (ImportError, AttributeError, ValueError):  # no TBB (or numba internals moved)
+        return False
+    config.THREADING_LAYER = "tbb"
+    return True
 
 
 def _default_threads() -> int:
@@ -183,8 +229,8 @@ def call_split(kernel: Callable, B: int, work: int, layout: str, *args) -> None:
     batch (sliced), ``t`` a tuple of such arrays, ``-`` shared (passed whole). An
     unsplit call goes straight to the kernel, with no slicing.
     """
-    twin = _TWINS.get(kernel) if _twins_ok else None
-    if twin is not None:
+    twin = _TWINS.get(kernel)
+    if twin is not None and _twins_ready():
         k = _slices(B, work, PAR_MIN_WORK)
         if k > 1:
             twin(k, *args)

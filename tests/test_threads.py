@@ -89,3 +89,44 @@ def test_forked_child_splits_without_numba_threads(monkeypatch):
     finally:
         threads.set_threads(None)
     assert child == parent
+
+
+_LAYER_SCRIPT = """
+import numpy as np
+from numba.np.ufunc import parallel as npar
+from coopnav_env.vector_env import CoopNavVectorEnv
+from estimators import threads
+env = CoopNavVectorEnv(num_envs=64, estimator="alg2")
+obs, _ = env.reset(seed=5)
+a = np.zeros((64, 4), np.int64)
+a[:, 0] = 1
+for _ in range(3):
+    obs, *_ = env.step(a)
+import numba
+layer = numba.threading_layer() if npar._is_initialized else "none"
+print(threads._twins_ready(), layer, repr(float(obs.sum())))
+"""
+
+
+def _layer_run(env_extra):
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
+    env.update(env_extra)
+    out = subprocess.run([sys.executable, "-c", _LAYER_SCRIPT], env=env, check=True,
+                         capture_output=True, text=True, timeout=300).stdout.split()
+    return out[0] == "True", out[1], out[2]
+
+
+def test_numba_openmp_layer_is_never_started():
+    # numba's OpenMP layer shares torch's OpenMP runtime and slows torch's ops ~100x once
+    # it started first: coopnav's parallel kernels run on TBB, or not at all
+    twins, layer, obs = _layer_run({})
+    assert layer != "omp"
+    assert twins == (layer == "tbb")
+    # another layer chosen by the user: the thread pool splits instead, same numbers
+    twins_u, layer_u, obs_u = _layer_run({"NUMBA_THREADING_LAYER": "omp"})
+    assert not twins_u and layer_u == "none"
+    assert obs_u == obs
