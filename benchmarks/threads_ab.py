@@ -1,11 +1,17 @@
-"""Threads against one thread, interleaved in one process (not a test).
+"""How the batch loops are split, interleaved in one process (not a test).
 
-    PYTHONPATH=$PWD python benchmarks/threads_ab.py [B] [steps] [pairs]
+    PYTHONPATH=$PWD python benchmarks/threads_ab.py [B] [steps] [rounds]
 
-Prints the vector env's env steps/s at batch size B (default 1024) with
-``COOPNAV_THREADS``-style settings 1 and 2, alternated ``pairs`` times (default 4)
-so that a noisy machine affects both alike. The results are bit-identical
-either way (tests/test_threads.py); only the speed differs.
+Prints the vector env's env steps/s at batch size B (default 1024) in three modes,
+alternated ``rounds`` times (default 4) so that a noisy machine affects them alike:
+
+* ``twins``: numba kernels through their parallel twins (TBB), numpy's generators
+  through the thread pool (the default);
+* ``pool``: everything through the Python thread pool;
+* ``serial``: one thread.
+
+The results are bit-identical in every mode (tests/test_threads.py); only the
+speed differs.
 """
 
 from __future__ import annotations
@@ -20,17 +26,31 @@ from estimators import threads
 def main() -> None:
     B = int(sys.argv[1]) if len(sys.argv) > 1 else 1024
     steps = int(sys.argv[2]) if len(sys.argv) > 2 else 119
-    pairs = int(sys.argv[3]) if len(sys.argv) > 3 else 4
+    rounds = int(sys.argv[3]) if len(sys.argv) > 3 else 4
+    twins = dict(threads._TWINS)
+
+    def mode(name: str) -> None:
+        threads._TWINS.clear()
+        if name != "pool":
+            threads._TWINS.update(twins)
+        threads.set_threads(1 if name == "serial" else None)
+
     bench_vector(B, 3)  # warm-up: numba cache, pools
-    res: dict[int, list[int]] = {1: [], 2: []}
-    for _ in range(pairs):
-        for t in (1, 2):
-            threads.set_threads(t)
-            res[t].append(round(bench_vector(B, steps)))
-    threads.set_threads(None)
-    med = {t: sorted(v)[len(v) // 2] for t, v in res.items()}
-    print(f"B = {B}: env steps/s, 1 thread {sorted(res[1])}, 2 threads {sorted(res[2])}; "
-          f"median gain {100 * (med[2] / med[1] - 1):+.0f} %")
+    res: dict[str, list[int]] = {"twins": [], "pool": [], "serial": []}
+    try:
+        for _ in range(rounds):
+            for name in res:
+                mode(name)
+                res[name].append(round(bench_vector(B, steps)))
+    finally:
+        mode("twins")
+        threads.set_threads(None)
+    if not threads._twins_ready():
+        print("(numba's TBB layer is not available here: 'twins' splits through the pool)")
+    med = {k: sorted(v)[len(v) // 2] for k, v in res.items()}
+    for name, vals in res.items():
+        print(f"B = {B}, {name:6s}: env steps/s {sorted(vals)}, median {med[name]}"
+              f" ({100 * (med[name] / med['serial'] - 1):+.0f} % against one thread)")
 
 
 if __name__ == "__main__":

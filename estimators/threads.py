@@ -7,7 +7,7 @@ mechanisms do the cutting:
 
 * numba kernels registered with a *parallel twin* (:func:`parallel_twin`): the
   twin, compiled with ``parallel=True``, calls the serial kernel on each slice
-  from numba's own threads. A launch costs a few microseconds, so loops from
+  from numba's own threads. A launch costs ~6 us (TBB, 2 cores), so loops from
   :data:`PAR_MIN_WORK` on are split. Twins run only on numba's TBB threading
   layer (the ``tbb`` package, a dependency on x86-64 Linux and Windows): it is
   thread- and fork-safe, and it does not share an OpenMP runtime with torch.
