@@ -229,6 +229,9 @@ def call_split(kernel: Callable, B: int, work: int, layout: str, *args) -> None:
     batch (sliced), ``t`` a tuple of such arrays, ``-`` shared (passed whole). An
     unsplit call goes straight to the kernel, with no slicing.
     """
+    if B < 2 or (work < PAR_MIN_WORK and work < MIN_WORK):  # the common small case, first
+        kernel(*args)
+        return
     twin = _TWINS.get(kernel)
     if twin is not None and _twins_ready():
         k = _slices(B, work, PAR_MIN_WORK)
