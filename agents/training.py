@@ -615,6 +615,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     except KeyboardInterrupt:
         cb.save_checkpoint()
         raise
+    finally:
+        model.logger.close()  # this segment's progress.csv / event files
     wall = wall_before + time.perf_counter() - t_start
     lo, hi = venv.seed_range()
     meta = {"algo": cfg.algo, "policy_spec": venv.spec.to_dict(), "env_arguments": env_kw,
