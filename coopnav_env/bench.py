@@ -281,16 +281,13 @@ def bench_noise_floor(B: int = 64, seconds: float = 1.0) -> dict[str, Any]:
     * the measured controls and their dead-reckoning chain, which every estimator
       reads: one cosine and one sine per vehicle and sub-step (``chain_us_per_copy_step``).
     """
-    from estimators.threads import call_split
-
     from .config import preset
-    from .rng import RunStreams, run_seeds
-    from .world import _measure_kernel
+    from .world import World, measured_controls
 
     cfg = preset("paper_table1")
     N, T, dt = cfg.n_auvs, cfg.slot_steps, cfg.dt
-    bank = RunStreams(run_seeds(0, B)).bank("odometry", (N, 3), "normal", chunk=T * 8,
-                                            dtype=np.float32)
+    world = World(cfg, seeds=0, batch=B)  # its own odometry bank, as the env draws from it
+    bank = world._odo_bank
     for _ in range(16):  # warm-up: both buffers allocated and mapped
         bank.take(T)
     n, t0 = 0, time.perf_counter()
@@ -298,15 +295,12 @@ def bench_noise_floor(B: int = 64, seconds: float = 1.0) -> dict[str, Any]:
         bank.take(T)
         n += 1
     draws_s = (time.perf_counter() - t0) / (n * B)
-    # the chain, on noise and controls of the right shapes (the values do not matter)
+    # the chain, as World.step_slot computes it (controls shared by every run: open loop)
     u = np.full((1, T, N, 3), 0.5)
     noise = bank.take(T)
-    sq, bias = np.sqrt(np.array(cfg.odometry.q, float)), np.zeros((B, N))
-    out, raw = np.empty((B, T, N, 3)), np.empty((B, T + 1, N, 3))
 
     def chain():
-        call_split(_measure_kernel, B, 8 * B * T * N, "-b-b-bb", u, noise, sq, bias, dt, out,
-                   raw)
+        measured_controls(u, noise, world._odo_sq, world.bias, dt)
 
     chain()
     n, t0 = 0, time.perf_counter()

@@ -190,6 +190,20 @@ def _measure_par(n, u_true, noise, sq, bias, dt, out, raw):
         _measure_kernel(u, noise[lo:hi], sq, bias[lo:hi], dt, out[lo:hi], raw[lo:hi])
 
 
+def measured_controls(u_src: np.ndarray, noise: np.ndarray, sq: np.ndarray, bias: np.ndarray,
+                      dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Measured controls (B, T, N, 3) from true ones ``u_src`` (B or 1, T, N, 3), standard
+    normal ``noise`` (B, T, N, 3) scaled by ``sq`` and the gyro ``bias`` (B, N); and their
+    raw chain from the origin (B, T + 1, N, 3): the odometry every estimator reads."""
+    B, T, N, _ = noise.shape
+    u_meas = np.empty((B, T, N, 3))
+    raw = np.empty((B, T + 1, N, 3))
+    call_split(_measure_kernel, B, 8 * B * T * N,
+               "-b"[u_src.shape[0] == B and B > 1] + "b-b-bb", u_src, noise, sq, bias, dt,
+               u_meas, raw)
+    return u_meas, raw
+
+
 @njit(cache=True, nogil=True)
 def _surface_kernel(progress, surface, up, down, inst_up, inst_down, dt, prog_end, surfaced,
                     away, away_steps):
@@ -534,11 +548,8 @@ class World:
         else:
             u_src = self._u_open[None, k0:k0 + T]  # (1, T, N, 3): shared by every run
             truth = _compose_chain(self._pose0, self._raw[:, k0:k0 + T + 1])
-        u_meas = np.empty((B, T, N, 3))
-        raw = np.empty((B, T + 1, N, 3))
-        call_split(_measure_kernel, B, 8 * B * T * N,
-                   "-b"[u_src.shape[0] == B and B > 1] + "b-b-bb", u_src, self._odo_bank.take(T),
-                   self._odo_sq, self.bias, dt, u_meas, raw)
+        u_meas, raw = measured_controls(u_src, self._odo_bank.take(T), self._odo_sq, self.bias,
+                                        dt)
         events: list = []
 
         # ---- surfacing and GPS: fixes of surfaced vehicles every gps.period

@@ -49,17 +49,13 @@ _threads: int | None = None  # set_threads(); None: the default below
 _default: int | None = None  # COOPNAV_THREADS or the CPUs, read once per process
 
 
-_twins_ok: bool | None = None  # None: not decided yet (_twins_ready); False in a forked child
+_twins_ok: bool | None = None  # None: not decided yet (_twins_ready)
 
 
 def _after_fork() -> None:  # a child inherits neither the pool's threads nor its affinity
-    global _pool, _default, _twins_ok
+    global _pool, _default
     _pool = None
     _default = None
-    # numba's OpenMP layer aborts a forked child that launches a parallel region once the
-    # parent has used it ("fork() called from a process already using GNU OpenMP"): the
-    # child splits through the thread pool instead
-    _twins_ok = False
 
 
 os.register_at_fork(after_in_child=_after_fork)

@@ -75,9 +75,9 @@ def _fork_episode(_=None):
     return [x.tolist() for x in _episode(2)[-4:]]
 
 
-def test_forked_child_splits_without_numba_threads(monkeypatch):
-    # numba's OpenMP layer aborts a forked child that launches a parallel region after
-    # the parent did: the child must fall back to the thread pool, with the same numbers
+def test_forked_child_gives_the_same_numbers(monkeypatch):
+    # a forked child splits as its parent did, with the same numbers (numba's OpenMP layer
+    # would abort it: "fork() called from a process already using GNU OpenMP"; TBB does not)
     import multiprocessing as mp
 
     monkeypatch.setattr(threads, "PAR_MIN_WORK", 0)
