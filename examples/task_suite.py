@@ -9,10 +9,13 @@ in training). Per task it writes ``OUT/TASK.json`` (per-episode metrics and the
 summary) as soon as the task is done, so an interrupted run resumes where it
 stopped; then ``OUT/suite.md`` with one table per task: each policy's CAUV
 error and surfacing time, and its paired change (same seeds: the env's noise
-cancels) against Fig. 8, greedy and the planner, with 95 % CIs. With
-``--figures DIR`` it also draws each task's layout and one greedy episode::
+cancels) against Fig. 8, greedy and the planner, with 95 % CIs, and a table
+of where the planner goal stands on each task. With ``--figures DIR`` it also
+draws each task's layout and one greedy episode; with ``--readme FILE`` it
+writes the tables and pictures into FILE between its ``<!-- suite-tables -->``
+markers (the README's suite section)::
 
-    python examples/task_suite.py --out results/task_suite --figures docs/figures
+    python examples/task_suite.py --out results/task_suite --figures docs/figures --readme README.md
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -97,6 +101,47 @@ def table(doc: dict, budget: float) -> str:
     return "\n".join(lines), best_fixed
 
 
+GOAL = {"best fixed": -15.0, "greedy": -5.0}  # % the planner should be below each
+
+
+def goal_row(task, doc: dict, best_fixed: str | None) -> str | None:
+    """One row of the goal table: the planner's and the privileged reference's paired
+    changes against the best fixed schedule and greedy, and the share of the privileged
+    reference's gain that the goal asks of a causal planner."""
+    res = {n: _result(doc, n) for n in doc["policies"]}
+    if not {"planner", "privileged", "greedy"} <= set(res) or best_fixed is None:
+        return None
+    cells, ok, shares = [f"{task.name}-v{task.version}"], True, []
+    for label, ref in (("best fixed", best_fixed), ("greedy", "greedy")):
+        d, h = paired_change(res["planner"], res[ref])
+        pd, ph = paired_change(res["privileged"], res[ref])
+        ok &= d <= GOAL[label] and d + h < 0
+        cells += [f"{d:+.1f} ± {h:.1f} %", f"{pd:+.1f} ± {ph:.1f} %"]
+        shares.append(f"{100 * GOAL[label] / pd:.0f} %" if pd < 0 else "n/a")
+    return "| " + " | ".join(cells + [" / ".join(shares), "**yes**" if ok else "no"]) + " |"
+
+
+GOAL_HEAD = ("| task | planner vs best fixed | privileged vs best fixed | planner vs greedy | "
+             "privileged vs greedy | share of the privileged gain the goal needs (fixed / "
+             "greedy) | goal met |\n|---|---|---|---|---|---|---|")
+
+
+def write_readme(path: Path, parts: list[tuple], rows: list[str]) -> None:
+    """Replace the text between ``<!-- suite-tables -->`` and ``<!-- /suite-tables -->``
+    in ``path`` with the goal table and the per-task tables and pictures."""
+    start, end = "<!-- suite-tables -->", "<!-- /suite-tables -->"
+    text = path.read_text()
+    if start not in text or end not in text:
+        raise SystemExit(f"--readme: {path} has no {start} ... {end} markers")
+    blocks = [GOAL_HEAD + "\n" + "\n".join(rows) + "\n"] if rows else []
+    for task, head, tab in parts:
+        blocks.append(f"#### {task.id}\n{head}\n\n{tab}\n\n"
+                      f"![{task.id}](docs/figures/task_{task.name.lower()}.png)\n")
+    body = start + "\n" + "\n".join(blocks) + end
+    atomic_write_text(path, re.sub(re.escape(start) + ".*?" + re.escape(end),
+                                   lambda m: body, text, flags=re.S))
+
+
 def picture(task, path: Path, seed: int) -> None:
     """The task's layout (true tracks of one episode under greedy) and its CAUV error."""
     from coopnav_env.env import parallel_env
@@ -138,16 +183,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=EVAL_SEED)
     p.add_argument("--figures", default=None, metavar="DIR",
                    help="also draw task_<name>.png for each task here")
+    p.add_argument("--readme", default=None, metavar="FILE",
+                   help="write the tables into FILE between its suite-tables markers")
     p.add_argument("--redo", action="store_true",
                    help="recompute --policies of tasks already done (the others keep theirs)")
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be a positive integer, got {args.episodes}")
     tasks = [get_task(t) for t in args.tasks] if args.tasks else suite_tasks()
+    if args.readme and "suite-tables -->" not in Path(args.readme).read_text():
+        p.error(f"--readme {args.readme}: no <!-- suite-tables --> markers in it")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    parts = []
+    parts, rows, readme = [], [], []
     for task in tasks:
         f = out / f"{task.name}-v{task.version}.json"
         old = json.loads(f.read_text()) if f.exists() else None
@@ -165,13 +214,22 @@ def main(argv: list[str] | None = None) -> int:
         tab, best = table(doc, task.surfacing_budget)
         budget = "unlimited" if math.isinf(task.surfacing_budget) else \
             f"{task.surfacing_budget:g} veh-s"
-        parts.append(f"### {task.id}\n\n{task.description}; budget {budget}; "
-                     f"{doc['episodes']} episodes from seed {doc['seed']}; best fixed schedule "
-                     f"within the budget: {best}.\n\n{tab}\n")
+        head = (f"{task.description}; budget {budget}; {doc['episodes']} episodes from seed "
+                f"{doc['seed']}; best fixed schedule within the budget: {best}.")
+        parts.append(f"### {task.id}\n\n{head}\n\n{tab}\n")
+        readme.append((task, head, tab))
+        row = goal_row(task, doc, best)
+        if row is not None:
+            rows.append(row)
         if args.figures:
             Path(args.figures).mkdir(parents=True, exist_ok=True)
             picture(task, Path(args.figures) / f"task_{task.name.lower()}.png", args.seed)
+    if rows:
+        parts.insert(0, "### Where the planner goal stands\n\n" + GOAL_HEAD + "\n"
+                     + "\n".join(rows) + "\n")
     atomic_write_text(out / "suite.md", "\n".join(parts))
+    if args.readme:
+        write_readme(Path(args.readme), readme, rows)
     print("\n".join(parts))
     print(f"{len(tasks)} tasks in {time.perf_counter() - t0:.0f} s; tables in {out / 'suite.md'}")
     return 0
