@@ -40,7 +40,8 @@ dwell counters) clear a copy's state when its slot index is 0 and
 (feature 7 = 0). Policies choose unmasked actions from these features; a
 masked action would anyway be a documented no-op of the env.
 
-**Surfacing budget shield.** :func:`shield_surfacing` drops surfacing commands
+**Surfacing budget shield.** :func:`~coopnav_env.schedules.shield_surfacing` (re-exported
+here, with :class:`~coopnav_env.schedules.SurfacingEvents`) drops surfacing commands
 that could make the team exceed its ``surfacing_budget`` (vehicle-seconds away
 from depth per episode) *including the dives back*: the env's own budget mask
 only stops new ascents once the budget is used up, so a vehicle at the surface
@@ -51,7 +52,6 @@ baselines whose budget the others must respect).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -59,6 +59,8 @@ from typing import Any
 import numpy as np
 
 from coopnav_env.observation import ObservationSpec, make_spec
+from coopnav_env.schedules import SurfacingEvents, event_cost, event_hold, shield_surfacing
+from estimators.validation import integer, number
 
 __all__ = ["Policy", "PolicySpec", "shield_surfacing", "check_surfacing_rule", "spec_of",
            "SurfacingEvents"]
@@ -106,14 +108,13 @@ class PolicySpec:
         return self.layout.dim
 
     def event_hold(self, dwell: int = 1) -> int:
-        """Slots a surfacing event holds its command: the ascent and the GPS acquisition,
-        then ``dwell`` slots at the surface."""
-        return int(math.ceil((self.surface_time + self.acquisition_time)
-                             / self.observation_time - 1e-9)) + int(dwell)
+        """Slots an event holds its command (:func:`coopnav_env.schedules.event_hold`)."""
+        return event_hold(self.observation_time, self.surface_time, self.acquisition_time, dwell)
 
     def event_cost(self, dwell: int = 1) -> float:
-        """Vehicle-seconds away from depth of one event: the held slots plus the dive."""
-        return self.event_hold(dwell) * self.observation_time + self.dive_time
+        """Vehicle-seconds of one event, at most (:func:`coopnav_env.schedules.event_cost`)."""
+        return event_cost(self.observation_time, self.surface_time, self.acquisition_time,
+                          self.dive_time, dwell)
 
     def to_dict(self) -> dict[str, Any]:
         return {"n_fauvs": self.n_fauvs, "max_steps": self.max_steps,
@@ -154,127 +155,10 @@ def check_surfacing_rule(spec: PolicySpec, threshold_m: Any, dwell: Any, max_awa
     """``ValueError`` naming the argument unless the heuristics' surfacing parameters are
     valid: ``threshold_m`` a finite number >= 0 (m), ``dwell`` a positive number of
     slots, ``max_away`` an integer in [1, n_fauvs], ``pace_events`` a number >= 0."""
-    if isinstance(threshold_m, bool) or not isinstance(threshold_m, (int, float)) \
-            or not threshold_m >= 0 or not math.isfinite(threshold_m):
-        raise ValueError(f"threshold_m must be a finite number >= 0, got {threshold_m!r}")
-    if isinstance(dwell, bool) or not isinstance(dwell, int) or dwell < 1:
-        raise ValueError(f"dwell must be a positive integer (slots), got {dwell!r}")
-    if isinstance(max_away, bool) or not isinstance(max_away, int) or \
-            not 1 <= max_away <= spec.n_fauvs:
-        raise ValueError(f"max_away must be an integer in [1, {spec.n_fauvs}], "
-                         f"got {max_away!r}")
-    if isinstance(pace_events, bool) or not isinstance(pace_events, (int, float)) \
-            or not pace_events >= 0:
-        raise ValueError(f"pace_events must be a number >= 0, got {pace_events!r}")
-
-
-def shield_surfacing(obs: np.ndarray, actions: np.ndarray, spec: PolicySpec,
-                     priority: np.ndarray | None = None) -> np.ndarray:
-    """Drop surfacing commands that could overrun the team budget (returns a copy).
-
-    Worst case of the plan "these commands for one slot, then everyone dives":
-    a FAUV commanded up is away for at most ``observation_time`` this slot and
-    then needs at most ``dive_time`` to get down; a FAUV away from depth
-    (surfaced or in transit) needs at most ``dive_time``. With ``used`` the
-    budget spent so far (from feature 7), the commands are accepted in
-    ``priority`` order (default: FAUVs already away first, then by index)
-    while ``used + reserved dives + accepted slots <= surfacing_budget``.
-    Since every later slot re-checks the same bound, the team's time away from
-    depth never exceeds the budget. No-op for an unlimited budget.
-
-    Parameters
-    ----------
-    obs : (B, D) flat observations.
-    actions : (B, 1 + n) int MultiDiscrete actions.
-    priority : (B, n) float, optional
-        Larger first among the FAUVs commanded up.
-    """
-    budget = spec.surfacing_budget
-    if not math.isfinite(budget):
-        return actions
-    lay = spec.layout
-    a = np.array(actions, dtype=np.int64, copy=True)
-    B, n = a.shape[0], spec.n_fauvs
-    away = lay.in_transit(obs) | lay.surfaced(obs)
-    used = budget * (1.0 - np.clip(lay.budget_fraction(obs), 0.0, 1.0))
-    committed = used + spec.dive_time * away.sum(axis=1)
-    up = a[:, 1:] == 1
-    if priority is None:
-        priority = away.astype(float) * n + (n - np.arange(n))[None, :]
-    order = np.argsort(-np.asarray(priority, float), axis=1, kind="stable")
-    b = np.arange(B)
-    eps = 1e-6
-    for j in range(n):
-        i = order[:, j]
-        want = up[b, i]
-        extra = spec.observation_time + np.where(away[b, i], 0.0, spec.dive_time)
-        ok = want & (committed + extra <= budget + eps)
-        committed = committed + np.where(ok, extra, 0.0)
-        a[b[want & ~ok], 1 + i[want & ~ok]] = 0
-    return a
-
-
-class SurfacingEvents:
-    """Turn per-slot surfacing wishes into whole surfacing *events* (a stateful adapter).
-
-    A FAUV commanded up for a single slot gets no GPS fix when the ascent
-    takes longer than a slot (10 s vs 5 s with the env defaults): it only
-    wastes budget. With this adapter a ``1`` for a FAUV at depth *starts an
-    event*: the command is then held for the ascent plus ``dwell`` slots at
-    the surface (:meth:`PolicySpec.event_hold`) and released (dive)
-    afterwards; further ``1``\\ s are ignored until the FAUV is back at depth.
-    An event starts only if all of it (ascent, dwell, dive) fits the budget
-    left beside the dives still owed, and at most ``max_away`` FAUVs are away
-    at once (0 = no limit). Per-copy state is cleared at slot 0.
-
-    The learned policies act through it (training env and
-    :class:`agents.training.ModelPolicy` alike); the CAUV's action passes
-    through unchanged.
-    """
-
-    def __init__(self, spec: PolicySpec, dwell: int = 1, max_away: int = 1) -> None:
-        if isinstance(dwell, bool) or not isinstance(dwell, (int, np.integer)) or dwell < 1:
-            raise ValueError(f"dwell must be a positive integer (slots), got {dwell!r}")
-        if isinstance(max_away, bool) or not isinstance(max_away, (int, np.integer)) or \
-                not 0 <= max_away <= spec.n_fauvs:
-            raise ValueError(f"max_away must be an integer in [0, {spec.n_fauvs}], got "
-                             f"{max_away!r}")
-        self.spec = spec
-        self.dwell = int(dwell)
-        self.max_away = int(max_away) or spec.n_fauvs
-        self.hold = spec.event_hold(self.dwell)
-        self.event_cost = spec.event_cost(self.dwell)
-        self.reset()
-
-    def reset(self) -> None:
-        self._left = np.zeros((0, self.spec.n_fauvs), np.int64)
-
-    def __call__(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """(B, D) observations, (B, 1 + n) wishes -> (B, 1 + n) actions (a copy)."""
-        s, lay = self.spec, self.spec.layout
-        a = np.array(actions, dtype=np.int64, copy=True)
-        B, n = a.shape[0], s.n_fauvs
-        if self._left.shape[0] != B:
-            self._left = np.zeros((B, n), np.int64)
-        self._left[lay.slot_index(obs) == 0] = 0
-        away = lay.in_transit(obs) | lay.surfaced(obs)
-        holding = self._left > 0
-        want = (a[:, 1:] == 1) & ~holding & ~away
-        if math.isfinite(s.surfacing_budget):
-            used = s.surfacing_budget * (1.0 - np.clip(lay.budget_fraction(obs), 0.0, 1.0))
-            free = s.surfacing_budget - used - s.dive_time * (away | holding).sum(axis=1)
-        else:
-            free = np.full(B, np.inf)
-        room = self.max_away - (away | holding).sum(axis=1)
-        for i in range(n):  # FAUVs in index order
-            start = want[:, i] & (room > 0) & (free + 1e-6 >= self.event_cost)
-            self._left[start, i] = self.hold
-            free = free - np.where(start, self.event_cost, 0.0)
-            room = room - start
-        up = self._left > 0
-        a[:, 1:] = up
-        self._left = np.maximum(self._left - 1, 0)
-        return shield_surfacing(obs, a, s, priority=up.astype(float))
+    number("threshold_m", threshold_m, 0.0)
+    integer("dwell", dwell, 1)
+    integer("max_away", max_away, 1, spec.n_fauvs)
+    number("pace_events", pace_events, 0.0, allow_inf=True)
 
 
 class Policy:
@@ -346,15 +230,3 @@ class Policy:
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(n_fauvs={self.spec.n_fauvs})"
-
-
-def cyclic_target(start: np.ndarray, allowed: np.ndarray) -> np.ndarray:
-    """(B,) the first allowed FAUV in 1..n scanning cyclically from ``start`` (1-based);
-    0 (silence) where none is allowed. ``allowed`` (B, n) bool."""
-    B, n = allowed.shape
-    out = np.zeros(B, np.int64)
-    b = np.arange(B)
-    for j in range(n - 1, -1, -1):  # last assignment wins: scan backwards
-        t = (start - 1 + j) % n  # 0-based candidate
-        out = np.where(allowed[b, t], t + 1, out)
-    return out

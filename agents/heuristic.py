@@ -28,7 +28,7 @@ among the FAUVs not in transit. The inputs come from the observation:
 ``threshold_m``, no more than ``max_away`` FAUVs are away from depth, and the
 team's budget allows it: a whole event (ascent, dwell, dive) must fit in what
 is left of ``surfacing_budget`` beside the dives still owed, and
-:func:`agents.base.shield_surfacing` keeps the team within the budget in every
+:func:`coopnav_env.schedules.shield_surfacing` keeps the team within the budget in every
 slot; with ``pace`` the spending may not run ahead of a linear schedule
 (``used + event cost <= budget * (k + 1) / max_steps + event cost *
 pace_events``), so the budget is not spent in the first minutes. Once up, it
@@ -46,7 +46,9 @@ from typing import Any
 
 import numpy as np
 
-from .base import Policy, check_surfacing_rule, shield_surfacing
+from coopnav_env.schedules import BUDGET_EPS, budget_committed, budget_used, shield_surfacing
+
+from .base import Policy, check_surfacing_rule
 
 __all__ = ["InformationGreedy", "range_gain"]
 
@@ -150,16 +152,15 @@ class InformationGreedy(Policy):
         holding = self._hold_left > 0
         busy = (holding | away).sum(axis=1)
         k = lay.slot_index(obs)
-        frac = np.clip(lay.budget_fraction(obs), 0.0, 1.0)
-        budget_ok = frac > 0.0
+        budget_ok = lay.budget_fraction(obs) > 0.0
         if math.isfinite(s.surfacing_budget):
-            # a whole event (ascent, dwell, dive) must fit beside the dives still owed
-            used = s.surfacing_budget * (1.0 - frac)
-            owed = s.dive_time * (away | holding).sum(axis=1)
-            budget_ok &= used + owed + self.event_cost <= s.surfacing_budget + 1e-6
-        if self.pace and math.isfinite(s.surfacing_budget):
-            line = s.surfacing_budget * (k + 1) / s.max_steps
-            budget_ok &= used + self.event_cost <= line + self.pace_events * self.event_cost
+            # a whole event (ascent, dwell, dive) must fit beside what is spent and owed
+            committed = budget_committed(s, obs, away | holding)
+            budget_ok &= committed + self.event_cost <= s.surfacing_budget + BUDGET_EPS
+            if self.pace:
+                line = s.surfacing_budget * (k + 1) / s.max_steps
+                budget_ok &= budget_used(s, obs) + self.event_cost <= \
+                    line + self.pace_events * self.event_cost
         cand = (~away) & (~holding) & (std > self.threshold_m) & budget_ok[:, None]
         # serve the largest std first, up to max_away FAUVs away at once
         order = np.argsort(-np.where(cand, std, -np.inf), axis=1, kind="stable")

@@ -33,7 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from .base import Policy, cyclic_target
+from coopnav_env.schedules import EventSchedule, round_robin
+from estimators.validation import integer, number
+
+from .base import Policy, spec_of
 
 __all__ = ["RoundRobin", "Fig7Schedule", "Fig8Schedule", "PeriodicSurfacing",
            "fig8_surface_seconds", "fig8_budget"]
@@ -46,7 +49,7 @@ class RoundRobin(Policy):
 
     def targets(self, obs: np.ndarray) -> np.ndarray:
         k = self.layout.slot_index(obs)
-        return cyclic_target(1 + k % self.spec.n_fauvs, ~self.layout.in_transit(obs))
+        return round_robin(k, self.spec.n_fauvs, ~self.layout.in_transit(obs))
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         a = np.zeros((obs.shape[0], 1 + self.spec.n_fauvs), np.int64)
@@ -73,34 +76,25 @@ class Fig7Schedule(RoundRobin):
 
 
 class _EventSurfacing(RoundRobin):
-    """Round-robin ranging plus surfacing events at fixed slots (k > 0, k % every == 0)."""
+    """Round-robin ranging plus the surfacing events of a
+    :class:`coopnav_env.schedules.EventSchedule` (k > 0, k % every == 0; ascent + dwell)."""
+
+    pick = "cyclic"
 
     def __init__(self, env: Any, every: int, dwell: int = 1) -> None:
         super().__init__(env)
-        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
-            raise ValueError(f"every must be a positive number of slots, got {every!r}")
-        if isinstance(dwell, bool) or not isinstance(dwell, (int, np.integer)) or dwell < 1:
-            raise ValueError(f"dwell must be a positive number of slots, got {dwell!r}")
-        self.every = int(every)
-        self.dwell = int(dwell)
+        self.dwell = integer("dwell", dwell, 1)
         self.hold = self.spec.event_hold(self.dwell)
+        self.events = EventSchedule(self.spec.n_fauvs, every, self.hold, self.pick)
+        self.every = self.events.every
 
-    def event_index(self, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(active, e): slot k lies in the hold window of event e (1-based, at slot e*every)."""
-        e = k // self.every
-        active = (e >= 1) & (k - e * self.every < self.hold)
-        return active, e
-
-    def picks(self, active: np.ndarray, e: np.ndarray, k: np.ndarray) -> np.ndarray:
+    def draw(self, B: int) -> np.ndarray:
+        """(B,) the FAUVs of events starting now (random picks only)."""
         raise NotImplementedError
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         a = super().act_batch(obs)
-        k = self.layout.slot_index(obs)
-        active, e = self.event_index(k)
-        f = self.picks(active, e, k)
-        b = np.nonzero(active)[0]
-        a[b, f[b]] = 1
+        a[:, 1:] = self.events.commands(self.layout.slot_index(obs), self.draw)
         return a
 
 
@@ -121,10 +115,9 @@ class Fig8Schedule(_EventSurfacing):
 
     name = "fig8"
     stateful = True
+    pick = "random"
 
     def __init__(self, env: Any, interval: float = 100.0, seed: int | None = 0) -> None:
-        from .base import spec_of
-
         spec = spec_of(env)
         ratio = interval / spec.observation_time if isinstance(interval, (int, float)) else -1
         if not ratio >= 1 or abs(ratio - round(ratio)) > 1e-9:
@@ -136,17 +129,10 @@ class Fig8Schedule(_EventSurfacing):
 
     def reset(self, seed: int | None = None) -> None:
         self.rng = np.random.default_rng(seed)
-        self._pick = np.zeros(0, np.int64)
+        self.events.reset()
 
-    def picks(self, active: np.ndarray, e: np.ndarray, k: np.ndarray) -> np.ndarray:
-        B = active.shape[0]
-        if self._pick.shape[0] != B:
-            self._pick = np.ones(B, np.int64)
-        start = active & (k == e * self.every)
-        if start.any():
-            draw = self.rng.integers(1, self.spec.n_fauvs + 1, size=B)
-            self._pick = np.where(start, draw, self._pick)
-        return self._pick
+    def draw(self, B: int) -> np.ndarray:
+        return self.rng.integers(1, self.spec.n_fauvs + 1, size=B)
 
 
 class PeriodicSurfacing(_EventSurfacing):
@@ -157,21 +143,13 @@ class PeriodicSurfacing(_EventSurfacing):
 
     name = "periodic"
 
-    def picks(self, active: np.ndarray, e: np.ndarray, k: np.ndarray) -> np.ndarray:
-        return 1 + (np.maximum(e, 1) - 1) % self.spec.n_fauvs
-
     @classmethod
     def from_budget(cls, env: Any, surfacing_seconds_per_hour: float,
                     dwell: int = 1) -> PeriodicSurfacing:
         """Events spaced so the team spends about ``surfacing_seconds_per_hour``
         vehicle-seconds away from depth per hour (ascent, dwell and dive)."""
-        from .base import spec_of
-
         spec = spec_of(env)
-        if not isinstance(surfacing_seconds_per_hour, (int, float)) or not \
-                surfacing_seconds_per_hour > 0:
-            raise ValueError(f"surfacing_seconds_per_hour must be a positive number, got "
-                             f"{surfacing_seconds_per_hour!r}")
+        number("surfacing_seconds_per_hour", surfacing_seconds_per_hour, 0.0, lo_open=True)
         hold = spec.event_hold(dwell)
         per_event = spec.event_cost(dwell)
         events_per_hour = surfacing_seconds_per_hour / per_event
@@ -190,8 +168,6 @@ def fig8_budget(env: Any, interval: float = 100.0) -> float:
     already at depth). A policy held to this budget by the shield spends at
     most 124.5 s in whole events; the evaluation reports the measured seconds.
     """
-    from .base import spec_of
-
     spec = spec_of(env)
     every = int(round(interval / spec.observation_time))
     events = len(range(every, spec.max_steps, every))
@@ -208,8 +184,6 @@ def fig8_surface_seconds(env: Any, interval: float = 100.0) -> float:
     This is the budget the other policies must not exceed.
     """
     from coopnav_env.vector_env import CoopNavVectorEnv
-
-    from .base import spec_of
 
     spec = spec_of(env)
     venv = CoopNavVectorEnv(num_envs=1, estimator="prediction", n_fauvs=spec.n_fauvs,

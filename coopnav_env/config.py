@@ -274,8 +274,9 @@ class GpsConfig:
 
     ``none``          nobody surfaces (Table I),
     ``always``        the vehicles in ``vehicles`` stay surfaced (Fig. 7),
-    ``random_every``  every ``interval`` s one FAUV drawn at random surfaces
-                      for one slot (Fig. 8),
+    ``random_every``  every ``interval`` s one FAUV drawn at random surfaces:
+                      held up for the ascent, the acquisition and one slot,
+                      then dives (Fig. 8; :class:`coopnav_env.schedules.EventSchedule`),
     ``external``      a policy decides (the PettingZoo env).
     """
 

@@ -34,6 +34,7 @@ from estimators.threads import call_split, chunk, get_threads, parallel_twin
 from .config import ScenarioConfig
 from .missions import Mission, make_mission
 from .rng import RunStreams, as_seed_sequences
+from .schedules import EventSchedule, event_hold, round_robin
 
 __all__ = ["World", "Block", "RangeStats"]
 
@@ -503,6 +504,11 @@ class World:
         self._chan_bank = self.streams.bank("channel", (3,), "uniform", chunk=64)
         self._gps_bank = self.streams.bank("gps", (N, 3), "normal", chunk=64)
         self._sched_bank = self.streams.bank("schedule", (), "uniform", chunk=64)
+        g = cfg.gps
+        if g.schedule == "random_every":  # Fig. 8: the pick of an event is held for its window
+            self._events = EventSchedule(N - 1, round(g.interval / cfg.observation_time),
+                                         event_hold(cfg.observation_time, g.ascent_time,
+                                                    g.acquisition_time), "random")
         self._progress = np.zeros((B, N))  # 0 = at depth, 1 = at the surface
         # sub-steps since arriving at the surface, -1 at depth (GPS acquisition clock)
         self._acq_steps = int(math.ceil(cfg.gps.acquisition_time / cfg.dt - 1e-9))
@@ -547,23 +553,24 @@ class World:
 
     # ------------------------------------------------------------------ schedules
     def scheduled_target(self) -> np.ndarray:
-        """This slot's range target under ``acoustic.schedule`` (B,) (round robin)."""
+        """This slot's range target under ``acoustic.schedule`` (B,)
+        (:func:`~coopnav_env.schedules.round_robin`, every FAUV allowed)."""
         if self.cfg.acoustic.schedule == "external":
             raise ValueError("acoustic.schedule is 'external': pass target= to step_slot")
-        return np.full(self.B, 1 + self.slot % (self.N - 1), dtype=int)
+        return round_robin(np.full(self.B, self.slot), self.N - 1)
 
     def scheduled_surface(self) -> np.ndarray:
-        """This slot's surfacing commands under ``gps.schedule`` (B, N) bool."""
-        g = self.cfg.gps
+        """This slot's surfacing commands under ``gps.schedule`` (B, N) bool; ``random_every``
+        is the :class:`~coopnav_env.schedules.EventSchedule` of Fig. 8 (ascent, GPS
+        acquisition and one slot at the surface), picks drawn from the run's own stream."""
+        g, n = self.cfg.gps, self.N - 1
         cmd = np.zeros((self.B, self.N), bool)
         u = self._sched_bank.take(1)[:, 0]  # drawn every slot: keeps the stream aligned
         if g.schedule == "always":
             cmd[:, list(g.vehicles)] = True
         elif g.schedule == "random_every":
-            every = int(round(g.interval / self.cfg.observation_time))
-            if self.slot > 0 and self.slot % every == 0:
-                pick = 1 + np.minimum((u * (self.N - 1)).astype(int), self.N - 2)
-                cmd[np.arange(self.B), pick] = True
+            cmd[:, 1:] = self._events.commands(np.full(self.B, self.slot), lambda B: 1 + np.minimum(
+                (u * n).astype(int), n - 1))
         elif g.schedule == "external":
             raise ValueError("gps.schedule is 'external': pass surface= to step_slot")
         return cmd

@@ -21,7 +21,7 @@ from agents import (
     shield_surfacing,
     spec_of,
 )
-from agents.base import cyclic_target
+from coopnav_env.schedules import cyclic_target
 from agents.evaluation import evaluate_policy, make_policy
 from coopnav_env import parallel_env
 from coopnav_env.vector_env import CoopNavVectorEnv
@@ -193,7 +193,7 @@ def test_periodic_round_robin_surfacing_at_a_budget():
     # five events of 24.9 s (the first at 100 s): 900 s per hour of events after the first
     np.testing.assert_allclose(sum(i["surface_seconds"] for i in infos), 124.5)
     assert PeriodicSurfacing(kw, every=10, dwell=2).hold == 4
-    with pytest.raises(ValueError, match="every must be a positive number"):
+    with pytest.raises(ValueError, match="every must be an integer >= 1"):
         PeriodicSurfacing(kw, every=0)
 
 
@@ -394,5 +394,5 @@ def test_surfacing_events_start_only_if_the_whole_event_fits():
     np.testing.assert_allclose(total, 2 * 24.9)
     up = acts[:, 0, 3]
     np.testing.assert_array_equal(np.nonzero(np.diff(np.r_[0, up]) == 1)[0], [0, 5])
-    with pytest.raises(ValueError, match="dwell must be a positive integer"):
+    with pytest.raises(ValueError, match="dwell must be an integer >= 1"):
         SurfacingEvents(spec_of(kw), dwell=0)

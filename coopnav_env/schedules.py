@@ -1,0 +1,240 @@
+"""Fixed schedules and surfacing events: the one implementation the World and the policies share.
+
+**Ranging.** :func:`round_robin`: in slot ``k`` the CAUV ranges FAUV
+``1 + k mod n``, or the next one in the cycle that is allowed (silence if none
+is). The World allows every FAUV (``acoustic.schedule = "round_robin"``); the
+policies of :mod:`agents.schedules` disallow the FAUVs in transit.
+
+**Surfacing events.** A FAUV commanded up holds the command for the ascent, the
+GPS acquisition and ``dwell`` slots at the surface, then dives
+(:func:`event_hold`); the event keeps it away from depth for at most
+:func:`event_cost` vehicle-seconds. :class:`EventSchedule` places events at
+fixed slots (one FAUV at a time: drawn at random, Fig. 8, or in turn); the
+World drives it for ``gps.schedule = "random_every"`` with its own draws, the
+fixed-schedule policies with theirs.
+
+**Budget.** A policy's surfacing budget (vehicle-seconds away from depth per
+episode) is read from the observation: :func:`budget_used` is what is spent,
+:func:`budget_committed` adds the dives still owed, and an event or a slot is
+affordable while ``committed + cost <= surfacing_budget + BUDGET_EPS``.
+:func:`shield_surfacing` keeps a team within the budget slot by slot and
+:class:`SurfacingEvents` turns per-slot wishes into whole events.
+
+The policy-side functions take a ``spec`` with the attributes of
+:class:`agents.base.PolicySpec` (``n_fauvs``, ``observation_time``,
+``dive_time``, ``surfacing_budget``, ``layout``, ``event_hold``, ``event_cost``);
+nothing here imports :mod:`agents`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from estimators.validation import integer
+
+__all__ = ["cyclic_target", "round_robin", "event_hold", "event_cost", "EventSchedule",
+           "BUDGET_EPS", "budget_used", "budget_committed", "shield_surfacing",
+           "SurfacingEvents"]
+
+#: slack of every budget comparison (vehicle-seconds): float rounding, never a real margin
+BUDGET_EPS = 1e-6
+
+
+# ------------------------------------------------------------------ ranging
+def cyclic_target(start: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    """(B,) the first allowed FAUV in 1..n scanning cyclically from ``start`` (1-based);
+    0 (silence) where none is allowed. ``allowed`` (B, n) bool."""
+    B, n = allowed.shape
+    out = np.zeros(B, np.int64)
+    b = np.arange(B)
+    for j in range(n - 1, -1, -1):  # last assignment wins: scan backwards
+        t = (start - 1 + j) % n  # 0-based candidate
+        out = np.where(allowed[b, t], t + 1, out)
+    return out
+
+
+def round_robin(k: np.ndarray, n: int, allowed: np.ndarray | None = None) -> np.ndarray:
+    """(B,) range targets of slots ``k`` (B,): FAUV ``1 + k mod n``, or the next allowed one
+    (``allowed`` (B, n) bool; None: every FAUV)."""
+    start = 1 + np.asarray(k, np.int64) % n
+    return start if allowed is None else cyclic_target(start, allowed)
+
+
+# ------------------------------------------------------------------ surfacing events
+def event_hold(observation_time: float, ascent_time: float, acquisition_time: float = 0.0,
+               dwell: int = 1) -> int:
+    """Slots a surfacing event holds its command: the ascent and the GPS acquisition,
+    then ``dwell`` slots at the surface."""
+    return int(math.ceil((ascent_time + acquisition_time) / observation_time - 1e-9)) + int(dwell)
+
+
+def event_cost(observation_time: float, ascent_time: float, acquisition_time: float,
+               dive_time: float, dwell: int = 1) -> float:
+    """Vehicle-seconds away from depth of one event, at most: the held slots plus the dive."""
+    hold = event_hold(observation_time, ascent_time, acquisition_time, dwell)
+    return hold * observation_time + dive_time
+
+
+class EventSchedule:
+    """Surfacing events at slots ``e * every`` (e = 1, 2, ..), each held for ``hold`` slots.
+
+    Event e surfaces one FAUV: with ``pick="cyclic"`` FAUV ``1 + (e - 1) mod n``,
+    with ``pick="random"`` the one the caller's ``draw`` gives when the event
+    starts (kept for its hold window, per copy of a batch; :meth:`reset` forgets).
+    """
+
+    def __init__(self, n: int, every: int, hold: int, pick: str = "cyclic") -> None:
+        self.every = integer("every", every, 1)
+        self.hold = integer("hold", hold, 1)
+        if pick not in ("cyclic", "random"):
+            raise ValueError(f"pick must be 'cyclic' or 'random', got {pick!r}")
+        self.n, self.pick = int(n), pick
+        self.reset()
+
+    def reset(self) -> None:
+        self._pick = np.zeros(0, np.int64)
+
+    def window(self, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(active, e): slot k lies in the hold window of event e (1-based, at slot e*every)."""
+        e = k // self.every
+        active = (e >= 1) & (k - e * self.every < self.hold)
+        return active, e
+
+    def picks(self, k: np.ndarray, draw: Callable[[int], np.ndarray] | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """(active (B,), FAUV (B,) 1..n) of slots ``k``; ``draw(B)`` (B,) FAUVs 1..n is called
+        (random picks) in slots where an event starts."""
+        active, e = self.window(k)
+        if self.pick == "cyclic":
+            return active, 1 + (np.maximum(e, 1) - 1) % self.n
+        B = active.shape[0]
+        if self._pick.shape[0] != B:
+            self._pick = np.ones(B, np.int64)
+        start = active & (k == e * self.every)
+        if start.any():
+            self._pick = np.where(start, draw(B), self._pick)
+        return active, self._pick
+
+    def commands(self, k: np.ndarray, draw: Callable[[int], np.ndarray] | None = None
+                 ) -> np.ndarray:
+        """(B, n) bool surfacing commands of slots ``k`` (FAUV i in column i - 1)."""
+        active, f = self.picks(k, draw)
+        up = np.zeros((active.shape[0], self.n), bool)
+        b = np.nonzero(active)[0]
+        up[b, f[b] - 1] = True
+        return up
+
+
+# ------------------------------------------------------------------ budget
+def budget_used(spec: Any, obs: np.ndarray) -> np.ndarray:
+    """(B,) vehicle-seconds of the budget spent so far (the observation's budget feature)."""
+    return spec.surfacing_budget * (1.0 - np.clip(spec.layout.budget_fraction(obs), 0.0, 1.0))
+
+
+def budget_committed(spec: Any, obs: np.ndarray, busy: np.ndarray) -> np.ndarray:
+    """(B,) spent plus owed: :func:`budget_used` and a ``dive_time`` for every ``busy``
+    (B, n) FAUV (away from depth, or held up)."""
+    return budget_used(spec, obs) + spec.dive_time * busy.sum(axis=1)
+
+
+def shield_surfacing(obs: np.ndarray, actions: np.ndarray, spec: Any,
+                     priority: np.ndarray | None = None) -> np.ndarray:
+    """Drop surfacing commands that could overrun the team budget (returns a copy).
+
+    Worst case of the plan "these commands for one slot, then everyone dives":
+    a FAUV commanded up is away for at most ``observation_time`` this slot and
+    then needs at most ``dive_time`` to get down; a FAUV away from depth
+    (surfaced or in transit) needs at most ``dive_time``. Starting from
+    :func:`budget_committed`, the commands are accepted in ``priority`` order
+    (default: FAUVs already away first, then by index) while the committed
+    seconds stay within ``surfacing_budget``. Since every later slot re-checks
+    the same bound, the team's time away from depth never exceeds the budget.
+    No-op for an unlimited budget.
+
+    Parameters
+    ----------
+    obs : (B, D) flat observations.
+    actions : (B, 1 + n) int MultiDiscrete actions.
+    priority : (B, n) float, optional
+        Larger first among the FAUVs commanded up.
+    """
+    budget = spec.surfacing_budget
+    if not math.isfinite(budget):
+        return actions
+    lay = spec.layout
+    a = np.array(actions, dtype=np.int64, copy=True)
+    B, n = a.shape[0], spec.n_fauvs
+    away = lay.in_transit(obs) | lay.surfaced(obs)
+    committed = budget_committed(spec, obs, away)
+    up = a[:, 1:] == 1
+    if priority is None:
+        priority = away.astype(float) * n + (n - np.arange(n))[None, :]
+    order = np.argsort(-np.asarray(priority, float), axis=1, kind="stable")
+    b = np.arange(B)
+    for j in range(n):
+        i = order[:, j]
+        want = up[b, i]
+        extra = spec.observation_time + np.where(away[b, i], 0.0, spec.dive_time)
+        ok = want & (committed + extra <= budget + BUDGET_EPS)
+        committed = committed + np.where(ok, extra, 0.0)
+        a[b[want & ~ok], 1 + i[want & ~ok]] = 0
+    return a
+
+
+class SurfacingEvents:
+    """Turn per-slot surfacing wishes into whole surfacing *events* (a stateful adapter).
+
+    A FAUV commanded up for a single slot gets no GPS fix when the ascent
+    takes longer than a slot (10 s vs 5 s with the env defaults): it only
+    wastes budget. With this adapter a ``1`` for a FAUV at depth *starts an
+    event*: the command is then held for the ascent plus ``dwell`` slots at
+    the surface (:func:`event_hold`) and released (dive) afterwards; further
+    ``1``\\ s are ignored until the FAUV is back at depth. An event starts only
+    if all of it (:func:`event_cost`) fits the budget beside what is committed,
+    and at most ``max_away`` FAUVs are away at once (0 = no limit). Per-copy
+    state is cleared at slot 0.
+
+    The learned policies act through it (training env and
+    :class:`agents.training.ModelPolicy` alike); the CAUV's action passes
+    through unchanged.
+    """
+
+    def __init__(self, spec: Any, dwell: int = 1, max_away: int = 1) -> None:
+        self.spec = spec
+        self.dwell = integer("dwell", dwell, 1)
+        self.max_away = integer("max_away", max_away, 0, spec.n_fauvs) or spec.n_fauvs
+        self.hold = spec.event_hold(self.dwell)
+        self.event_cost = spec.event_cost(self.dwell)
+        self.reset()
+
+    def reset(self) -> None:
+        self._left = np.zeros((0, self.spec.n_fauvs), np.int64)
+
+    def __call__(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """(B, D) observations, (B, 1 + n) wishes -> (B, 1 + n) actions (a copy)."""
+        s, lay = self.spec, self.spec.layout
+        a = np.array(actions, dtype=np.int64, copy=True)
+        B, n = a.shape[0], s.n_fauvs
+        if self._left.shape[0] != B:
+            self._left = np.zeros((B, n), np.int64)
+        self._left[lay.slot_index(obs) == 0] = 0
+        away = lay.in_transit(obs) | lay.surfaced(obs)
+        holding = self._left > 0
+        want = (a[:, 1:] == 1) & ~holding & ~away
+        committed = budget_committed(s, obs, away | holding) \
+            if math.isfinite(s.surfacing_budget) else np.full(B, -np.inf)
+        room = self.max_away - (away | holding).sum(axis=1)
+        for i in range(n):  # FAUVs in index order
+            start = want[:, i] & (room > 0) & \
+                (committed + self.event_cost <= s.surfacing_budget + BUDGET_EPS)
+            self._left[start, i] = self.hold
+            committed = committed + np.where(start, self.event_cost, 0.0)
+            room = room - start
+        up = self._left > 0
+        a[:, 1:] = up
+        self._left = np.maximum(self._left - 1, 0)
+        return shield_surfacing(obs, a, s, priority=up.astype(float))
