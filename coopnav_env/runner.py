@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from estimators import Estimator, drive_block, make_estimator
+from estimators.validation import integer
 
 from .config import ScenarioConfig
 from .metrics import ErrorAccumulator, pose_nees, summarize
@@ -103,7 +104,9 @@ def run_monte_carlo(cfg: ScenarioConfig, estimators: Sequence[str] | dict[str, C
                     record: bool = False, record_cov: bool = False, progress: bool = True,
                     policy: Callable[[World, dict[str, Estimator]], tuple] | None = None,
                     estimator_kwargs: dict[str, dict] | None = None,
-                    check_numerics: bool = False, run_offset: int = 0) -> RunResult:
+                    check_numerics: bool = False, run_offset: int = 0,
+                    on_slot: Callable[[int, slice, Block, dict[str, Estimator]], None] | None = None
+                    ) -> RunResult:
     """Run ``runs`` Monte Carlo runs of ``cfg`` through every estimator.
 
     Parameters
@@ -116,9 +119,12 @@ def run_monte_carlo(cfg: ScenarioConfig, estimators: Sequence[str] | dict[str, C
         before each slot (None entries fall back to the scenario's schedules)
     run_offset : first run index: runs ``run_offset .. run_offset+runs-1`` of
         experiment ``seed`` (a sweep computes one experiment in chunks)
+    on_slot : optional ``on_slot(k, runs, block, estimators)`` called after every
+        estimator processed slot ``k`` (0 at the start of each chunk) of the chunk whose
+        runs are ``runs`` (a slice of the result arrays): per-slot statistics
+        (``coopnav consistency``) without a loop of their own
     """
-    if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
-        raise ValueError(f"runs must be a positive integer, got {runs!r}")
+    integer("runs", runs, 1)
     if isinstance(estimators, dict):
         factories = dict(estimators)
     else:
@@ -182,6 +188,8 @@ def run_monte_carlo(cfg: ScenarioConfig, estimators: Sequence[str] | dict[str, C
                         covs[n][start:stop, k0 + 1:k0 + 1 + block.T] = e.cov_traj
                     if check_numerics:
                         e.check_numerics()
+                if on_slot is not None:
+                    on_slot(n_nees, slice(start, stop), block, ests)
                 n_nees += 1
                 if record:
                     truth_all[start:stop, k0 + 1:k0 + 1 + block.T] = block.truth[:, 1:]

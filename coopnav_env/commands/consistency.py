@@ -29,7 +29,7 @@ and y, rotation about the team's estimated centroid;
 :math:`W^T P W` and :math:`z^T (W^T P W)^{-1} z \sim \chi^2(3)` for a consistent
 filter (the value does not depend on the basis chosen for the span of W).
 
-Runs use the same seeds as :func:`coopnav_env.runner.run_monte_carlo`.
+Runs are those of :func:`coopnav_env.runner.run_monte_carlo` (its per-slot callback).
 
 Reading the result at ``paper_table1``: its turn-rate noise (3.5 deg/s) makes
 the heading error large (about 19 deg after 300 s), and the first-order EKF
@@ -141,75 +141,54 @@ def nees_over_time(cfg: ScenarioConfig, names: Sequence[str], runs: int, seed: i
     ``cauv_pose_run``: each run's CAUV pose NEES averaged over the slots, and (n_slots,)
     ``unobs`` / ``rot``: the NEES along the unobservable directions summed over
     runs (NaN for estimators without a joint belief, :func:`joint_belief`);
-    ``err[name]`` (runs, N) is the eq. 7 error.
+    ``err[name]`` (runs, N) is the eq. 7 error. The runs are those of
+    :func:`coopnav_env.runner.run_monte_carlo`, which computes the sums per slot
+    through its ``on_slot`` callback.
     """
-    from estimators import drive_block
     from estimators.alg2_slam_ekf import Alg2SlamEKF
     from estimators.events import RangeEvent
 
-    from ..metrics import ErrorAccumulator, pose_nees
-    from ..rng import run_seeds
-    from ..runner import estimator_from_config, progress_bar
-    from ..world import World
+    from ..metrics import pose_nees
+    from ..runner import run_monte_carlo
 
     N, S = cfg.n_auvs, cfg.n_slots
     sums = {n: {"pose": np.zeros((S, N)), "pos": np.zeros((S, N)), "unobs": np.zeros(S),
                 "rot": np.zeros(S), "cauv_pose_run": np.zeros(runs)} for n in names}
-    err = {n: np.zeros((runs, N)) for n in names}
-    bar = progress_bar(runs * S, f"consistency {cfg.name} x{runs}", progress)
-    try:
-        for start in range(0, runs, batch):
-            stop = min(runs, start + batch)
-            world = World(cfg, run_seeds(seed, stop - start, offset=start))
-            mean0, cov0 = world.reset()
-            ests = {n: estimator_from_config(n, cfg) for n in names}
-            acc = {}
-            entries = {}  # Alg2: true poses at the instants the SEKF entries refer to
-            for n, e in ests.items():
-                e.reset(mean0, cov0)
-                acc[n] = ErrorAccumulator(stop - start, N)
-                acc[n].add(world.pose, e.mean)
-                if isinstance(e, Alg2SlamEKF):
-                    entries[n] = np.array(world.pose, float, copy=True)
-            k = 0
-            bidx = np.arange(stop - start)
-            while not world.done:
-                block = world.step_slot()
-                odo = block.odometry()
-                truth_end = block.truth[:, -1]
-                for n, e in ests.items():
-                    before = e.updates.copy()
-                    tr = drive_block(e, odo, block.events)
-                    acc[n].add(block.truth[:, 1:], tr)
-                    mean, cov = e.beliefs()
-                    pn = pose_nees(truth_end, mean, cov)
-                    sums[n]["pose"][k] += pn.sum(axis=0)
-                    sums[n]["cauv_pose_run"][start:stop] += pn[:, 0] / S
-                    sums[n]["pos"][k] += pose_nees(truth_end, mean, cov,
-                                                   position_only=True).sum(axis=0)
-                    if n in entries:
-                        ok = e.updates > before
-                        for ev in block.events:
-                            if isinstance(ev, RangeEvent):
-                                s_ = ev.sender
-                                entries[n][ok, 0] = block.truth[ok, ev.index, 0]
-                                entries[n][bidx[ok], s_[ok]] = block.truth[bidx[ok],
-                                                                           ev.tx_index, s_[ok]]
-                    jb = joint_belief(e, entries.get(n), truth_end)
-                    if jb is None:
-                        sums[n]["unobs"][k] = np.nan
-                        sums[n]["rot"][k] = np.nan
-                    else:
-                        u3, u1 = unobservable_nees(*jb)
-                        sums[n]["unobs"][k] += u3.sum()
-                        sums[n]["rot"][k] += u1.sum()
-                k += 1
-                bar.update(stop - start)
-            for n in names:
-                err[n][start:stop] = acc[n].mean()
-    finally:
-        bar.close()
-    return sums, S, err
+    entries = {}  # Alg2: true poses at the instants the SEKF entries refer to
+    updates = {}  # Alg2: its update counters after the previous slot
+
+    def on_slot(k: int, chunk: slice, block, ests: dict) -> None:
+        truth_end = block.truth[:, -1]
+        bidx = np.arange(truth_end.shape[0])
+        for n, e in ests.items():
+            mean, cov = e.beliefs()
+            pn = pose_nees(truth_end, mean, cov)
+            sums[n]["pose"][k] += pn.sum(axis=0)
+            sums[n]["cauv_pose_run"][chunk] += pn[:, 0] / S
+            sums[n]["pos"][k] += pose_nees(truth_end, mean, cov,
+                                           position_only=True).sum(axis=0)
+            if isinstance(e, Alg2SlamEKF):
+                if k == 0:  # a new chunk: the entries start at the initial truth
+                    entries[n] = np.array(block.truth[:, 0], float, copy=True)
+                    updates[n] = np.zeros_like(e.updates)
+                ok, updates[n] = e.updates > updates[n], e.updates.copy()
+                for ev in block.events:
+                    if isinstance(ev, RangeEvent):
+                        s_ = ev.sender
+                        entries[n][ok, 0] = block.truth[ok, ev.index, 0]
+                        entries[n][bidx[ok], s_[ok]] = block.truth[bidx[ok], ev.tx_index, s_[ok]]
+            jb = joint_belief(e, entries.get(n), truth_end)
+            if jb is None:
+                sums[n]["unobs"][k] = np.nan
+                sums[n]["rot"][k] = np.nan
+            else:
+                u3, u1 = unobservable_nees(*jb)
+                sums[n]["unobs"][k] += u3.sum()
+                sums[n]["rot"][k] += u1.sum()
+
+    res = run_monte_carlo(cfg, list(names), runs=runs, seed=seed, batch=batch,
+                          progress=progress, on_slot=on_slot)
+    return sums, S, res.err
 
 
 def verdict(value: float, lo: float, hi: float) -> str:
