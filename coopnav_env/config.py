@@ -582,9 +582,17 @@ class ScenarioConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], base: ScenarioConfig | None = None) -> ScenarioConfig:
-        """Build from a (possibly partial) dict over ``base`` (default: ``default`` preset)."""
-        base = base if base is not None else ScenarioConfig()
-        return _apply(base, data, "")
+        """Build from a (possibly partial) dict over a base: ``base`` if given, else the
+        preset named by the dict's ``preset`` key, else the ``default`` preset (the rule of
+        :func:`load_toml`). ``from_dict({})`` is ``preset("default")``, not
+        ``ScenarioConfig()`` (the dataclass defaults); a full :meth:`to_dict` round-trips."""
+        if not isinstance(data, dict):
+            raise ValueError(f"config must be a table, got {data!r}")
+        data = dict(data)
+        name = data.pop("preset", None)
+        if base is not None and name is not None:
+            raise ValueError(f"give either base or a 'preset' key, not both (preset={name!r})")
+        return _apply(base if base is not None else preset(name or "default"), data, "")
 
 
 def _jsonable(x: Any) -> Any:
@@ -722,7 +730,8 @@ def preset(name: str, **changes: Any) -> ScenarioConfig:
 
 
 def load_toml(path: str | Path) -> ScenarioConfig:
-    """Load a scenario from TOML. An optional top-level ``preset = "name"`` is the base.
+    """Load a scenario from TOML: :meth:`ScenarioConfig.from_dict` of its table (the base is
+    the preset named by an optional top-level ``preset = "name"``, else ``default``).
 
     Example::
 
@@ -734,7 +743,7 @@ def load_toml(path: str | Path) -> ScenarioConfig:
     path = Path(path)
     data = read_toml(path, "config")
     try:
-        return _apply(preset(data.pop("preset", "default")), data, "")
+        return ScenarioConfig.from_dict(data)
     except ValueError as e:
         raise ValueError(f"{path}: {e}") from None
 

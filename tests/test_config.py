@@ -99,6 +99,26 @@ def test_with_and_dict_roundtrip():
     assert again == cfg
 
 
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_from_dict_and_load_toml_share_one_base_rule(tmp_path, name):
+    # no preset key: both start from the "default" preset, not the dataclass defaults
+    default = preset("default")
+    assert ScenarioConfig.from_dict({}) == default != ScenarioConfig()
+    (tmp_path / "empty.toml").write_text("")
+    assert load_toml(tmp_path / "empty.toml") == default
+    # a preset key names the base, in a dict and in a file alike
+    changes = {"duration": 150.0, "acoustic": {"packet_loss": 0.2}}
+    want = preset(name, duration=150.0, acoustic__packet_loss=0.2)
+    assert ScenarioConfig.from_dict({"preset": name, **changes}) == want
+    (tmp_path / "p.toml").write_text(f'preset = "{name}"\nduration = 150.0\n'
+                                     f'[acoustic]\npacket_loss = 0.2\n')
+    assert load_toml(tmp_path / "p.toml") == want
+    assert ScenarioConfig.from_dict({"preset": name}) == preset(name) == PRESETS[name]
+    assert ScenarioConfig.from_dict(preset(name).to_dict()) == preset(name)
+    with pytest.raises(ValueError, match="either base or a 'preset' key"):
+        ScenarioConfig.from_dict({"preset": name}, base=default)
+
+
 def test_toml_loading(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text('preset = "paper_table1"\nn_auvs = 5\n[acoustic]\npacket_loss = 0.25\n'
