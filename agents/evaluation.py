@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from coopnav_env.metrics import ci95
+from estimators.validation import integer
 
 from .base import Policy
 
@@ -239,11 +240,9 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
     from coopnav_env.runner import progress_bar
     from coopnav_env.vector_env import CoopNavVectorEnv
 
-    for arg, v in (("episodes", episodes), ("n_envs", n_envs)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise ValueError(f"{arg} must be a positive integer, got {v!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    integer("episodes", episodes, 1)
+    integer("n_envs", n_envs, 1)
+    integer("seed", seed, 0)
     kw = dict(env_kwargs or {})
     t0 = time.perf_counter()
     policy.reset(seed)

@@ -76,6 +76,7 @@ import numpy as np
 
 from coopnav_env.io import atomic_write_json
 from coopnav_env.vector_env import CoopNavVectorEnv
+from estimators.validation import integer, number
 
 from .base import Policy, PolicySpec, SurfacingEvents, shield_surfacing, spec_of
 
@@ -98,15 +99,12 @@ def resolve_budget(value: Any, env_kwargs: dict[str, Any]) -> float:
 
             kw = {k: v for k, v in env_kwargs.items() if k != "surfacing_budget"}
             return fig8_budget(kw)
-        try:
-            value = float(value)
-        except ValueError:
-            raise ValueError(f"surfacing_budget must be a positive number of vehicle-seconds, "
-                             f"'inf' or 'fig8', got {value!r}") from None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+    try:
+        return number("surfacing_budget", float(value) if isinstance(value, str) else value,
+                      0.0, lo_open=True, allow_inf=True)
+    except ValueError:
         raise ValueError(f"surfacing_budget must be a positive number of vehicle-seconds, "
-                         f"'inf' or 'fig8', got {value!r}")
-    return float(value)
+                         f"'inf' or 'fig8', got {value!r}") from None
 
 
 #: reference schedules of the difference reward (``TrainConfig.reference``)
@@ -294,11 +292,7 @@ class TrainingVectorEnv(CoopNavVectorEnv):
 
             self._ref_policy = reference_policy(reference, self.config)
             self._ref_core = Core(self.config, self.num_envs)
-        if isinstance(train_seed, bool) or not isinstance(train_seed, (int, np.integer)) or \
-                not 0 <= train_seed <= MAX_TRAIN_SEED:
-            raise ValueError(f"train_seed must be an integer in [0, {MAX_TRAIN_SEED}], got "
-                             f"{train_seed!r}")
-        self.train_seed = int(train_seed)
+        self.train_seed = integer("train_seed", train_seed, 0, MAX_TRAIN_SEED)
         self.shield = bool(shield)
         self.spec = spec_of(self.config)
         self.events = SurfacingEvents(self.spec) if events else None
@@ -446,21 +440,13 @@ class TrainConfig:
             rollout = self.n_steps * self.n_envs
             self.batch_size = next(d for d in range(max(1, rollout // 4), 0, -1)
                                    if rollout % d == 0)
-        def pos_int(name: str) -> None:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
-
-        for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs",
-                     "torch_threads"):
-            pos_int(name)
+        for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "torch_threads",
+                     "teacher_search_episodes", "warm_start_epochs", "warm_start_episodes"):
+            integer(name, getattr(self, name), 1)
         if self.algo != "ppo":
             raise ValueError(f"algo must be 'ppo' (the only algorithm implemented), got "
                              f"{self.algo!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or \
-                not 0 <= self.seed <= MAX_TRAIN_SEED:
-            raise ValueError(f"seed must be an integer in [0, {MAX_TRAIN_SEED}] (training seeds "
-                             f"are seed * 10**7 + episode index), got {self.seed!r}")
+        integer("seed", self.seed, 0, MAX_TRAIN_SEED)  # episode seeds: seed * 10**7 + index
         if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
             raise ValueError(f"checkpoint_every must be an integer >= 0 (timesteps), got "
                              f"{self.checkpoint_every!r}")
@@ -492,22 +478,7 @@ class TrainConfig:
         elif self.surfacing_budget == "task":
             raise ValueError("surfacing_budget 'task' needs a task")
         for name in ("teacher_search_top", "teacher_search_refine_episodes"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
-        if isinstance(self.teacher_search_episodes, bool) or \
-                not isinstance(self.teacher_search_episodes, int) or \
-                self.teacher_search_episodes < 1:
-            raise ValueError(f"teacher_search_episodes must be a positive integer, got "
-                             f"{self.teacher_search_episodes!r}")
-        if isinstance(self.warm_start_epochs, bool) or \
-                not isinstance(self.warm_start_epochs, int) or self.warm_start_epochs < 1:
-            raise ValueError(f"warm_start_epochs must be a positive integer, got "
-                             f"{self.warm_start_epochs!r}")
-        if isinstance(self.warm_start_episodes, bool) or \
-                not isinstance(self.warm_start_episodes, int) or self.warm_start_episodes < 1:
-            raise ValueError(f"warm_start_episodes must be a positive integer, got "
-                             f"{self.warm_start_episodes!r}")
+            integer(name, getattr(self, name), 0)
         if not self.ent_coef >= 0:
             raise ValueError(f"ent_coef must be >= 0, got {self.ent_coef!r}")
 

@@ -35,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from estimators.validation import integer, number
+
 try:
     import tomllib
 except ImportError:  # Python 3.10
@@ -62,17 +64,9 @@ DELIVERY_MODELS = ("none", "logistic")
 # --------------------------------------------------------------------------
 # validation helpers
 # --------------------------------------------------------------------------
-def _num(path: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{path} must be a number, got {value!r}")
-    if math.isnan(value):
-        raise ValueError(f"{path} must be a number, got nan")
-    return float(value)
-
-
 def _check(path: str, value: Any, lo: float, hi: float, lo_open=False, hi_open=False,
            allow_inf=False) -> None:
-    v = _num(path, value)
+    v = number(path, value, allow_inf=True)
     if math.isinf(v) and not allow_inf:
         raise ValueError(f"{path} must be finite, got {value!r}")
     bad = (v < lo) or (lo_open and v == lo) or (v > hi) or (hi_open and v == hi)
@@ -86,13 +80,6 @@ def _check(path: str, value: Any, lo: float, hi: float, lo_open=False, hi_open=F
 def _choice(path: str, value: Any, allowed: tuple[str, ...]) -> None:
     if value not in allowed:
         raise ValueError(f"{path} must be one of {', '.join(map(repr, allowed))}, got {value!r}")
-
-
-def _int(path: str, value: Any, lo: int, hi: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{path} must be an integer in [{lo}, {hi}], got {value!r}")
-    if not lo <= value <= hi:
-        raise ValueError(f"{path} must be an integer in [{lo}, {hi}], got {value!r}")
 
 
 # --------------------------------------------------------------------------
@@ -217,7 +204,7 @@ class AcousticConfig:
             raise ValueError(f"acoustic.outlier_prob={self.outlier_prob:g} needs "
                              "acoustic.outlier_max > 0 (outliers are too long by U(0, "
                              "outlier_max) m; with outlier_max = 0 there would be none)")
-        _int("acoustic.frame_bytes", self.frame_bytes, 8, 4096)
+        integer("acoustic.frame_bytes", self.frame_bytes, 8, 4096)
         _choice("acoustic.oversize", self.oversize, ("error", "drop"))
         if not isinstance(self.quantize, bool):
             raise ValueError(f"acoustic.quantize must be true or false, got {self.quantize!r}")
@@ -479,7 +466,7 @@ class ScenarioConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str):
             raise ValueError(f"name must be a string, got {self.name!r}")
-        _int("n_auvs", self.n_auvs, 2, 64)
+        integer("n_auvs", self.n_auvs, 2, 64)
         _check("dt", self.dt, 0.0, 10.0, lo_open=True)
         _check("duration", self.duration, 0.0, 1e6, lo_open=True)
         _check("observation_time", self.observation_time, 0.0, 3600.0, lo_open=True)

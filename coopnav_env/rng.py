@@ -25,6 +25,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from estimators.threads import run_split
+from estimators.validation import integer
 
 #: stream purposes; a stream's index is part of its seed, so new purposes are only ever
 #: appended (every existing stream keeps its numbers)
@@ -37,8 +38,7 @@ def run_seeds(seed: int, runs: int, offset: int = 0) -> list[np.random.SeedSeque
     Run ``b``'s sequence is ``SeedSequence(seed, spawn_key=(b,))``: it depends on
     ``(seed, b)`` only, so a run can be recomputed alone or in any batch.
     """
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    integer("seed", seed, 0)
     return [np.random.SeedSequence(int(seed), spawn_key=(offset + b,)) for b in range(runs)]
 
 

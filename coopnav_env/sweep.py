@@ -40,6 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from estimators.validation import integer
+
 from .config import load_toml, preset, read_toml
 from .io import atomic_write_json, atomic_write_text
 from .metrics import ci95, summarize
@@ -106,8 +108,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
     runs = data.get("runs", 100)
     chunk = data.get("chunk_runs", min(runs, 100) if isinstance(runs, int) else 100)
     for name, v in (("runs", runs), ("chunk_runs", chunk)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{path}: {name} must be a positive integer, got {v!r}")
+        integer(f"{path}: {name}", v, 1)
     seeds = data.get("seeds", [0])
     if isinstance(seeds, int) and not isinstance(seeds, bool):
         seeds = [seeds]

@@ -38,7 +38,7 @@ BAD = [
     (lambda: AcousticConfig(packet_loss=1.5), r"acoustic.packet_loss must be in \[0, 1\), got 1.5"),
     (lambda: AcousticConfig(packet_loss=1.0), r"acoustic.packet_loss must be in \[0, 1\), got 1.0"),
     (lambda: AcousticConfig(range_var=0.0), r"acoustic.range_var must be in \(0, 10000\], got 0.0"),
-    (lambda: AcousticConfig(range_var="big"), r"acoustic.range_var must be a number, got 'big'"),
+    (lambda: AcousticConfig(range_var="big"), r"acoustic.range_var must be a real number, got 'big'"),
     (lambda: AcousticConfig(sound_speed=-1), r"acoustic.sound_speed must be in \(0, inf\]"),
     (lambda: AcousticConfig(schedule="random"),
      r"acoustic.schedule must be one of 'round_robin', 'external', got 'random'"),

@@ -358,11 +358,11 @@ def test_cli_bad_arguments(synth, capsys):
 
 
 @pytest.mark.parametrize("field,value,match", [
-    ("dt", 0.0, "dt must be in"), ("slot", 0.01, "slot must be >= dt"),
+    ("dt", 0.0, r"dt must be a finite number in \(0, 1\]"), ("slot", 0.01, "slot must be >= dt"),
     ("schedule", "tdma", "schedule must be one of first, round_robin"),
     ("direction", "up", "direction must be one of both, cauv, fauv"),
     ("gate_prob", 1.5, "gate_prob must be in"), ("q_density", (1, 2), "q_density must be 3"),
-    ("range_std", -1.0, "range_std must be in"), ("block_steps", 0, "block_steps must be"),
+    ("range_std", -1.0, r"range_std must be a finite number in \(0, 100\]"), ("block_steps", 0, "block_steps must be"),
 ])
 def test_settings_validation(field, value, match):
     with pytest.raises(ValueError, match=match):

@@ -73,7 +73,7 @@ def test_ray_backend_gives_identical_results(tmp_path):
 
 
 @pytest.mark.parametrize("text, msg", [
-    ("runs = 0\nestimators = ['prediction']\n", "runs must be a positive integer"),
+    ("runs = 0\nestimators = ['prediction']\n", "runs must be an integer >= 1"),
     ("estimators = []\n", "estimators must be a non-empty list"),
     ("estimators = ['nope']\n", r"estimators \['nope'\] are not registered"),
     ("estimators = ['prediction']\n[grid]\nn_auvs = 3\n", "grid.n_auvs must be a non-empty list"),

@@ -92,6 +92,7 @@ import numpy as np
 from estimators import available, drive_block, make_estimator
 from estimators.events import RangeEvent, TxEvent
 from estimators.models import OdometryBlock, wrap
+from estimators.validation import integer, number
 
 from ..metrics import pose_nees
 from .mrclam import MrclamDataset
@@ -114,15 +115,7 @@ def result_key(name: str) -> str:
 
 
 def _positive(name: str, v, hi: float = math.inf, allow_zero: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {v!r}")
-    v = float(v)
-    ok = math.isfinite(v) and (v >= 0 if allow_zero else v > 0) and v <= hi
-    if not ok:
-        lo = "[0" if allow_zero else "(0"
-        his = "inf)" if math.isinf(hi) else f"{hi:g}]"
-        raise ValueError(f"{name} must be in {lo}, {his}, got {v!r}")
-    return v
+    return number(name, v, 0.0, hi, lo_open=not allow_zero)
 
 
 @dataclass(frozen=True)
@@ -181,8 +174,7 @@ class ReplaySettings:
     def __post_init__(self) -> None:
         _positive("dt", self.dt, 1.0)
         bs = self.block_steps
-        if isinstance(bs, bool) or not isinstance(bs, (int, np.integer)) or bs < 1:
-            raise ValueError(f"block_steps must be a positive integer, got {bs!r}")
+        integer("block_steps", bs, 1)
         q = tuple(self.q_density)
         if len(q) != 3:
             raise ValueError(f"q_density must be 3 numbers (vx, vy, turn), got {self.q_density!r}")
@@ -416,11 +408,14 @@ def prepare(ds: MrclamDataset, cauv: int, settings: ReplaySettings | None = None
         If ``cauv`` is not a replayable robot of ``ds`` or the window is empty.
     """
     s = settings if settings is not None else ReplaySettings()
-    if isinstance(cauv, bool) or not isinstance(cauv, (int, np.integer)) \
-            or int(cauv) not in ds.robots:
-        extra = f" (skipped: {', '.join(map(str, ds.skipped))})" if ds.skipped else ""
-        raise ValueError(f"cauv must be one of the robots {ds.subjects}{extra}, got {cauv!r}")
-    cauv = int(cauv)
+    extra = f" (skipped: {', '.join(map(str, ds.skipped))})" if ds.skipped else ""
+    try:
+        cauv = integer("cauv", cauv, 0)
+        if cauv not in ds.robots:
+            raise ValueError
+    except ValueError:
+        raise ValueError(f"cauv must be one of the robots {ds.subjects}{extra}, got {cauv!r}"
+                         ) from None
     subjects = [cauv] + [r for r in ds.subjects if r != cauv]
     t_first, t_last = ds.first_common_time, ds.last_common_time
     t0 = t_first + s.start

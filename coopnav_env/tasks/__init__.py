@@ -23,6 +23,8 @@ import pkgutil
 from dataclasses import dataclass, field
 from typing import Any
 
+from estimators.validation import integer
+
 from ..config import ScenarioConfig
 
 __all__ = ["Task", "register_task", "get_task", "available_tasks", "suite_tasks", "task_ids"]
@@ -74,10 +76,7 @@ class Task:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.isidentifier():
             raise ValueError(f"task name must be an identifier, got {self.name!r}")
-        if isinstance(self.version, bool) or not isinstance(self.version, int) \
-                or self.version < 0:
-            raise ValueError(f"task version must be a non-negative integer, got "
-                             f"{self.version!r}")
+        integer("task version", self.version, 0)
         if not isinstance(self.scenario, ScenarioConfig):
             raise ValueError(f"task scenario must be a ScenarioConfig, got "
                              f"{type(self.scenario).__name__}")
