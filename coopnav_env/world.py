@@ -505,6 +505,7 @@ class World:
         self._gps_bank = self.streams.bank("gps", (N, 3), "normal", chunk=64)
         self._sched_bank = self.streams.bank("schedule", (), "uniform", chunk=64)
         g = cfg.gps
+        self._sched_cache: tuple = (-1, None)  # (slot, commands) of scheduled_surface
         if g.schedule == "random_every":  # Fig. 8: the pick of an event is held for its window
             self._events = EventSchedule(N - 1, round(g.interval / cfg.observation_time),
                                          event_hold(cfg.observation_time, g.ascent_time,
@@ -562,7 +563,10 @@ class World:
     def scheduled_surface(self) -> np.ndarray:
         """This slot's surfacing commands under ``gps.schedule`` (B, N) bool; ``random_every``
         is the :class:`~coopnav_env.schedules.EventSchedule` of Fig. 8 (ascent, GPS
-        acquisition and one slot at the surface), picks drawn from the run's own stream."""
+        acquisition and one slot at the surface), picks drawn from the run's own stream. Drawn
+        once per slot: calling it again (or step_slot after it) sees the same commands."""
+        if self._sched_cache[0] == self.slot:
+            return self._sched_cache[1].copy()
         g, n = self.cfg.gps, self.N - 1
         cmd = np.zeros((self.B, self.N), bool)
         u = self._sched_bank.take(1)[:, 0]  # drawn every slot: keeps the stream aligned
@@ -573,7 +577,8 @@ class World:
                 (u * n).astype(int), n - 1))
         elif g.schedule == "external":
             raise ValueError("gps.schedule is 'external': pass surface= to step_slot")
-        return cmd
+        self._sched_cache = (self.slot, cmd)
+        return cmd.copy()
 
     # ------------------------------------------------------------------ one slot
     def step_slot(self, target: np.ndarray | None = None,
@@ -702,6 +707,7 @@ class World:
             raise ValueError(f"k must be a slot boundary in [0, {self._n_steps}), got {k}")
         self.k = int(k)
         self.slot = int(k // self._slot_steps)
+        self._sched_cache = (-1, None)
         self.pose = pose.copy()
         self._progress = np.asarray(depth["progress"], float).copy()
         self._streak = np.asarray(depth["streak"]).astype(self._streak.dtype)

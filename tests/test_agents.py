@@ -21,9 +21,9 @@ from agents import (
     shield_surfacing,
     spec_of,
 )
-from coopnav_env.schedules import cyclic_target
 from agents.evaluation import evaluate_policy, make_policy
 from coopnav_env import parallel_env
+from coopnav_env.schedules import cyclic_target
 from coopnav_env.vector_env import CoopNavVectorEnv
 from coopnav_env.wrappers import SchedulingEnv
 

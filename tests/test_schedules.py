@@ -1,0 +1,147 @@
+"""One schedule implementation: the World and the fixed-schedule policies drive the same
+round robin and surfacing events; the runner's per-slot callback."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents import Fig8Schedule, PeriodicSurfacing, spec_of
+from coopnav_env import World, preset
+from coopnav_env.commands.consistency import nees_over_time
+from coopnav_env.metrics import pose_nees
+from coopnav_env.rng import run_seeds
+from coopnav_env.runner import run_monte_carlo
+from coopnav_env.schedules import EventSchedule, event_cost, event_hold, round_robin
+
+
+def surfacing_of(world):
+    """(slots, B, N) the World's own surfacing commands over a mission."""
+    cmds = []
+    while not world.done:
+        cmds.append(world.scheduled_surface())
+        world.step_slot()
+    return np.array(cmds)
+
+
+def test_event_schedule_windows_and_picks():
+    ev = EventSchedule(3, every=4, hold=2, pick="cyclic")
+    k = np.arange(20)
+    active, e = ev.window(k)
+    np.testing.assert_array_equal(np.nonzero(active)[0], [4, 5, 8, 9, 12, 13, 16, 17])
+    up = ev.commands(k)
+    assert (up.sum(axis=1) == active).all()
+    np.testing.assert_array_equal(np.argmax(up[active], axis=1) + 1, [1, 1, 2, 2, 3, 3, 1, 1])
+    # random picks: drawn only when an event starts, held for its window, per copy
+    rnd = EventSchedule(3, every=4, hold=2, pick="random")
+    calls = []
+
+    def draw(B):
+        calls.append(B)
+        return np.array([3, 2])
+
+    for slot in range(10):
+        up = rnd.commands(np.full(2, slot), draw)
+        if slot in (4, 5, 8, 9):
+            np.testing.assert_array_equal(np.argmax(up, axis=1) + 1, [3, 2])
+        else:
+            assert not up.any()
+    assert calls == [2, 2]  # slots 4 and 8
+    with pytest.raises(ValueError, match="every must be an integer >= 1"):
+        EventSchedule(3, every=0, hold=1)
+    with pytest.raises(ValueError, match="pick must be 'cyclic' or 'random'"):
+        EventSchedule(3, every=2, hold=1, pick="next")
+
+
+def test_event_hold_and_cost_are_the_policies_formula():
+    spec = spec_of(dict(estimator="prediction"))  # 5 s slots, 10 s ascent and dive
+    for dwell in (1, 2):
+        hold = event_hold(spec.observation_time, spec.surface_time, spec.acquisition_time, dwell)
+        assert spec.event_hold(dwell) == hold == 2 + dwell
+        assert spec.event_cost(dwell) == event_cost(spec.observation_time, spec.surface_time,
+                                                    spec.acquisition_time, spec.dive_time, dwell)
+        assert PeriodicSurfacing(spec, every=20, dwell=dwell).events.hold == hold
+    assert event_hold(5.0, 0.0) == 1  # the paper's instantaneous surfacing: one slot
+
+
+def test_world_round_robin_is_the_shared_one():
+    cfg = preset("paper_table1", duration=60.0)
+    world = World(cfg, seeds=0, batch=2)
+    targets = []
+    while not world.done:
+        targets.append(world.scheduled_target())
+        world.step_slot()
+    k = np.arange(cfg.n_slots)[:, None].repeat(2, axis=1)
+    np.testing.assert_array_equal(targets, round_robin(k, cfg.n_auvs - 1))
+    assert sorted(set(np.array(targets).ravel())) == [1, 2, 3]
+
+
+def test_world_fig8_is_one_fauv_per_event_slot_with_instant_surfacing():
+    cfg = preset("paper_fig8", duration=300.0)
+    cmds = surfacing_of(World(cfg, seeds=4, batch=6))
+    every = round(cfg.gps.interval / cfg.observation_time)
+    slots = np.nonzero(cmds.any(axis=(1, 2)))[0]
+    np.testing.assert_array_equal(slots, np.arange(every, cfg.n_slots, every))
+    assert (cmds[slots].sum(axis=2) == 1).all() and not cmds[..., 0].any()  # never the CAUV
+    assert len(set(np.argmax(cmds[slots], axis=2).ravel())) > 1  # the pick is drawn
+
+
+def test_world_fig8_holds_the_ascent_like_the_policy_and_reaches_the_surface():
+    cfg = preset("paper_fig8", duration=300.0, gps__surface_time=10.0, gps__dive_time=10.0)
+    world = World(cfg, seeds=4, batch=5)
+    hold = event_hold(cfg.observation_time, cfg.gps.ascent_time)
+    assert hold == 3
+    cmds, fixes = [], 0
+    while not world.done:
+        cmds.append(world.scheduled_surface())
+        block = world.step_slot(surface=cmds[-1])
+        fixes += sum(int(ev.mask.sum()) for ev in block.events if hasattr(ev, "mask"))
+    cmds = np.array(cmds)
+    every = round(cfg.gps.interval / cfg.observation_time)
+    for e in range(1, (cfg.n_slots - 1) // every + 1):  # events at slots 20 and 40
+        win = cmds[e * every:e * every + hold]
+        assert (win.sum(axis=2) == 1).all()  # one FAUV per run, the same for the window
+        assert (win == win[0]).all()
+        assert not cmds[e * every + hold:(e + 1) * every].any()
+    assert fixes > 0  # a one-slot command would never reach the surface (10 s ascent)
+    # a run's schedule depends on its seed alone, never on its batch
+    alone = surfacing_of(World(cfg, seeds=[run_seeds(4, 5)[3]]))
+    np.testing.assert_array_equal(alone[:, 0], cmds[:, 3])
+
+
+def test_fig8_policy_drives_the_same_event_schedule():
+    pol = Fig8Schedule(dict(estimator="prediction"), seed=1)
+    assert isinstance(pol.events, EventSchedule) and pol.events.pick == "random"
+    assert (pol.events.every, pol.events.hold) == (20, pol.spec.event_hold(1))
+
+
+def test_runner_calls_on_slot_after_every_slot_of_every_chunk():
+    cfg = preset("paper_table1", duration=40.0)
+    seen, nees = [], {}
+
+    def on_slot(k, runs, block, ests):
+        seen.append((k, runs.start, runs.stop, block.k0))
+        mean, cov = ests["alg2"].beliefs()
+        nees.setdefault(runs.start, 0.0)
+        nees[runs.start] = nees[runs.start] + pose_nees(block.truth[:, -1], mean, cov)
+
+    res = run_monte_carlo(cfg, ["alg2"], runs=5, seed=2, batch=3, progress=False,
+                          on_slot=on_slot)
+    S, T = cfg.n_slots, cfg.slot_steps
+    assert seen == [(k, a, b, k * T) for a, b in ((0, 3), (3, 5)) for k in range(S)]
+    # the callback sees the estimators after the slot: its average is the runner's NEES
+    np.testing.assert_allclose(np.concatenate([nees[0], nees[3]]) / S, res.nees["alg2"],
+                               rtol=1e-12)
+
+
+def test_consistency_runs_are_the_runners():
+    cfg = preset("paper_table1", duration=40.0)
+    names = ["prediction", "alg2"]
+    sums, S, err = nees_over_time(cfg, names, runs=4, seed=1, batch=3)
+    res = run_monte_carlo(cfg, names, runs=4, seed=1, batch=3, progress=False)
+    for n in names:
+        np.testing.assert_array_equal(err[n], res.err[n])
+        np.testing.assert_allclose(sums[n]["cauv_pose_run"], res.nees[n][:, 0], rtol=1e-12)
+        np.testing.assert_allclose(sums[n]["pose"].sum(axis=0) / S, res.nees[n].sum(axis=0),
+                                   rtol=1e-12)
+    assert np.all(np.isfinite(sums["alg2"]["unobs"])) and S == cfg.n_slots
