@@ -8,22 +8,17 @@ surfaces when:
 ``round_robin``  nobody surfaces (the paper's Table I setting).
 ``fig7``         FAUV 1 is always commanded to the surface (Fig. 7).
 ``fig8``         every ``interval`` s (100 s; slots k = 20, 40, ...) one FAUV
-                 drawn uniformly at random is commanded up for *one slot at the
-                 surface plus the ascent*: ``ceil(surface_time /
-                 observation_time) + 1`` slots (3 with the env defaults,
-                 1 with the paper's instantaneous surfacing), then dives
-                 (Fig. 8). The draws come from the policy's own generator
-                 (:meth:`Fig8Schedule.reset` seeds it).
-``periodic``     round-robin surfacing at a given budget: every ``every`` slots
-                 the next FAUV in turn (1, 2, .., n, 1, ..) goes up for the
-                 ascent plus ``dwell`` slots; ``every`` may be derived from a
-                 budget in vehicle-seconds away from depth per hour
-                 (:meth:`PeriodicSurfacing.from_budget`).
+                 drawn at random (the policy's own generator) goes up for the
+                 ascent plus one slot (3 slots with the env defaults, 1 with the
+                 paper's instantaneous surfacing), then dives (Fig. 8).
+``periodic``     every ``every`` slots the next FAUV in turn goes up for the
+                 ascent plus ``dwell`` slots; ``every`` may come from a budget
+                 per hour (:meth:`PeriodicSurfacing.from_budget`).
 
-The slot index comes from the observation (feature 6, mission time
-remaining; :meth:`coopnav_env.observation.ObservationSpec.slot_index`), so the schedules are
-correct for single envs, batches and across the vector env's autoresets
-without counting calls.
+They are the policy face of :mod:`coopnav_env.schedules` (the World drives the
+same round robin and Fig. 8 events), with the slot index read from the
+observation (:meth:`coopnav_env.observation.ObservationSpec.slot_index`): correct
+for single envs, batches and across the vector env's autoresets.
 """
 
 from __future__ import annotations
@@ -80,6 +75,7 @@ class _EventSurfacing(RoundRobin):
     :class:`coopnav_env.schedules.EventSchedule` (k > 0, k % every == 0; ascent + dwell)."""
 
     pick = "cyclic"
+    draw = None  # random picks: (B,) the FAUVs of events starting now
 
     def __init__(self, env: Any, every: int, dwell: int = 1) -> None:
         super().__init__(env)
@@ -87,10 +83,6 @@ class _EventSurfacing(RoundRobin):
         self.hold = self.spec.event_hold(self.dwell)
         self.events = EventSchedule(self.spec.n_fauvs, every, self.hold, self.pick)
         self.every = self.events.every
-
-    def draw(self, B: int) -> np.ndarray:
-        """(B,) the FAUVs of events starting now (random picks only)."""
-        raise NotImplementedError
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         a = super().act_batch(obs)
@@ -107,10 +99,7 @@ class Fig8Schedule(_EventSurfacing):
     interval : float
         Seconds between surfacing events (default 100; a multiple of the slot).
     seed : int, optional
-        Seeds the draws; :meth:`reset` reseeds.
-
-    The pick of an event is drawn when the event starts (its first slot) and
-    kept for its hold window, per copy of a batch.
+        Seeds the draws (one per event, kept for its window); :meth:`reset` reseeds.
     """
 
     name = "fig8"
@@ -170,8 +159,7 @@ def fig8_budget(env: Any, interval: float = 100.0) -> float:
     """
     spec = spec_of(env)
     every = int(round(interval / spec.observation_time))
-    events = len(range(every, spec.max_steps, every))
-    return events * spec.event_cost(1)
+    return len(range(every, spec.max_steps, every)) * spec.event_cost(1)
 
 
 def fig8_surface_seconds(env: Any, interval: float = 100.0) -> float:

@@ -447,9 +447,7 @@ class TrainConfig:
             raise ValueError(f"algo must be 'ppo' (the only algorithm implemented), got "
                              f"{self.algo!r}")
         integer("seed", self.seed, 0, MAX_TRAIN_SEED)  # episode seeds: seed * 10**7 + index
-        if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
-            raise ValueError(f"checkpoint_every must be an integer >= 0 (timesteps), got "
-                             f"{self.checkpoint_every!r}")
+        integer("checkpoint_every (timesteps)", self.checkpoint_every, 0)
         if (self.n_steps * self.n_envs) % self.batch_size:
             raise ValueError(f"batch_size must divide n_steps * n_envs = "
                              f"{self.n_steps * self.n_envs}, got {self.batch_size}")

@@ -569,10 +569,9 @@ class ScenarioConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], base: ScenarioConfig | None = None) -> ScenarioConfig:
-        """Build from a (possibly partial) dict over a base: ``base`` if given, else the
-        preset named by the dict's ``preset`` key, else the ``default`` preset (the rule of
-        :func:`load_toml`). ``from_dict({})`` is ``preset("default")``, not
-        ``ScenarioConfig()`` (the dataclass defaults); a full :meth:`to_dict` round-trips."""
+        """Build from a (possibly partial) dict over ``base``, else the preset its ``preset``
+        key names, else ``default`` (as :func:`load_toml`): ``from_dict({})`` is
+        ``preset("default")``, not the dataclass defaults; :meth:`to_dict` round-trips."""
         if not isinstance(data, dict):
             raise ValueError(f"config must be a table, got {data!r}")
         data = dict(data)

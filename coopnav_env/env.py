@@ -247,6 +247,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from estimators import available, drive_block
 from estimators.events import GpsEvent, RangeEvent
+from estimators.validation import integer
 
 from .config import PRESETS, ScenarioConfig, preset
 from .observation import ObservationSpec, ObservationState, make_spec
@@ -401,10 +402,7 @@ def make_env_config(*, task: Any = None, n_fauvs: int | None = None,
     # ---- team size and timing
     if n_fauvs is None:
         n_fauvs = base.n_auvs - 1
-    if isinstance(n_fauvs, (bool, np.bool_)) or not isinstance(n_fauvs, (int, np.integer)) \
-            or not 1 <= n_fauvs <= 63:
-        raise ValueError(f"n_fauvs must be an integer in [1, 63], got {n_fauvs!r}")
-    n_fauvs = int(n_fauvs)
+    n_fauvs = integer("n_fauvs", n_fauvs, 1, 63)
     obs_t = base.observation_time if observation_time is None else \
         _positive("observation_time", observation_time)
     mis_t = base.duration if mission_time is None else _positive("mission_time", mission_time)
@@ -463,9 +461,10 @@ def check_seed(seed: Any, name: str = "seed") -> int | None:
     """Validate a reset seed (None or a non-negative integer)."""
     if seed is None:
         return None
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"{name} must be None or a non-negative integer, got {seed!r}")
-    return int(seed)
+    try:
+        return integer(name, seed, 0)
+    except ValueError:
+        raise ValueError(f"{name} must be None or a non-negative integer, got {seed!r}") from None
 
 
 # --------------------------------------------------------------------------

@@ -119,10 +119,9 @@ def run_monte_carlo(cfg: ScenarioConfig, estimators: Sequence[str] | dict[str, C
         before each slot (None entries fall back to the scenario's schedules)
     run_offset : first run index: runs ``run_offset .. run_offset+runs-1`` of
         experiment ``seed`` (a sweep computes one experiment in chunks)
-    on_slot : optional ``on_slot(k, runs, block, estimators)`` called after every
-        estimator processed slot ``k`` (0 at the start of each chunk) of the chunk whose
-        runs are ``runs`` (a slice of the result arrays): per-slot statistics
-        (``coopnav consistency``) without a loop of their own
+    on_slot : optional ``on_slot(k, runs, block, estimators)``, called once the estimators
+        processed slot ``k`` (0 first in each chunk) of the runs ``runs`` (a slice of the
+        result arrays): per-slot statistics (``coopnav consistency``) without another loop
     """
     integer("runs", runs, 1)
     if isinstance(estimators, dict):

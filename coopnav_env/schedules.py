@@ -1,29 +1,17 @@
 """Fixed schedules and surfacing events: the one implementation the World and the policies share.
 
-**Ranging.** :func:`round_robin`: in slot ``k`` the CAUV ranges FAUV
-``1 + k mod n``, or the next one in the cycle that is allowed (silence if none
-is). The World allows every FAUV (``acoustic.schedule = "round_robin"``); the
-policies of :mod:`agents.schedules` disallow the FAUVs in transit.
-
-**Surfacing events.** A FAUV commanded up holds the command for the ascent, the
-GPS acquisition and ``dwell`` slots at the surface, then dives
-(:func:`event_hold`); the event keeps it away from depth for at most
-:func:`event_cost` vehicle-seconds. :class:`EventSchedule` places events at
-fixed slots (one FAUV at a time: drawn at random, Fig. 8, or in turn); the
-World drives it for ``gps.schedule = "random_every"`` with its own draws, the
-fixed-schedule policies with theirs.
-
-**Budget.** A policy's surfacing budget (vehicle-seconds away from depth per
-episode) is read from the observation: :func:`budget_used` is what is spent,
-:func:`budget_committed` adds the dives still owed, and an event or a slot is
-affordable while ``committed + cost <= surfacing_budget + BUDGET_EPS``.
-:func:`shield_surfacing` keeps a team within the budget slot by slot and
-:class:`SurfacingEvents` turns per-slot wishes into whole events.
+* Ranging, :func:`round_robin`: slot ``k`` ranges FAUV ``1 + k mod n`` or the next allowed
+  one (the World allows all; :mod:`agents.schedules` skips FAUVs in transit).
+* Events: a FAUV commanded up holds the command for the ascent, the GPS acquisition and
+  ``dwell`` slots (:func:`event_hold`), away from depth for at most :func:`event_cost`
+  vehicle-seconds; :class:`EventSchedule` places them at fixed slots (Fig. 8: the World
+  with ``gps.schedule = "random_every"`` and :class:`agents.schedules.Fig8Schedule`).
+* Budget: :func:`budget_committed` (spent, from the observation, plus the dives owed);
+  an event or a slot is affordable while ``committed + cost <= budget + BUDGET_EPS``
+  (:func:`shield_surfacing`, :class:`SurfacingEvents`, the heuristic).
 
 The policy-side functions take a ``spec`` with the attributes of
-:class:`agents.base.PolicySpec` (``n_fauvs``, ``observation_time``,
-``dive_time``, ``surfacing_budget``, ``layout``, ``event_hold``, ``event_cost``);
-nothing here imports :mod:`agents`.
+:class:`agents.base.PolicySpec`; nothing here imports :mod:`agents`.
 """
 
 from __future__ import annotations
@@ -36,32 +24,25 @@ import numpy as np
 
 from estimators.validation import integer
 
-__all__ = ["cyclic_target", "round_robin", "event_hold", "event_cost", "EventSchedule",
-           "BUDGET_EPS", "budget_used", "budget_committed", "shield_surfacing",
-           "SurfacingEvents"]
+__all__ = ["round_robin", "event_hold", "event_cost", "EventSchedule", "BUDGET_EPS",
+           "budget_used", "budget_committed", "shield_surfacing", "SurfacingEvents"]
 
 #: slack of every budget comparison (vehicle-seconds): float rounding, never a real margin
 BUDGET_EPS = 1e-6
 
 
 # ------------------------------------------------------------------ ranging
-def cyclic_target(start: np.ndarray, allowed: np.ndarray) -> np.ndarray:
-    """(B,) the first allowed FAUV in 1..n scanning cyclically from ``start`` (1-based);
-    0 (silence) where none is allowed. ``allowed`` (B, n) bool."""
-    B, n = allowed.shape
-    out = np.zeros(B, np.int64)
-    b = np.arange(B)
+def round_robin(k: np.ndarray, n: int, allowed: np.ndarray | None = None) -> np.ndarray:
+    """(B,) range targets of slots ``k`` (B,): FAUV ``1 + k mod n``, or the next allowed one
+    in the cycle (``allowed`` (B, n) bool; None: every FAUV); 0 (silence) if none is."""
+    start = 1 + np.asarray(k, np.int64) % n
+    if allowed is None:
+        return start
+    out, b = np.zeros(start.shape[0], np.int64), np.arange(start.shape[0])
     for j in range(n - 1, -1, -1):  # last assignment wins: scan backwards
         t = (start - 1 + j) % n  # 0-based candidate
         out = np.where(allowed[b, t], t + 1, out)
     return out
-
-
-def round_robin(k: np.ndarray, n: int, allowed: np.ndarray | None = None) -> np.ndarray:
-    """(B,) range targets of slots ``k`` (B,): FAUV ``1 + k mod n``, or the next allowed one
-    (``allowed`` (B, n) bool; None: every FAUV)."""
-    start = 1 + np.asarray(k, np.int64) % n
-    return start if allowed is None else cyclic_target(start, allowed)
 
 
 # ------------------------------------------------------------------ surfacing events
@@ -75,8 +56,8 @@ def event_hold(observation_time: float, ascent_time: float, acquisition_time: fl
 def event_cost(observation_time: float, ascent_time: float, acquisition_time: float,
                dive_time: float, dwell: int = 1) -> float:
     """Vehicle-seconds away from depth of one event, at most: the held slots plus the dive."""
-    hold = event_hold(observation_time, ascent_time, acquisition_time, dwell)
-    return hold * observation_time + dive_time
+    return event_hold(observation_time, ascent_time, acquisition_time, dwell) * observation_time \
+        + dive_time
 
 
 class EventSchedule:
@@ -104,26 +85,22 @@ class EventSchedule:
         active = (e >= 1) & (k - e * self.every < self.hold)
         return active, e
 
-    def picks(self, k: np.ndarray, draw: Callable[[int], np.ndarray] | None = None
-              ) -> tuple[np.ndarray, np.ndarray]:
-        """(active (B,), FAUV (B,) 1..n) of slots ``k``; ``draw(B)`` (B,) FAUVs 1..n is called
-        (random picks) in slots where an event starts."""
-        active, e = self.window(k)
-        if self.pick == "cyclic":
-            return active, 1 + (np.maximum(e, 1) - 1) % self.n
-        B = active.shape[0]
-        if self._pick.shape[0] != B:
-            self._pick = np.ones(B, np.int64)
-        start = active & (k == e * self.every)
-        if start.any():
-            self._pick = np.where(start, draw(B), self._pick)
-        return active, self._pick
-
     def commands(self, k: np.ndarray, draw: Callable[[int], np.ndarray] | None = None
                  ) -> np.ndarray:
-        """(B, n) bool surfacing commands of slots ``k`` (FAUV i in column i - 1)."""
-        active, f = self.picks(k, draw)
-        up = np.zeros((active.shape[0], self.n), bool)
+        """(B, n) bool surfacing commands of slots ``k`` (B,) (FAUV i in column i - 1);
+        random picks call ``draw(B)`` -> (B,) FAUVs 1..n in slots where an event starts."""
+        active, e = self.window(k)
+        B = active.shape[0]
+        if self.pick == "cyclic":
+            f = 1 + (np.maximum(e, 1) - 1) % self.n
+        else:
+            if self._pick.shape[0] != B:
+                self._pick = np.ones(B, np.int64)
+            start = active & (k == e * self.every)
+            if start.any():
+                self._pick = np.where(start, draw(B), self._pick)
+            f = self._pick
+        up = np.zeros((B, self.n), bool)
         b = np.nonzero(active)[0]
         up[b, f[b] - 1] = True
         return up
@@ -131,13 +108,12 @@ class EventSchedule:
 
 # ------------------------------------------------------------------ budget
 def budget_used(spec: Any, obs: np.ndarray) -> np.ndarray:
-    """(B,) vehicle-seconds of the budget spent so far (the observation's budget feature)."""
+    """(B,) vehicle-seconds spent so far (from the observation's budget feature)."""
     return spec.surfacing_budget * (1.0 - np.clip(spec.layout.budget_fraction(obs), 0.0, 1.0))
 
 
 def budget_committed(spec: Any, obs: np.ndarray, busy: np.ndarray) -> np.ndarray:
-    """(B,) spent plus owed: :func:`budget_used` and a ``dive_time`` for every ``busy``
-    (B, n) FAUV (away from depth, or held up)."""
+    """(B,) :func:`budget_used` plus a ``dive_time`` owed by every ``busy`` (B, n) FAUV."""
     return budget_used(spec, obs) + spec.dive_time * busy.sum(axis=1)
 
 

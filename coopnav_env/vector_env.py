@@ -53,6 +53,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from estimators.validation import integer
+
 from .env import Core, check_seed, episode_seed, make_env_config
 from .wrappers import check_flat_actions, flat_action_mask
 
@@ -82,9 +84,7 @@ class CoopNavVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None,
                  **config: Any) -> None:
-        if isinstance(num_envs, (bool, np.bool_)) or not isinstance(num_envs, (int, np.integer)) \
-                or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        integer("num_envs", num_envs, 1)
         if "action_masks" in config:
             raise ValueError("action_masks is not an argument of CoopNavVectorEnv: masks are "
                              "in infos['action_mask'] and action_masks()")

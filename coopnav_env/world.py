@@ -505,11 +505,10 @@ class World:
         self._gps_bank = self.streams.bank("gps", (N, 3), "normal", chunk=64)
         self._sched_bank = self.streams.bank("schedule", (), "uniform", chunk=64)
         g = cfg.gps
-        self._sched_cache: tuple = (-1, None)  # (slot, commands) of scheduled_surface
         if g.schedule == "random_every":  # Fig. 8: the pick of an event is held for its window
-            self._events = EventSchedule(N - 1, round(g.interval / cfg.observation_time),
-                                         event_hold(cfg.observation_time, g.ascent_time,
-                                                    g.acquisition_time), "random")
+            hold = event_hold(cfg.observation_time, g.ascent_time, g.acquisition_time)
+            self._events = EventSchedule(N - 1, round(g.interval / cfg.observation_time), hold,
+                                         "random")
         self._progress = np.zeros((B, N))  # 0 = at depth, 1 = at the surface
         # sub-steps since arriving at the surface, -1 at depth (GPS acquisition clock)
         self._acq_steps = int(math.ceil(cfg.gps.acquisition_time / cfg.dt - 1e-9))
@@ -531,7 +530,6 @@ class World:
             self._pose0 = pose.copy()
         period = max(1, int(round(cfg.gps.period / cfg.dt)))
         self._gps_period = period
-        g = cfg.gps
         self._gps_std = np.array([g.pos_std, g.pos_std, g.heading_std])
         self._gps_R = np.diag(self._gps_std**2)
         ac = cfg.acoustic
@@ -561,12 +559,8 @@ class World:
         return round_robin(np.full(self.B, self.slot), self.N - 1)
 
     def scheduled_surface(self) -> np.ndarray:
-        """This slot's surfacing commands under ``gps.schedule`` (B, N) bool; ``random_every``
-        is the :class:`~coopnav_env.schedules.EventSchedule` of Fig. 8 (ascent, GPS
-        acquisition and one slot at the surface), picks drawn from the run's own stream. Drawn
-        once per slot: calling it again (or step_slot after it) sees the same commands."""
-        if self._sched_cache[0] == self.slot:
-            return self._sched_cache[1].copy()
+        """This slot's surfacing commands under ``gps.schedule`` (B, N) bool (``random_every``:
+        :class:`~coopnav_env.schedules.EventSchedule`, picks from the run's own stream)."""
         g, n = self.cfg.gps, self.N - 1
         cmd = np.zeros((self.B, self.N), bool)
         u = self._sched_bank.take(1)[:, 0]  # drawn every slot: keeps the stream aligned
@@ -577,8 +571,7 @@ class World:
                 (u * n).astype(int), n - 1))
         elif g.schedule == "external":
             raise ValueError("gps.schedule is 'external': pass surface= to step_slot")
-        self._sched_cache = (self.slot, cmd)
-        return cmd.copy()
+        return cmd
 
     # ------------------------------------------------------------------ one slot
     def step_slot(self, target: np.ndarray | None = None,
@@ -707,7 +700,6 @@ class World:
             raise ValueError(f"k must be a slot boundary in [0, {self._n_steps}), got {k}")
         self.k = int(k)
         self.slot = int(k // self._slot_steps)
-        self._sched_cache = (-1, None)
         self.pose = pose.copy()
         self._progress = np.asarray(depth["progress"], float).copy()
         self._streak = np.asarray(depth["streak"]).astype(self._streak.dtype)

@@ -23,7 +23,7 @@ from agents import (
 )
 from agents.evaluation import evaluate_policy, make_policy
 from coopnav_env import parallel_env
-from coopnav_env.schedules import cyclic_target
+from coopnav_env.schedules import round_robin
 from coopnav_env.vector_env import CoopNavVectorEnv
 from coopnav_env.wrappers import SchedulingEnv
 
@@ -104,11 +104,12 @@ def test_slot_index_from_observation_across_autoreset():
     assert seen == [0, 1, 2, 3, 4, 5] * 2 + [0]
 
 
-def test_cyclic_target_skips_disallowed():
+def test_round_robin_skips_disallowed():
     allowed = np.array([[True, True, True], [False, True, True], [False, False, True],
                         [False, False, False]])
-    np.testing.assert_array_equal(cyclic_target(np.array([1, 1, 1, 1]), allowed), [1, 2, 3, 0])
-    np.testing.assert_array_equal(cyclic_target(np.array([3, 3, 3, 3]), allowed), [3, 3, 3, 0])
+    np.testing.assert_array_equal(round_robin(np.zeros(4), 3, allowed), [1, 2, 3, 0])
+    np.testing.assert_array_equal(round_robin(np.full(4, 5), 3, allowed), [3, 3, 3, 0])
+    np.testing.assert_array_equal(round_robin(np.arange(5), 3), [1, 2, 3, 1, 2])
 
 
 # --------------------------------------------------------------------------- schedules

@@ -362,7 +362,8 @@ def test_cli_bad_arguments(synth, capsys):
     ("schedule", "tdma", "schedule must be one of first, round_robin"),
     ("direction", "up", "direction must be one of both, cauv, fauv"),
     ("gate_prob", 1.5, "gate_prob must be in"), ("q_density", (1, 2), "q_density must be 3"),
-    ("range_std", -1.0, r"range_std must be a finite number in \(0, 100\]"), ("block_steps", 0, "block_steps must be"),
+    ("range_std", -1.0, r"range_std must be a finite number in \(0, 100\]"),
+    ("block_steps", 0, "block_steps must be"),
 ])
 def test_settings_validation(field, value, match):
     with pytest.raises(ValueError, match=match):

@@ -15,13 +15,15 @@ from coopnav_env.runner import run_monte_carlo
 from coopnav_env.schedules import EventSchedule, event_cost, event_hold, round_robin
 
 
-def surfacing_of(world):
-    """(slots, B, N) the World's own surfacing commands over a mission."""
-    cmds = []
+def surfaced_of(world):
+    """(slots, B, N) at the surface at the end of each slot, and the GPS fixes, of a mission
+    under the World's own schedules."""
+    ends, fixes = [], 0
     while not world.done:
-        cmds.append(world.scheduled_surface())
-        world.step_slot()
-    return np.array(cmds)
+        block = world.step_slot()
+        ends.append(block.surfaced[:, -1])
+        fixes += sum(int(ev.mask.sum()) for ev in block.events if hasattr(ev, "mask"))
+    return np.array(ends), fixes
 
 
 def test_event_schedule_windows_and_picks():
@@ -78,35 +80,29 @@ def test_world_round_robin_is_the_shared_one():
 
 def test_world_fig8_is_one_fauv_per_event_slot_with_instant_surfacing():
     cfg = preset("paper_fig8", duration=300.0)
-    cmds = surfacing_of(World(cfg, seeds=4, batch=6))
+    up, fixes = surfaced_of(World(cfg, seeds=4, batch=6))
     every = round(cfg.gps.interval / cfg.observation_time)
-    slots = np.nonzero(cmds.any(axis=(1, 2)))[0]
+    slots = np.nonzero(up.any(axis=(1, 2)))[0]
     np.testing.assert_array_equal(slots, np.arange(every, cfg.n_slots, every))
-    assert (cmds[slots].sum(axis=2) == 1).all() and not cmds[..., 0].any()  # never the CAUV
-    assert len(set(np.argmax(cmds[slots], axis=2).ravel())) > 1  # the pick is drawn
+    assert (up[slots].sum(axis=2) == 1).all() and not up[..., 0].any()  # never the CAUV
+    assert len(set(np.argmax(up[slots], axis=2).ravel())) > 1 and fixes > 0  # drawn picks
 
 
 def test_world_fig8_holds_the_ascent_like_the_policy_and_reaches_the_surface():
     cfg = preset("paper_fig8", duration=300.0, gps__surface_time=10.0, gps__dive_time=10.0)
-    world = World(cfg, seeds=4, batch=5)
     hold = event_hold(cfg.observation_time, cfg.gps.ascent_time)
-    assert hold == 3
-    cmds, fixes = [], 0
-    while not world.done:
-        cmds.append(world.scheduled_surface())
-        block = world.step_slot(surface=cmds[-1])
-        fixes += sum(int(ev.mask.sum()) for ev in block.events if hasattr(ev, "mask"))
-    cmds = np.array(cmds)
+    assert hold == 3  # two slots rising, one at the surface
+    up, fixes = surfaced_of(World(cfg, seeds=4, batch=5))
     every = round(cfg.gps.interval / cfg.observation_time)
-    for e in range(1, (cfg.n_slots - 1) // every + 1):  # events at slots 20 and 40
-        win = cmds[e * every:e * every + hold]
-        assert (win.sum(axis=2) == 1).all()  # one FAUV per run, the same for the window
-        assert (win == win[0]).all()
-        assert not cmds[e * every + hold:(e + 1) * every].any()
-    assert fixes > 0  # a one-slot command would never reach the surface (10 s ascent)
+    slots = np.nonzero(up.any(axis=(1, 2)))[0]
+    # at the surface from the end of the ascent to the end of the hold window (a one-slot
+    # command would never get there)
+    np.testing.assert_array_equal(slots, [e + j for e in range(every, cfg.n_slots, every)
+                                          for j in range(1, hold)])
+    assert (up[slots].sum(axis=2) == 1).all() and fixes > 0
     # a run's schedule depends on its seed alone, never on its batch
-    alone = surfacing_of(World(cfg, seeds=[run_seeds(4, 5)[3]]))
-    np.testing.assert_array_equal(alone[:, 0], cmds[:, 3])
+    alone, _ = surfaced_of(World(cfg, seeds=[run_seeds(4, 5)[3]]))
+    np.testing.assert_array_equal(alone[:, 0], up[:, 3])
 
 
 def test_fig8_policy_drives_the_same_event_schedule():

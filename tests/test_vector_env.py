@@ -153,7 +153,7 @@ def test_invalid_actions_raise_and_leave_env_usable(bad, match):
 
 
 def test_bad_vector_arguments():
-    with pytest.raises(ValueError, match="num_envs must be a positive integer"):
+    with pytest.raises(ValueError, match="num_envs must be an integer >= 1"):
         CoopNavVectorEnv(num_envs=0, estimator="prediction")
     with pytest.raises(ValueError, match="render_mode must be None or 'rgb_array'"):
         CoopNavVectorEnv(num_envs=2, estimator="prediction", render_mode="human")
