@@ -574,14 +574,14 @@ class ScenarioConfig:
         ``preset("default")``, not the dataclass defaults; :meth:`to_dict` round-trips."""
         if not isinstance(data, dict):
             raise ValueError(f"config must be a table, got {data!r}")
-        data = dict(data)
-        name = data.pop("preset", None)
+        name, data = data.get("preset"), {k: v for k, v in data.items() if k != "preset"}
         if base is not None and name is not None:
             raise ValueError(f"give either base or a 'preset' key, not both (preset={name!r})")
         return _apply(base if base is not None else preset(name or "default"), data, "")
 
 
 def _jsonable(x: Any) -> Any:
+    x = x.item() if isinstance(x, np.generic) else x  # numpy scalars pass the validators
     if isinstance(x, dict):
         return {k: _jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):

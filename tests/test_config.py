@@ -140,3 +140,16 @@ def test_toml_loading(tmp_path):
     unknown.write_text("[gps]\nrate = 2\n")
     with pytest.raises(ValueError, match="unknown config field 'gps.rate'"):
         load_toml(unknown)
+
+
+def test_numpy_scalars_pass_the_shared_validators_and_serialize():
+    import json
+
+    import numpy as np
+
+    cfg = preset("paper_table1", n_auvs=np.int64(3), duration=np.float32(100.0))
+    assert cfg.n_auvs == 3 and cfg.duration == 100.0
+    assert json.loads(json.dumps(cfg.to_dict()))["n_auvs"] == 3
+    assert ScenarioConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ValueError, match=r"n_auvs must be an integer in \[2, 64\], got True"):
+        preset("paper_table1", n_auvs=True)
