@@ -59,10 +59,7 @@ class Fig7Schedule(RoundRobin):
 
     def __init__(self, env: Any, surfaced: int = 1) -> None:
         super().__init__(env)
-        if not isinstance(surfaced, int) or not 1 <= surfaced <= self.spec.n_fauvs:
-            raise ValueError(f"surfaced must be a FAUV index in [1, {self.spec.n_fauvs}], "
-                             f"got {surfaced!r}")
-        self.surfaced = surfaced
+        self.surfaced = integer("surfaced (a FAUV index)", surfaced, 1, self.spec.n_fauvs)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         a = super().act_batch(obs)

@@ -85,7 +85,7 @@ def test_bad_observations_raise():
         pol.act(np.zeros((2, 2, 41)))
     with pytest.raises(ValueError, match="PolicySpec, an EnvConfig"):
         RoundRobin(42)
-    with pytest.raises(ValueError, match="surfaced must be a FAUV index in \\[1, 3\\]"):
+    with pytest.raises(ValueError, match=r"surfaced \(a FAUV index\) must be an integer in \[1, 3"):
         Fig7Schedule(dict(estimator="prediction"), surfaced=4)
     with pytest.raises(ValueError, match="interval must be a positive multiple"):
         Fig8Schedule(dict(estimator="prediction"), interval=12.0)
