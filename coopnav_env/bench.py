@@ -33,7 +33,7 @@ __all__ = ["filterpy_table1_run", "bench_table1", "bench_filterpy", "bench_env",
 def machine() -> dict[str, Any]:
     info = {"python": platform.python_version(), "numpy": np.__version__,
             "machine": platform.machine(), "cpus": os.cpu_count()}
-    from estimators.threads import get_threads
+    from coopnav_kernels import get_threads
 
     info["threads"] = get_threads()  # COOPNAV_THREADS (results do not depend on it)
     try:
@@ -316,7 +316,7 @@ def bench_noise_floor(B: int = 64, seconds: float = 1.0) -> dict[str, Any]:
 
 def run_all(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     """Every benchmark of ``coopnav bench`` (quick: smaller sizes, for tests)."""
-    from estimators.threads import set_twin_mode
+    from coopnav_kernels import set_twin_mode
 
     set_twin_mode("always")  # the parallel twins from the start (compiled once, cached)
     try:

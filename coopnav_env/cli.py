@@ -66,7 +66,7 @@ def _check_out(args: argparse.Namespace) -> None:
 
 def _compile_notice() -> None:
     """One line on stderr when numba's cache is cold (the first run after installing)."""
-    from estimators.threads import kernels_cached
+    from coopnav_kernels import kernels_cached
 
     if not kernels_cached():
         print("coopnav: compiling the numba kernels once (about 15 s on 2 cores; later runs "

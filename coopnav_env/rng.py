@@ -15,7 +15,7 @@ noise: common random numbers for paired comparisons.
 Large refills are split over threads (numpy's generators release the GIL while
 they fill an array): each run's generator is still used by one thread, in
 order, so the numbers are the same for any thread count
-(:mod:`estimators.threads`); small refills stay serial.
+(:mod:`coopnav_kernels`); small refills stay serial.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from estimators.threads import run_split
+from coopnav_kernels import run_split
 
 #: stream purposes; a stream's index is part of its seed, so new purposes are only ever
 #: appended (every existing stream keeps its numbers)

@@ -214,7 +214,7 @@ def _merge(spec: SweepSpec, chunks: list[dict]) -> list[dict[str, Any]]:
 
 def _worker_init() -> None:  # keep each worker single-threaded (2 cores, many processes)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from estimators.threads import set_threads
+    from coopnav_kernels import set_threads
 
     set_threads(1)  # the processes already use the cores (results do not depend on it)
 

@@ -25,11 +25,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
+from coopnav_kernels import batch_kernel, get_threads
 from estimators.events import GpsEvent, RangeEvent, TxEvent
-from estimators.models import OdometryBlock, _first_outside, _integrate_vehicle, integrate
-from estimators.threads import call_split, chunk, get_threads, parallel_twin
+from estimators.models import OdometryBlock, first_outside, integrate, integrate_vehicle
 
 from .config import ScenarioConfig
 from .missions import Mission, make_mission
@@ -94,8 +94,7 @@ class Block:
         (metrics only)."""
         if self._truth_c is None:
             c = np.empty((self.truth.shape[0], self.truth.shape[2], self.T), complex)
-            call_split(_truth_complex_kernel, c.shape[0], 8 * c.size, "bb",
-                       self.truth, c)
+            _truth_complex_kernel(self.truth, c)
             self._truth_c = c
         return self._truth_c
 
@@ -112,6 +111,7 @@ class Block:
         return steps * self.dt
 
 
+@batch_kernel("bb", work="8 * out.size")
 @njit(cache=True, nogil=True)
 def _truth_complex_kernel(truth, out):
     B, T1, N, _ = truth.shape
@@ -121,14 +121,7 @@ def _truth_complex_kernel(truth, out):
                 out[b, n, t - 1] = complex(truth[b, t, n, 0], truth[b, t, n, 1])
 
 
-@parallel_twin(_truth_complex_kernel)
-@njit(cache=True, nogil=True, parallel=True)
-def _truth_complex_par(n, truth, out):
-    for i in prange(n):
-        lo, hi = chunk(out.shape[0], n, i)
-        _truth_complex_kernel(truth[lo:hi], out[lo:hi])
-
-
+@batch_kernel("b-b", work="4 * out.size")
 @njit(cache=True, nogil=True)
 def _compose_kernel(pose0, raw, out):
     B, T1, N, _ = out.shape
@@ -142,14 +135,6 @@ def _compose_kernel(pose0, raw, out):
                 out[b, t, n, 2] = pose0[b, n, 2] + raw[0, t, n, 2]
 
 
-@parallel_twin(_compose_kernel)
-@njit(cache=True, nogil=True, parallel=True)
-def _compose_par(n, pose0, raw, out):
-    for i in prange(n):
-        lo, hi = chunk(out.shape[0], n, i)
-        _compose_kernel(pose0[lo:hi], raw, out[lo:hi])
-
-
 def _compose_chain(pose0: np.ndarray, raw: np.ndarray) -> np.ndarray:
     """Poses (B, T+1, N, 3) of runs starting at ``pose0`` (B, N, 3) that follow the
     chain ``raw`` (1, T+1, N, 3) integrated from the origin with heading 0.
@@ -161,10 +146,11 @@ def _compose_chain(pose0: np.ndarray, raw: np.ndarray) -> np.ndarray:
     pose0 = np.ascontiguousarray(pose0, dtype=np.float64)
     B = pose0.shape[0]
     out = np.empty((B,) + raw.shape[1:])
-    call_split(_compose_kernel, B, 4 * out.size, "b-b", pose0, raw, out)
+    _compose_kernel(pose0, raw, out)
     return out
 
 
+@batch_kernel("ab-b-bb", work="8 * out.size // 3")  # u_true: (B or 1, T, N, 3)
 @njit(cache=True, nogil=True)
 def _measure_kernel(u_true, noise, sq, bias, dt, out, raw):
     """Measured controls: u_true + sqrt(q_n) * standard normal draws (``sq`` (N, 3): each
@@ -180,18 +166,7 @@ def _measure_kernel(u_true, noise, sq, bias, dt, out, raw):
                     out[b, t, n, i] = u_true[ub, t, n, i] + np.float64(noise[b, t, n, i]) * sq[n, i]
                 out[b, t, n, 2] += bias[b, n]
         for n in range(N):
-            _integrate_vehicle(out, b, n, 0.0, 0.0, 0.0, dt, raw)
-
-
-@parallel_twin(_measure_kernel)
-@njit(cache=True, nogil=True, parallel=True)
-def _measure_par(n, u_true, noise, sq, bias, dt, out, raw):
-    B = out.shape[0]
-    per_run = u_true.shape[0] == B and B > 1  # else one control sequence shared by all
-    for i in prange(n):
-        lo, hi = chunk(B, n, i)
-        u = u_true[lo:hi] if per_run else u_true
-        _measure_kernel(u, noise[lo:hi], sq, bias[lo:hi], dt, out[lo:hi], raw[lo:hi])
+            integrate_vehicle(out, b, n, 0.0, 0.0, 0.0, dt, raw)
 
 
 def measured_controls(u_src: np.ndarray, noise: np.ndarray, sq: np.ndarray, bias: np.ndarray,
@@ -205,12 +180,11 @@ def measured_controls(u_src: np.ndarray, noise: np.ndarray, sq: np.ndarray, bias
         sq = np.ascontiguousarray(np.broadcast_to(sq, (N, 3)), dtype=np.float64)
     u_meas = np.empty((B, T, N, 3))
     raw = np.empty((B, T + 1, N, 3))
-    call_split(_measure_kernel, B, 8 * B * T * N,
-               "-b"[u_src.shape[0] == B and B > 1] + "b-b-bb", u_src, noise, sq, bias, dt,
-               u_meas, raw)
+    _measure_kernel(u_src, noise, sq, bias, dt, u_meas, raw)
     return u_meas, raw
 
 
+@batch_kernel("bb-----bbbb-bb", work="8 * surfaced.size")
 @njit(cache=True, nogil=True)
 def _surface_kernel(progress, surface, up, down, inst_up, inst_down, dt, prog_end, surfaced,
                     away, away_steps, acq, streak, fixable):
@@ -259,17 +233,6 @@ def _surface_kernel(progress, surface, up, down, inst_up, inst_down, dt, prog_en
                 fixable[b, t, n] = at_top and streak[b, n] >= acq
                 if t == T1 - 1:
                     prog_end[b, n] = p
-
-
-@parallel_twin(_surface_kernel)
-@njit(cache=True, nogil=True, parallel=True)
-def _surface_par(n, progress, surface, up, down, inst_up, inst_down, dt, prog_end, surfaced,
-                 away, away_steps, acq, streak, fixable):
-    for i in prange(n):
-        lo, hi = chunk(surfaced.shape[0], n, i)
-        _surface_kernel(progress[lo:hi], surface[lo:hi], up, down, inst_up, inst_down, dt,
-                        prog_end[lo:hi], surfaced[lo:hi], away[lo:hi], away_steps[lo:hi], acq,
-                        streak[lo:hi], fixable[lo:hi])
 
 
 @njit(cache=True)
@@ -726,7 +689,7 @@ class World:
             raise ValueError(f"target must be an integer array of shape ({self.B},) with values "
                              f"in [0, {self.N - 1}] (0 = silence), got {np.asarray(target)!r}")
         t = np.ascontiguousarray(t, dtype=np.int64)
-        bad = _first_outside(t, 0, self.N - 1)
+        bad = first_outside(t, 0, self.N - 1)
         if bad >= 0:
             raise ValueError(f"target values must be in [0, {self.N - 1}] (0 = silence), "
                              f"got {t[bad]}")
@@ -759,8 +722,7 @@ class World:
         away = np.empty((B, T, N), bool)
         away_steps = np.empty((B, N), np.int64)
         fixable = np.empty((B, T + 1, N), bool)
-        call_split(_surface_kernel, B, 8 * B * (T + 1) * N, "bb-----bbbb-bb",
-                   self._progress, np.ascontiguousarray(surface), up, down,
-                   t_up == 0, t_down == 0, dt, prog_end, surfaced, away,
-                   away_steps, self._acq_steps, self._streak, fixable)
+        _surface_kernel(self._progress, np.ascontiguousarray(surface), up, down, t_up == 0,
+                        t_down == 0, dt, prog_end, surfaced, away, away_steps, self._acq_steps,
+                        self._streak, fixable)
         return prog_end, surfaced, away, away_steps, fixable

@@ -5,23 +5,24 @@ run is still computed by one thread in the same order, by the same scalar code,
 so results are bit-identical for any thread count; only the speed changes. Two
 mechanisms do the cutting:
 
-* numba kernels registered with a *parallel twin* (:func:`parallel_twin`): the
-  twin, compiled with ``parallel=True``, calls the serial kernel on each slice
-  from numba's own threads. A launch costs ~6 us (TBB, 2 cores), so loops from
-  :data:`PAR_MIN_WORK` on are split. Twins run only on numba's TBB threading
-  layer (the ``tbb`` package, a dependency on x86-64 Linux and Windows): it is
-  thread- and fork-safe, and it does not share an OpenMP runtime with torch.
-  numba's OpenMP layer does, and once numba has launched through it first,
-  torch's ops run ~100x slower in the same process (measured: a 1920 x 64 tanh,
-  21 us -> 3 ms). Without TBB, or with ``NUMBA_THREADING_LAYER`` set to another
-  layer, the pool below does all the splitting.
+* numba kernels declared with :func:`batch_kernel` (which arguments are sliced by
+  run) get a generated *parallel twin*: compiled with ``parallel=True``, it calls
+  the serial kernel on each slice from numba's own threads. A launch costs ~6 us
+  (TBB, 2 cores), so loops from :data:`PAR_MIN_WORK` on are split. Twins run only
+  on numba's TBB threading layer (the ``tbb`` package, a dependency on x86-64 Linux
+  and Windows): it is thread- and fork-safe, and it does not share an OpenMP
+  runtime with torch. numba's OpenMP layer does, and once numba has launched
+  through it first, torch's ops run ~100x slower in the same process (measured: a
+  1920 x 64 tanh, 21 us -> 3 ms). Without TBB, or with ``NUMBA_THREADING_LAYER``
+  set to another layer, the pool below does all the splitting.
 * everything else (numpy's generators, kernels without a twin): a per-process
   Python thread pool (both release the GIL). Waking a pool thread costs ~100 us on
   a small VM, so only loops from :data:`MIN_WORK` on are split.
 
 ``COOPNAV_THREADS`` (or :func:`set_threads`) sets the count; the default is the
-number of CPUs this process may use. Callers state their ``work`` in rough
-floating-point operations.
+number of CPUs this process may use. Kernels and callers state their ``work`` in
+rough floating-point operations. The package sits below ``estimators`` and
+``coopnav_env``, which both declare kernels with it.
 
 Twins are compiled lazily. Compiling a ``parallel=True`` twin costs 1-3 s, more
 than a short command spends in its kernel, so a twin runs only once it is
@@ -41,12 +42,12 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
-from numba import njit, types
+from numba import njit, prange, types
 from numba.extending import overload
 
-__all__ = ["get_threads", "set_threads", "run_split", "call_split", "parallel_twin",
-           "chunk", "slice_runs", "MIN_WORK", "PAR_MIN_WORK", "TWIN_AFTER_SECONDS",
-           "set_twin_mode", "kernels_cached"]
+__all__ = ["get_threads", "set_threads", "run_split", "batch_kernel", "BatchKernel", "chunk",
+           "slice_runs", "MIN_WORK", "PAR_MIN_WORK", "TWIN_AFTER_SECONDS", "set_twin_mode",
+           "kernels_cached"]
 
 MIN_WORK = 400_000  # ~flops below which a loop is not handed to the thread pool
 PAR_MIN_WORK = 20_000  # ~flops below which a kernel's parallel twin is not used
@@ -59,6 +60,7 @@ _pool_seconds: dict[Callable, float] = {}  # kernel -> seconds spent on the pool
 
 #: serial kernel -> its parallel twin, ``twin(n_slices, *kernel_args)``
 _TWINS: dict[Callable, Callable] = {}
+_PROBES: list[Callable] = []  # the kernels kernels_cached() looks for
 
 _lock = threading.Lock()
 _pool: tuple[int, ThreadPoolExecutor] | None = None  # (threads, pool)
@@ -87,35 +89,32 @@ def _twins_ready() -> bool:
 
 
 def _select_tbb() -> bool:
+    """Choose numba's TBB layer if TBB 2021.6 or later loads (public APIs only)."""
     import ctypes
-    import glob
     import sys
 
     import numba
-    from numba.core import config
 
     chosen = os.environ.get("NUMBA_THREADING_LAYER")
     if chosen is not None and chosen not in ("tbb", "safe"):
         return False  # the user picked another layer
     try:
-        from numba.np.ufunc import parallel as npar
-
-        if npar._is_initialized:  # somebody launched already: use it only if it is TBB
-            return numba.threading_layer() == "tbb"
-        # pip's tbb wheel puts libtbb.so.12 in <prefix>/lib, where the loader may not look
-        # (a virtualenv): load it by path first, so that numba finds it by name
-        for prefix in dict.fromkeys((sys.prefix, sys.base_prefix)):
-            for path in sorted(glob.glob(os.path.join(prefix, "lib", "libtbb.so.12*"))):
-                try:
-                    ctypes.CDLL(path, mode=ctypes.RTLD_GLOBAL)
-                    break
-                except OSError:
-                    continue
-        npar._check_tbb_version_compatible()  # ImportError: missing or too old
-    except (ImportError, AttributeError, ValueError):  # no TBB (or numba internals moved)
-        return False
-    config.THREADING_LAYER = "tbb"
-    return True
+        return numba.threading_layer() == "tbb"  # somebody launched already: TBB only
+    except ValueError:
+        pass  # no layer started yet
+    name = {"win32": "tbb12.dll", "darwin": "libtbb.12.dylib"}.get(sys.platform, "libtbb.so.12")
+    # pip's tbb wheel puts libtbb in <prefix>/lib, where the loader may not look (a
+    # virtualenv): load it by path first, so that numba finds it by name
+    for path in [os.path.join(p, "lib", name) for p in (sys.prefix, sys.base_prefix)] + [name]:
+        try:
+            lib = ctypes.CDLL(path, mode=ctypes.RTLD_GLOBAL)
+        except OSError:
+            continue
+        if lib.TBB_runtime_interface_version() < 12060:  # numba's minimum: 2021 update 6
+            return False
+        numba.config.THREADING_LAYER = "tbb"
+        return True
+    return False
 
 
 def _default_threads() -> int:
@@ -202,11 +201,9 @@ def _on_disk(dispatcher) -> bool:
 
 
 def kernels_cached() -> bool:
-    """Whether the core kernels are in numba's on-disk cache (else the first use compiles)."""
-    from .ekf import _joseph_kernel
-    from .models import _window_kernel
-
-    return all(_on_disk(k) for k in (_window_kernel, _joseph_kernel))
+    """Whether the core kernels (declared with ``probe=True``) are in numba's on-disk
+    cache (else the first use compiles them)."""
+    return bool(_PROBES) and all(_on_disk(k) for k in _PROBES)
 
 
 def _twin_warm(kernel: Callable, twin) -> bool:
@@ -219,19 +216,6 @@ def _twin_warm(kernel: Callable, twin) -> bool:
         else:
             _warm[kernel] = hit = True  # a long run: worth compiling the twin now
     return hit
-
-
-def parallel_twin(kernel: Callable) -> Callable:
-    """Decorator: register a ``parallel=True`` numba function as ``kernel``'s twin.
-
-    The twin takes the number of slices first, then ``kernel``'s arguments, and
-    calls ``kernel`` on each slice of runs (:func:`chunk`, :func:`slice_runs`)
-    in a ``prange`` loop; :func:`call_split` then uses it instead of the pool.
-    """
-    def register(twin: Callable) -> Callable:
-        _TWINS[kernel] = twin
-        return twin
-    return register
 
 
 @njit(cache=True, nogil=True)
@@ -284,14 +268,79 @@ def run_split(fn: Callable[[int, int], None], B: int, work: int) -> None:
         f.result()
 
 
-def call_split(kernel: Callable, B: int, work: int, layout: str, *args) -> None:
-    """``kernel(*args)``, split over the batch axis as :func:`run_split` decides.
+_LAYOUT = "bat-"  # the letters of a batch_kernel layout (see batch_kernel)
 
-    ``layout`` has one letter per argument: ``b`` an array whose first axis is the
-    batch (sliced), ``t`` a tuple of such arrays, ``-`` shared (passed whole). An
-    unsplit call goes straight to the kernel, with no slicing.
+
+def batch_kernel(layout: str, work: str, probe: bool = False) -> Callable:
+    """Decorator: declare an ``@njit`` kernel whose outer loop runs over the batch axis,
+    and generate its parallel twin. Calling the result calls the kernel on contiguous
+    slices of runs, split as :func:`run_split` decides (an unsplit call goes straight to
+    the kernel, unsliced).
+
+    ``layout`` has one letter per argument: ``b`` an array whose first axis is the batch
+    (sliced; the first one gives B), ``t`` a tuple of such arrays, ``a`` an array sliced
+    when its first axis is B and shared otherwise (one control sequence, one Jacobian for
+    every run), ``-`` shared (passed whole). ``work``: the call's rough floating-point
+    operations, an expression in the argument names (``"8 * out.size"``). ``probe``: the
+    kernel stands for the others in :func:`kernels_cached`.
+
+    The twin (``twin(n_slices, *args)``, compiled with ``parallel=True``) calls the kernel
+    on each slice (:func:`chunk`, :func:`slice_runs`) in a ``prange`` loop. Its source is
+    generated here and compiled under the kernel's file name, so that numba caches it on
+    disk beside the kernel; its name carries a hash of that source (a changed twin is a
+    new cache entry).
     """
-    if B < 2 or (work < PAR_MIN_WORK and work < MIN_WORK):  # the common small case, first
+    def declare(kernel: Callable) -> BatchKernel:
+        return BatchKernel(kernel, layout, work, probe)
+    return declare
+
+
+class BatchKernel:
+    """A kernel declared with :func:`batch_kernel`: ``kernel`` the serial dispatcher,
+    ``twin`` its parallel twin."""
+
+    def __init__(self, kernel: Callable, layout: str, work: str, probe: bool) -> None:
+        import hashlib
+        import inspect
+
+        py = kernel.py_func
+        names = list(inspect.signature(py).parameters)
+        if len(layout) != len(names) or set(layout) - set(_LAYOUT) or "b" not in layout:
+            raise ValueError(f"{py.__name__}: layout must have one letter of {_LAYOUT!r} per "
+                             f"argument ({len(names)}) and at least one 'b', got {layout!r}")
+        self.kernel, self.layout, self.__doc__ = kernel, layout, py.__doc__
+        self._b = layout.index("b")
+        cut = {"b": "{0}[_lo:_hi]", "t": "_slice_runs({0}, _lo, _hi)", "-": "{0}",
+               "a": "({0}[_lo:_hi] if _a_{0} else {0})"}
+        body = [f"    _B = {names[self._b]}.shape[0]"]
+        body += [f"    _a_{a} = {a}.shape[0] == _B" for a, c in zip(names, layout) if c == "a"]
+        body += ["    for _i in _prange(_n):", "        _lo, _hi = _chunk(_B, _n, _i)",
+                 "        _kernel(" + ", ".join(cut[c].format(a) for a, c in zip(names, layout))
+                 + ")"]
+        src = "\n".join(body)
+        name = f"{py.__name__}_par_{hashlib.sha1(src.encode()).hexdigest()[:10]}"
+        src = f"def {name}(_n, {', '.join(names)}):\n{src}\n"
+        env = {"__name__": py.__module__, "_kernel": kernel, "_chunk": chunk,
+               "_prange": prange, "_slice_runs": slice_runs}
+        # at the kernel's line of its own file: numba's cache locator and messages find it
+        exec(compile("\n" * (py.__code__.co_firstlineno - 1) + src, py.__code__.co_filename,
+                     "exec"), env)
+        self.twin = _TWINS[kernel] = njit(cache=True, nogil=True, parallel=True)(env[name])
+        self._work = eval(f"lambda {', '.join(names)}: {work}")
+        if probe:
+            _PROBES.append(kernel)
+
+    def __call__(self, *args) -> None:
+        B = args[self._b].shape[0]
+        if B < 2:  # the common small case, first
+            self.kernel(*args)
+            return
+        _call_split(self.kernel, B, self._work(*args), self.layout, *args)
+
+
+def _call_split(kernel: Callable, B: int, work: int, layout: str, *args) -> None:
+    """``kernel(*args)`` split over the batch axis (twin, pool or not at all)."""
+    if work < PAR_MIN_WORK and work < MIN_WORK:
         kernel(*args)
         return
     twin = _TWINS.get(kernel)
@@ -310,7 +359,8 @@ def call_split(kernel: Callable, B: int, work: int, layout: str, *args) -> None:
         return
 
     def part(lo: int, hi: int) -> None:
-        kernel(*[a[lo:hi] if c == "b" else tuple([x[lo:hi] for x in a]) if c == "t" else a
+        kernel(*[a[lo:hi] if c == "b" or c == "a" and a.shape[0] == B
+                 else tuple([x[lo:hi] for x in a]) if c == "t" else a
                  for c, a in zip(layout, args)])
 
     if not cold:

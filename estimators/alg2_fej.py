@@ -41,11 +41,11 @@ import math
 import numpy as np
 from numba import njit
 
-from .alg2_slam_ekf import FLAG_ABSOLUTE, Alg2SlamEKF, _rotate_cov_into, set_absolute_entry
-from .centralized_ekf import _joint_propagate_run
+from .alg2_slam_ekf import FLAG_ABSOLUTE, Alg2SlamEKF, rotate_cov_into, set_absolute_entry
+from .centralized_ekf import joint_propagate_run
 from .centralized_fej import FirstEstimates, propagate_nullspace
 from .events import GpsEvent, RangeEvent
-from .models import _f64, _wrap1
+from .models import f64, wrap1
 
 __all__ = ["Alg2FEJ"]
 
@@ -82,7 +82,7 @@ def _sekf_predict_fej_kernel(x, P, anchor, rekf_d, rekf_P, heading0, table, s, h
         x_out[b, 0] = x[b, 0] + d0
         x_out[b, 1] = x[b, 1] + d1
         x_out[b, 2] = x[b, 2] + (heading0[b] - anchor[b, 0, 2])
-        _rotate_cov_into(rekf_P[b, 0], a, Q[0])
+        rotate_cov_into(rekf_P[b, 0], a, Q[0])
         if fej:
             d0 = x_out[b, 0] - first[b, 0, 0]
             d1 = x_out[b, 1] - first[b, 0, 1]
@@ -101,8 +101,8 @@ def _sekf_predict_fej_kernel(x, P, anchor, rekf_d, rekf_P, heading0, table, s, h
             e1 = sn * m_jac[b, 0] + c * m_jac[b, 1]
             x_out[b, o] += e0
             x_out[b, o + 1] += e1
-            x_out[b, o + 2] += _wrap1(m_theta[b] - table[b, v, 2])
-            _rotate_cov_into(m_cov[b], a, Q[v])
+            x_out[b, o + 2] += wrap1(m_theta[b] - table[b, v, 2])
+            rotate_cov_into(m_cov[b], a, Q[v])
             if fej:
                 e0 = x_out[b, o] - first[b, v, 0]
                 e1 = x_out[b, o + 1] - first[b, v, 1]
@@ -112,7 +112,7 @@ def _sekf_predict_fej_kernel(x, P, anchor, rekf_d, rekf_P, heading0, table, s, h
             first_out[b, v, 0] = x_out[b, o]
             first_out[b, v, 1] = x_out[b, o + 1]
         # iii) P <- Phi P Phi^T + Q_SEKF (eq. 6)
-        _joint_propagate_run(P[b], d_used[b], Q, move_out[b], P_out[b])
+        joint_propagate_run(P[b], d_used[b], Q, move_out[b], P_out[b])
         if has_msg and m_abs[b]:
             set_absolute_entry(x_out[b], P_out[b], o, m_x[b], m_y[b], m_theta[b], m_cov[b])
             first_out[b, v, 0] = m_x[b]
@@ -159,10 +159,10 @@ class Alg2FEJ(FirstEstimates, Alg2SlamEKF):
             m = (False, z2, z1, z3, np.zeros(B, bool), z1, z1)
         else:
             absolute = (np.asarray(msg["flags"]).astype(np.int64) & FLAG_ABSOLUTE) > 0
-            m = (True, _f64(msg["jac"]), _f64(msg["theta"]), _f64(msg["cov"]), absolute,
-                 _f64(msg["x"]), _f64(msg["y"]))
+            m = (True, f64(msg["jac"]), f64(msg["theta"]), f64(msg["cov"]), absolute,
+                 f64(msg["x"]), f64(msg["y"]))
         _sekf_predict_fej_kernel(self.x, self.P, self.anchor, self.rekf_d, self.rekf_P,
-                                 _f64(self.mean[:, 0, 2]), self.table, s, *m, self.first,
+                                 f64(self.mean[:, 0, 2]), self.table, s, *m, self.first,
                                  self.first_estimates, x_out, P_out, d_used, move, first_out)
         self._pending = (first_out, d_used, move)
         return x_out, P_out

@@ -75,17 +75,19 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
+
+from coopnav_kernels import batch_kernel
 
 from .base import POSE_COV_REPLY, Estimator
-from .centralized_ekf import _joint_propagate_run
+from .centralized_ekf import joint_propagate_run
 from .ekf import joseph_update, range_measurement
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
-from .models import _f64, _wrap1, wrap
-from .threads import call_split, chunk, parallel_twin
+from .models import f64, rot, wrap, wrap1
 
-__all__ = ["Alg2SlamEKF", "ALG2_UPLINK", "FLAG_ABSOLUTE"]
+__all__ = ["Alg2SlamEKF", "ALG2_UPLINK", "FLAG_ABSOLUTE", "rotate_cov_into",
+           "set_absolute_entry", "sekf_predict_reference"]
 
 #: A FAUV's Alg2 message (27 bytes): pose, REKF covariance, Jacobian parameters, flags.
 ALG2_UPLINK = MessageLayout("alg2_uplink", (
@@ -97,7 +99,7 @@ FLAG_ABSOLUTE = 1
 
 
 @njit(cache=True)
-def _rotate_cov_into(P, alpha, out):
+def rotate_cov_into(P, alpha, out):
     """out = T P T^T with T = blkdiag(R(alpha), 1), P and out (3, 3)."""
     c, s = math.cos(alpha), math.sin(alpha)
     T = np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0)))
@@ -124,7 +126,7 @@ def set_absolute_entry(x, P, o, mx, my, mtheta, mcov):
     th = x[o + 2]
     x[o] = mx
     x[o + 1] = my
-    x[o + 2] = th + _wrap1(mtheta - th)
+    x[o + 2] = th + wrap1(mtheta - th)
     for r in range(3):
         for q in range(n3):
             P[o + r, q] = 0.0
@@ -134,10 +136,12 @@ def set_absolute_entry(x, P, o, mx, my, mtheta, mcov):
             P[o + r, o + q] = mcov[r, q]
 
 
+@batch_kernel("bbbbbbbb-bbbbbbbb", work="x.size * x.shape[1] ** 2")
 @njit(cache=True, nogil=True)
 def _sekf_predict_kernel(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_msg, m_jac,
                          m_theta, m_cov, m_abs, m_x, m_y, x_out, P_out):
-    """Algorithm 2 steps i)-iii) for every run (see :meth:`Alg2SlamEKF._sekf_predict`)."""
+    """Algorithm 2 steps i)-iii) for every run (see :meth:`Alg2SlamEKF._sekf_predict`; the
+    same equations in numpy: :func:`sekf_predict_reference`)."""
     B, n3 = x.shape
     N = n3 // 3
     d = np.zeros((N, 2))
@@ -157,7 +161,7 @@ def _sekf_predict_kernel(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_m
         x_out[b, 0] = x[b, 0] + d[0, 0]
         x_out[b, 1] = x[b, 1] + d[0, 1]
         x_out[b, 2] = x[b, 2] + (heading0[b] - anchor[b, 0, 2])
-        _rotate_cov_into(rekf_P[b, 0], a, Q[0])
+        rotate_cov_into(rekf_P[b, 0], a, Q[0])
         move[0] = True
         v = s[b]
         o = 3 * v
@@ -170,26 +174,53 @@ def _sekf_predict_kernel(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_m
             d[v, 1] = sn * m_jac[b, 0] + c * m_jac[b, 1]
             x_out[b, o] += d[v, 0]
             x_out[b, o + 1] += d[v, 1]
-            x_out[b, o + 2] += _wrap1(m_theta[b] - table[b, v, 2])
-            _rotate_cov_into(m_cov[b], a, Q[v])
+            x_out[b, o + 2] += wrap1(m_theta[b] - table[b, v, 2])
+            rotate_cov_into(m_cov[b], a, Q[v])
             move[v] = True
         # iii) P <- Phi P Phi^T + Q_SEKF (eq. 6)
-        _joint_propagate_run(P[b], d, Q, move, P_out[b])
+        joint_propagate_run(P[b], d, Q, move, P_out[b])
         if has_msg and m_abs[b]:
             # the FAUV surfaced: its entry is the message pose and covariance
             set_absolute_entry(x_out[b], P_out[b], o, m_x[b], m_y[b], m_theta[b], m_cov[b])
 
 
-@parallel_twin(_sekf_predict_kernel)
-@njit(cache=True, nogil=True, parallel=True)
-def _sekf_predict_par(n, x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_msg, m_jac,
-                      m_theta, m_cov, m_abs, m_x, m_y, x_out, P_out):
-    for i in prange(n):
-        lo, hi = chunk(x.shape[0], n, i)
-        _sekf_predict_kernel(x[lo:hi], P[lo:hi], anchor[lo:hi], rekf_d[lo:hi], rekf_P[lo:hi],
-                             heading0[lo:hi], table[lo:hi], s[lo:hi], has_msg, m_jac[lo:hi],
-                             m_theta[lo:hi], m_cov[lo:hi], m_abs[lo:hi], m_x[lo:hi],
-                             m_y[lo:hi], x_out[lo:hi], P_out[lo:hi])
+def sekf_predict_reference(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_msg, m_jac,
+                           m_theta, m_cov, m_abs, m_x, m_y):
+    """Algorithm 2 steps i)-iii) in plain numpy, run by run, filterpy's way (what
+    :func:`_sekf_predict_kernel` is tested against): returns the predicted x, P."""
+    B, n3 = x.shape
+    x_out, P_out = x.copy(), np.empty_like(P)
+    J = np.array([[0.0, -1.0], [1.0, 0.0]])
+    for b in range(B):
+        Phi, Q = np.eye(n3), np.zeros((n3, n3))
+        T = np.eye(3)
+        # i) CAUV: a = theta - theta_anchor; x_0 += (R(a) d_REKF, theta_REKF - theta_anchor)
+        a = x[b, 2] - anchor[b, 0, 2]
+        T[:2, :2] = rot(a)
+        d = rot(a) @ rekf_d[b, 0]
+        x_out[b, :2] += d
+        x_out[b, 2] += heading0[b] - anchor[b, 0, 2]
+        Phi[:2, 2] = J @ d                                  # Phi_0 = [[I, J d], [0, 1]]
+        Q[:3, :3] = T @ rekf_P[b, 0] @ T.T                  # Q_0 = T(a) P_REKF T(a)'
+        o = 3 * s[b]
+        if has_msg and not m_abs[b]:
+            # ii) CCFAUV s: the message's window in the SEKF frame, a = theta_s - table_s
+            a = x_out[b, o + 2] - table[b, s[b], 2]
+            T[:2, :2] = rot(a)
+            d = rot(a) @ m_jac[b]
+            x_out[b, o:o + 2] += d
+            x_out[b, o + 2] += wrap(m_theta[b] - table[b, s[b], 2])
+            Phi[o:o + 2, o + 2] = J @ d                     # Phi_s = [[I, J d], [0, 1]]
+            Q[o:o + 3, o:o + 3] = T @ m_cov[b] @ T.T        # Q_s = T(a) cov T(a)'
+        Pb = Phi @ P[b] @ Phi.T + Q                         # iii) P = Phi P Phi' + Q (eq. 6)
+        P_out[b] = 0.5 * (Pb + Pb.T)                        # (symmetrized)
+        if has_msg and m_abs[b]:  # a GPS fix: the entry is the message, no cross terms
+            th = x_out[b, o + 2]
+            x_out[b, o:o + 3] = m_x[b], m_y[b], th + wrap(m_theta[b] - th)
+            P_out[b, o:o + 3, :] = 0.0
+            P_out[b, :, o:o + 3] = 0.0
+            P_out[b, o:o + 3, o:o + 3] = m_cov[b]
+    return x_out, P_out
 
 
 @njit(cache=True)
@@ -206,7 +237,7 @@ def _sekf_accept_kernel(ok, x_new, P_new, s, own, x, P, sent, Ps):
         o = 3 * s[b]
         sent[b, 0] = x[b, o]
         sent[b, 1] = x[b, o + 1]
-        sent[b, 2] = own[b, 2] + _wrap1(x[b, o + 2] - own[b, 2])
+        sent[b, 2] = own[b, 2] + wrap1(x[b, o + 2] - own[b, 2])
         for i in range(3):
             for j in range(3):
                 Ps[b, i, j] = P[b, o + i, o + j]
@@ -224,7 +255,7 @@ def _restart_rekf_kernel(got, s, mean_tx, d, S, anchor, table, rekf_d, rekf_P, a
                 table[b, v, i] = mean_tx[b, i]
                 for j in range(3):
                     rekf_P[b, v, i, j] = S[b, i, j]
-            table[b, v, 2] = _wrap1(mean_tx[b, 2])
+            table[b, v, 2] = wrap1(mean_tx[b, 2])
             rekf_d[b, v, 0] = d[b, 0]
             rekf_d[b, v, 1] = d[b, 1]
             absolute[b, v] = False
@@ -314,16 +345,15 @@ class Alg2SlamEKF(Estimator):
         if msg is None:
             z1, z2, z3 = self._zero_msg
             args = (self.x, self.P, self.anchor, self.rekf_d, self.rekf_P,
-                    _f64(self.mean[:, 0, 2]), self.table, s, False, z2, z1, z3,
+                    f64(self.mean[:, 0, 2]), self.table, s, False, z2, z1, z3,
                     np.zeros(B, bool), z1, z1, x_out, P_out)
         else:
             absolute = (np.asarray(msg["flags"]).astype(np.int64) & FLAG_ABSOLUTE) > 0
             args = (self.x, self.P, self.anchor, self.rekf_d, self.rekf_P,
-                    _f64(self.mean[:, 0, 2]), self.table, s, True, _f64(msg["jac"]),
-                    _f64(msg["theta"]), _f64(msg["cov"]), absolute, _f64(msg["x"]),
-                    _f64(msg["y"]), x_out, P_out)
-        n3 = self.x.shape[1]
-        call_split(_sekf_predict_kernel, B, B * n3 * n3 * n3, "bbbbbbbb-bbbbbbbb", *args)
+                    f64(self.mean[:, 0, 2]), self.table, s, True, f64(msg["jac"]),
+                    f64(msg["theta"]), f64(msg["cov"]), absolute, f64(msg["x"]),
+                    f64(msg["y"]), x_out, P_out)
+        _sekf_predict_kernel(*args)
         return x_out, P_out
 
     def _commit_cauv(self, ok: np.ndarray) -> None:

@@ -29,13 +29,14 @@ import math
 from dataclasses import replace
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
+
+from coopnav_kernels import batch_kernel
 
 from .ekf import chi2_threshold, joseph_update, symmetrize
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
-from .models import _ALL, OdometryBlock, _f64, as_q, wrap
-from .threads import call_split, chunk, parallel_twin
+from .models import ALL_VEHICLES, OdometryBlock, as_q, f64, wrap
 from .validation import check_events, integer, noise_diagonal, number
 
 __all__ = ["Estimator", "Track", "drive_block", "POSE_COV_UPLINK", "POSE_COV_REPLY"]
@@ -277,8 +278,8 @@ class Estimator:
         start = self.mean
         names = self.window_covs
         # the estimator's own arrays: already (B, N, 3[, 3]) float64 (no validation pass)
-        self.mean, d, S, new = self.odo._window(start, j, k, self.q,
-                                                tuple([getattr(self, n) for n in names]), _ALL)
+        covs = tuple([getattr(self, n) for n in names])
+        self.mean, d, S, new = self.odo._window(start, j, k, self.q, covs, ALL_VEHICLES)
         for name, P in zip(names, new):
             setattr(self, name, P)
         self.track.add(j, k, start)  # ``start`` is no longer self.mean: never mutated again
@@ -419,7 +420,7 @@ class Estimator:
         odo = self.odo
         odo._check_window(ev.tx_index, self.k)
         new_mean, d, S, (newP,) = odo._window(mean_tx.reshape(B, 1, 3), ev.tx_index, self.k,
-                                              self.q, (_f64(cov_tx).reshape(B, 1, 3, 3),),
+                                              self.q, (f64(cov_tx).reshape(B, 1, 3, 3),),
                                               odo._vehicles(s))
         _put_vehicle_kernel(ok, s, new_mean[:, 0], newP[:, 0], self.mean, self.cov)
         return {"ok": ok, "mean_tx": mean_tx, "cov_tx": cov_tx, "d": d[:, 0], "S": S[:, 0]}
@@ -567,12 +568,12 @@ class Track:
             mv = np.zeros((B, 0, N, 3))
             mok = _NO_OK
         out = np.empty((B, N, 1 if sum_over_time else T))
-        lay = "b" + "-b"[jk.shape[0] > 1] + "b-b" + "-b"[mok.shape[0] > 1] + "b-b"
-        call_split(_track_error_kernel, B, 8 * B * N * T, lay, odo.raw, jk, _f64(starts), mk,
-                   _f64(mv), mok, truth_c, bool(sum_over_time), out)
+        _track_error_kernel(odo.raw, jk, f64(starts), mk, f64(mv), mok, truth_c,
+                            bool(sum_over_time), out)
         return out[:, :, 0] if sum_over_time else out
 
 
+@batch_kernel("bab-bab-b", work="8 * truth_c.size")
 @njit(cache=True, nogil=True)
 def _track_error_kernel(raw, jk, starts, mark_k, marks, mark_ok, truth_c, sum_over_time, out):
     """|p_true - p_hat| at sub-steps 1 .. T of each (run, vehicle); see Track.position_error.
@@ -616,18 +617,6 @@ def _track_error_kernel(raw, jk, starts, mark_k, marks, mark_ok, truth_c, sum_ov
             else:
                 for i in range(T):
                     out[b, v, i] = err[i]
-
-
-@parallel_twin(_track_error_kernel)
-@njit(cache=True, nogil=True, parallel=True)
-def _track_error_par(n, raw, jk, starts, mark_k, marks, mark_ok, truth_c, sum_over_time, out):
-    per_run = jk.shape[0] > 1
-    ok_per_run = mark_ok.shape[0] > 1
-    for i in prange(n):
-        lo, hi = chunk(raw.shape[0], n, i)
-        _track_error_kernel(raw[lo:hi], jk[lo:hi] if per_run else jk, starts[lo:hi], mark_k,
-                            marks[lo:hi], mark_ok[lo:hi] if ok_per_run else mark_ok,
-                            truth_c[lo:hi], sum_over_time, out[lo:hi])
 
 
 def drive_block(est: Estimator, odo: OdometryBlock, events,

@@ -43,16 +43,17 @@ from numba import njit
 from .base import Estimator
 from .ekf import joseph_update, range_measurement
 from .events import GpsEvent, RangeEvent
-from .models import _f64
+from .models import f64
 
-__all__ = ["CentralizedEKF", "ODOMETRY_BYTES_PER_STEP", "joint_propagate"]
+__all__ = ["CentralizedEKF", "ODOMETRY_BYTES_PER_STEP", "joint_propagate",
+           "joint_propagate_run"]
 
 #: one FAUV's measured control per time step (3 x float16)
 ODOMETRY_BYTES_PER_STEP = 6
 
 
 @njit(cache=True)
-def _joint_propagate_run(P, d, S, move, out):
+def joint_propagate_run(P, d, S, move, out):
     """One run of :func:`joint_propagate`: P (3N, 3N), d (N, 2), S (N, 3, 3), move (N,)."""
     n3 = P.shape[0]
     N = n3 // 3
@@ -90,7 +91,7 @@ def _joint_propagate_run(P, d, S, move, out):
 @njit(cache=True)
 def _joint_propagate_kernel(P, d, S, move, out):
     for b in range(P.shape[0]):
-        _joint_propagate_run(P[b], d[b], S[b], move[b], out[b])
+        joint_propagate_run(P[b], d[b], S[b], move[b], out[b])
 
 
 def joint_propagate(P: np.ndarray, d: np.ndarray, S: np.ndarray,
@@ -111,11 +112,11 @@ def joint_propagate(P: np.ndarray, d: np.ndarray, S: np.ndarray,
     move : (B, N) bool, optional
         Vehicles that move (others: identity, no noise), e.g. Alg2's eq. 6.
     """
-    P = _f64(P)
+    P = f64(P)
     B, n3, _ = P.shape
     N = n3 // 3
-    d = _f64(d)
-    S = _f64(S)
+    d = f64(d)
+    S = f64(S)
     move = np.ones((B, N), bool) if move is None else np.ascontiguousarray(move, bool)
     if P.shape != (B, 3 * N, 3 * N) or d.shape != (B, N, 2) or S.shape != (B, N, 3, 3) \
             or move.shape != (B, N):

@@ -19,13 +19,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from .models import _batch, _f64
-from .threads import call_split, chunk, parallel_twin
+from coopnav_kernels import batch_kernel
 
-__all__ = ["symmetrize", "joseph_update", "range_measurement", "chi2_threshold", "nees",
-           "UpdateResult"]
+from .models import as_batch, f64, wrap
+
+__all__ = ["symmetrize", "joseph_update", "joseph_reference", "range_measurement",
+           "chi2_threshold", "nees", "UpdateResult"]
 
 #: 0.99 quantiles of the chi-square distribution (dof 1..6), for innovation gating.
 _CHI2_99 = {1: 6.634896601021214, 2: 9.210340371976182, 3: 11.344866730144373,
@@ -104,10 +105,12 @@ def _invert_small(S, out, A):
                         out[r, q] -= f * out[c, q]
 
 
+@batch_kernel("bbabab---bbbbb", work="P.size * (x.shape[1] + y.shape[1])", probe=True)
 @njit(cache=True, nogil=True)
 def _joseph_kernel(x, P, H, y, R, mask, gate, angle, all_runs, x_out, P_out, applied, nis,
                    S_out):
-    """Per run b: gain, NIS, gate and the Joseph update (see :func:`joseph_update`).
+    """Per run b: gain, NIS, gate and the Joseph update (:func:`joseph_update`; the same
+    equations in numpy: :func:`joseph_reference`).
 
     ``all_runs`` False: masked-out runs are only copied (their NIS and S are NaN)."""
     B, n = x.shape
@@ -233,21 +236,6 @@ def _joseph_kernel(x, P, H, y, R, mask, gate, angle, all_runs, x_out, P_out, app
                 P_out[b, j, i] = s
 
 
-@parallel_twin(_joseph_kernel)
-@njit(cache=True, nogil=True, parallel=True)
-def _joseph_par(n, x, P, H, y, R, mask, gate, angle, all_runs, x_out, P_out, applied, nis,
-                S_out):
-    B = x.shape[0]
-    per_run_H, per_run_R = H.shape[0] == B, R.shape[0] == B  # else one for every run
-    for i in prange(n):
-        lo, hi = chunk(B, n, i)
-        Hs = H[lo:hi] if per_run_H else H
-        Rs = R[lo:hi] if per_run_R else R
-        _joseph_kernel(x[lo:hi], P[lo:hi], Hs, y[lo:hi], Rs, mask[lo:hi], gate, angle,
-                       all_runs, x_out[lo:hi], P_out[lo:hi], applied[lo:hi], nis[lo:hi],
-                       S_out[lo:hi])
-
-
 _ANGLE_ROWS: dict[tuple, np.ndarray] = {}
 
 
@@ -281,22 +269,22 @@ def joseph_update(x: np.ndarray, P: np.ndarray, H: np.ndarray, y: np.ndarray, R:
         False: skip the masked-out runs entirely (their ``nis`` and ``S`` in the
         result are NaN); cheaper when only a few runs observe.
     """
-    x = _f64(x)
-    P = _f64(P)
+    x = f64(x)
+    P = f64(P)
     B, n = x.shape
     y = np.array(y, dtype=np.float64, order="C", copy=True)
     m = y.shape[1]
-    H = _f64(H)
+    H = f64(H)
     if H.ndim == 2:
         H = H.reshape(1, m, n)
-    R = _f64(R)
+    R = f64(R)
     if R.ndim == 2:
         R = R.reshape(1, m, m)
     if P.shape != (B, n, n) or y.shape != (B, m) or H.shape[1:] != (m, n) \
             or R.shape[1:] != (m, m) or H.shape[0] not in (1, B) or R.shape[0] not in (1, B):
         raise ValueError(f"joseph_update: inconsistent shapes x {x.shape}, P {P.shape}, "
                          f"H {H.shape}, y {y.shape}, R {R.shape}")
-    mask = np.ones(B, bool) if mask is None else _batch(mask, (B,), bool, "mask")
+    mask = np.ones(B, bool) if mask is None else as_batch(mask, (B,), bool, "mask")
     key = (m, tuple(angle_rows))
     angle = _ANGLE_ROWS.get(key)
     if angle is None:
@@ -308,11 +296,36 @@ def joseph_update(x: np.ndarray, P: np.ndarray, H: np.ndarray, y: np.ndarray, R:
     applied = np.empty(B, bool)
     nis = np.empty(B)
     S = np.empty((B, m, m))
-    lay = "bb" + "-b"[H.shape[0] == B] + "b" + "-b"[R.shape[0] == B] + "b---bbbbb"
-    call_split(_joseph_kernel, B, B * n * n * (n + m), lay, x, P, H, y, R, mask,
-               math.inf if gate is None else float(gate), angle, bool(diagnostics),
-               x_out, P_out, applied, nis, S)
+    _joseph_kernel(x, P, H, y, R, mask, math.inf if gate is None else float(gate), angle,
+                   bool(diagnostics), x_out, P_out, applied, nis, S)
     return x_out, P_out, UpdateResult(applied, nis, y, S)
+
+
+def joseph_reference(x, P, H, y, R, mask=None, gate=None, angle_rows=(), diagnostics=True):
+    """:func:`joseph_update` in plain numpy, filterpy's way (what its kernel is tested
+    against): returns x+, P+, applied, NIS, S, each per run."""
+    B, n = x.shape
+    m = y.shape[1]
+    H = np.broadcast_to(np.reshape(H, (-1, m, n)), (B, m, n))
+    R = np.broadcast_to(np.reshape(R, (-1, m, m)), (B, m, m))
+    mask = np.ones(B, bool) if mask is None else np.asarray(mask, bool)
+    y = np.array(y, float)
+    y[:, list(angle_rows)] = wrap(y[:, list(angle_rows)])
+    Ht = H.swapaxes(1, 2)
+    S = H @ P @ Ht + R                                   # S = H P H' + R
+    S = 0.5 * (S + S.swapaxes(1, 2))                     # (symmetrized)
+    SI = np.linalg.inv(S)
+    K = P @ Ht @ SI                                      # K = P H' S^-1
+    nis = np.einsum("bi,bij,bj->b", y, SI, y)            # NIS = y' S^-1 y
+    ok = mask & np.isfinite(nis) & (nis <= (np.inf if gate is None else gate))
+    I_KH = np.eye(n) - K @ H
+    x_new = x + np.einsum("bij,bj->bi", K, y)            # x = x + K y
+    P_new = I_KH @ P @ I_KH.swapaxes(1, 2) + K @ R @ K.swapaxes(1, 2)  # P = (I-KH)P(I-KH)' + KRK'
+    P_new = 0.5 * (P_new + P_new.swapaxes(1, 2))         # (symmetrized)
+    if not diagnostics:  # runs outside the mask are not computed at all
+        nis = np.where(mask, nis, np.nan)
+        S = np.where(mask[:, None, None], S, np.nan)
+    return (np.where(ok[:, None], x_new, x), np.where(ok[:, None, None], P_new, P), ok, nis, S)
 
 
 @njit(cache=True)
@@ -351,15 +364,15 @@ def range_measurement(pa: np.ndarray, tha: np.ndarray, la: np.ndarray | None,
     Returns ``h`` (B,), ``Ha`` (B, 3) = dh/d(x_a, y_a, theta_a) and ``Hb`` (B, 3).
     With zero lever arms this is the paper's :math:`h(x) = \sqrt{(x_V-x_i)^2+(y_V-y_i)^2}`.
     """
-    pa = _f64(pa)
+    pa = f64(pa)
     if pa.ndim < 1 or pa.shape[-1] != 2:
         raise ValueError(f"pa must have shape (..., 2), got {pa.shape}")
     lead = pa.shape[:-1]
     pa = pa.reshape(-1, 2)
     M = pa.shape[0]
-    pb = _batch(pb, lead + (2,), name="pb").reshape(M, 2)
-    za = _ZERO2 if la is None else _batch(la, lead + (2,), name="la").reshape(M, 2)
-    zb = _ZERO2 if lb is None else _batch(lb, lead + (2,), name="lb").reshape(M, 2)
+    pb = as_batch(pb, lead + (2,), name="pb").reshape(M, 2)
+    za = _ZERO2 if la is None else as_batch(la, lead + (2,), name="la").reshape(M, 2)
+    zb = _ZERO2 if lb is None else as_batch(lb, lead + (2,), name="lb").reshape(M, 2)
     h = np.empty(M)
     Ha = np.empty((M, 3))
     Hb = np.empty((M, 3))
@@ -409,10 +422,10 @@ def _nees_kernel(err, P, eps, out):
 
 def nees(err: np.ndarray, P: np.ndarray, eps: float = 1e-12) -> np.ndarray:
     """Normalised estimation error squared e^T P^-1 e over the last axis (P + eps I: safe)."""
-    err = _f64(err)
+    err = f64(err)
     d = err.shape[-1]
     lead = err.shape[:-1]
-    P = _batch(P, lead + (d, d), name="P")
+    P = as_batch(P, lead + (d, d), name="P")
     out = np.empty(int(np.prod(lead, dtype=np.int64)))
     _nees_kernel(err.reshape(-1, d), P.reshape(-1, d, d), float(eps), out)
     return out.reshape(lead)

@@ -39,7 +39,7 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
-from .models import _f64
+from .models import f64
 
 __all__ = ["MessageLayout", "FIELD_BYTES", "POS_RES", "ANGLE_RES"]
 
@@ -266,7 +266,7 @@ class MessageLayout:
                                  f"+-{_INT24_MAX * POS_RES:g} m, got {bad!r}")
         for fname, kind, off in self._others:
             if kind == "cov3":
-                if not _encode_cov_kernel(_f64(msg[fname]), _HALF_POS, out, off):
+                if not _encode_cov_kernel(f64(msg[fname]), _HALF_POS, out, off):
                     raise ValueError("message field of kind 'cov3' must have standard "
                                      "deviations below 65504 (float16), got a larger or "
                                      "non-finite value")

@@ -39,11 +39,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from .threads import call_split, chunk, parallel_twin, slice_runs
+from coopnav_kernels import batch_kernel
 
-__all__ = ["rot", "wrap", "integrate", "OdometryBlock", "apply_phi", "as_q"]
+__all__ = ["rot", "wrap", "wrap1", "integrate", "integrate_vehicle", "OdometryBlock", "apply_phi",
+           "as_q", "f64", "as_batch", "first_outside", "ALL_VEHICLES"]
 
 # The hot primitives are numba kernels (``@njit(cache=True)``, no fastmath: results
 # stay IEEE-reproducible, and every run b is computed by the same scalar code
@@ -57,7 +58,7 @@ def wrap(a: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _wrap1(a: float) -> float:
+def wrap1(a: float) -> float:
     """Scalar :func:`wrap` for the kernels (same floating-point operations)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -68,11 +69,12 @@ def rot(theta: np.ndarray) -> np.ndarray:
     return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
 
 
-def _f64(a) -> np.ndarray:
+def f64(a) -> np.ndarray:
+    """``a`` as a C-contiguous float64 array (the kernels' input)."""
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
-def _batch(a, shape: tuple[int, ...], dtype=np.float64, name: str = "argument") -> np.ndarray:
+def as_batch(a, shape: tuple[int, ...], dtype=np.float64, name: str = "argument") -> np.ndarray:
     """``a`` as a C-contiguous array of ``shape`` (broadcast only when needed: cheap at B = 1)."""
     a = np.asarray(a, dtype)
     if a.shape != shape:
@@ -87,7 +89,7 @@ def _batch(a, shape: tuple[int, ...], dtype=np.float64, name: str = "argument") 
 
 
 @njit(cache=True)
-def _first_outside(v, lo, hi):
+def first_outside(v, lo, hi):
     """Index of the first entry of ``v`` outside [lo, hi], -1 if none."""
     for i in range(v.shape[0]):
         if v[i] < lo or v[i] > hi:
@@ -96,7 +98,7 @@ def _first_outside(v, lo, hi):
 
 
 @njit(cache=True)
-def _integrate_vehicle(u, b, n, x0, y0, th0, dt, out):
+def integrate_vehicle(u, b, n, x0, y0, th0, dt, out):
     """Euler chain of vehicle n of run b: theta_t = theta_0 + sum dt w,
     p_t = p_0 + sum dt R(theta_i) v_i, into out[b, 0 .. T, n]."""
     out[b, 0, n, 0] = x0
@@ -122,7 +124,7 @@ def _integrate_vehicle(u, b, n, x0, y0, th0, dt, out):
 def _integrate_kernel(pose0, u, dt, out):
     for b in range(u.shape[0]):
         for n in range(u.shape[2]):
-            _integrate_vehicle(u, b, n, pose0[b, n, 0], pose0[b, n, 1], pose0[b, n, 2], dt, out)
+            integrate_vehicle(u, b, n, pose0[b, n, 0], pose0[b, n, 1], pose0[b, n, 2], dt, out)
 
 
 def integrate(pose0: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
@@ -132,8 +134,8 @@ def integrate(pose0: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
     running sum :math:`\theta_t = \theta_0 + \sum_{i<t} dt\,\omega_i`, the
     position :math:`p_t = p_0 + \sum_{i<t} dt\,R(\theta_i) v_i` (eq. 8).
     """
-    u = _f64(u)
-    pose0 = _f64(pose0)
+    u = f64(u)
+    pose0 = f64(pose0)
     if u.ndim != 4 or u.shape[3] != 3 or pose0.shape != (u.shape[0], u.shape[2], 3):
         raise ValueError(f"integrate: u must have shape (B, T, N, 3) and pose0 (B, N, 3), "
                          f"got {u.shape} and {pose0.shape}")
@@ -202,9 +204,9 @@ def apply_phi(P: np.ndarray, d: np.ndarray, S: np.ndarray | None = None) -> np.n
     shape = P.shape
     if shape[-2:] != (3, 3):
         raise ValueError(f"P must have shape (..., 3, 3), got {shape}")
-    Pm = _f64(P).reshape(-1, 3, 3)
-    dm = _batch(d, shape[:-2] + (2,), name="d").reshape(-1, 2)
-    Sm = _NO_S if S is None else _batch(S, shape, name="S").reshape(-1, 3, 3)
+    Pm = f64(P).reshape(-1, 3, 3)
+    dm = as_batch(d, shape[:-2] + (2,), name="d").reshape(-1, 2)
+    Sm = _NO_S if S is None else as_batch(S, shape, name="S").reshape(-1, 3, 3)
     out = np.empty(Pm.shape)
     _apply_phi_kernel(Pm, dm, Sm, out)
     return out.reshape(shape)
@@ -233,19 +235,12 @@ def _window_sums_run(raw, b, j, k, c1, c2):
         c2[b, n, 2] = syy
 
 
+@batch_kernel("b--bb", work="4 * c1.size * (k - j)")
 @njit(cache=True, nogil=True)
 def _window_sums_kernel(raw, j, k, c1, c2):
     """c1 = sum_{i=j}^{k-1} P_{i+1}, c2 = (xx, xy, yy) sums of P_{i+1} P_{i+1}^T."""
     for b in range(raw.shape[0]):
         _window_sums_run(raw, b, j, k, c1, c2)
-
-
-@parallel_twin(_window_sums_kernel)
-@njit(cache=True, nogil=True, parallel=True)
-def _window_sums_par(n, raw, j, k, c1, c2):
-    for i in prange(n):
-        lo, hi = chunk(raw.shape[0], n, i)
-        _window_sums_kernel(raw[lo:hi], j, k, c1[lo:hi], c2[lo:hi])
 
 
 @njit(cache=True)
@@ -365,6 +360,7 @@ def _advance_kernel(raw, mean, vehicle, j, k, out, d):
                            math.cos(a), math.sin(a), out[b, m], d[b, m])
 
 
+@batch_kernel("bbbbba----tbbbt", work="64 * (1 + ncov) * mean.size // 3", probe=True)
 @njit(cache=True, nogil=True)
 def _window_kernel(raw, c1, c2, an, mean, vehicle, j, k, qterms, ncov, covs, out, d, S,
                    covs_out):
@@ -395,6 +391,7 @@ def _window_kernel(raw, c1, c2, an, mean, vehicle, j, k, qterms, ncov, covs, out
                            covs_out[i][b, m])
 
 
+@batch_kernel("bbbbbbb--tbbbt", work="64 * (1 + ncov) * mean.size // 3")
 @njit(cache=True, nogil=True)
 def _window_runs_kernel(raw, c1, c2, an, mean, js, ks, qterms, ncov, covs, out, d, S,
                         covs_out):
@@ -437,17 +434,6 @@ def _window_runs_kernel(raw, c1, c2, an, mean, js, ks, qterms, ncov, covs, out, 
                         covs_out[c][b, m, i, q] = covs[c][b, m, i, q]
 
 
-@parallel_twin(_window_runs_kernel)
-@njit(cache=True, nogil=True, parallel=True)
-def _window_runs_par(n, raw, c1, c2, an, mean, js, ks, qterms, ncov, covs, out, d, S,
-                     covs_out):
-    for i in prange(n):
-        lo, hi = chunk(raw.shape[0], n, i)
-        _window_runs_kernel(raw[lo:hi], c1[lo:hi], c2[lo:hi], an[lo:hi], mean[lo:hi],
-                            js[lo:hi], ks[lo:hi], qterms, ncov, slice_runs(covs, lo, hi),
-                            out[lo:hi], d[lo:hi], S[lo:hi], slice_runs(covs_out, lo, hi))
-
-
 @njit(cache=True)
 def _shared_window(js, ks):
     """(j, k) when every run with a non-empty window (ks > js) has the same one (or none
@@ -462,6 +448,7 @@ def _shared_window(js, ks):
     return (0, 0) if j0 < 0 else (j0, k0)
 
 
+@batch_kernel("bbbbb", work="4 * c1.size * int((ks - js).max())")
 @njit(cache=True, nogil=True)
 def _window_sums_runs_kernel(raw, js, ks, c1, c2):
     """:func:`_window_sums_kernel` with a window (js[b], ks[b]) of its own in each run
@@ -470,33 +457,11 @@ def _window_sums_runs_kernel(raw, js, ks, c1, c2):
         _window_sums_run(raw, b, js[b], ks[b], c1, c2)
 
 
-@parallel_twin(_window_sums_runs_kernel)
-@njit(cache=True, nogil=True, parallel=True)
-def _window_sums_runs_par(n, raw, js, ks, c1, c2):
-    for i in prange(n):
-        lo, hi = chunk(raw.shape[0], n, i)
-        _window_sums_runs_kernel(raw[lo:hi], js[lo:hi], ks[lo:hi], c1[lo:hi], c2[lo:hi])
-
-
 @njit(cache=True)
 def _aniso_runs_kernel(raw, js, ks, out):
     """:func:`_aniso_kernel` with a window (js[b], ks[b]) of its own in each run."""
     for b in range(raw.shape[0]):
         _aniso_run(raw, b, js[b], ks[b], out)
-
-
-@parallel_twin(_window_kernel)
-@njit(cache=True, nogil=True, parallel=True)
-def _window_par(n, raw, c1, c2, an, mean, vehicle, j, k, qterms, ncov, covs, out, d, S,
-                covs_out):
-    B = raw.shape[0]
-    per_run = vehicle.shape[0] == B  # one vehicle per run, else every vehicle (empty)
-    for i in prange(n):
-        lo, hi = chunk(B, n, i)
-        v = vehicle[lo:hi] if per_run else vehicle
-        _window_kernel(raw[lo:hi], c1[lo:hi], c2[lo:hi], an[lo:hi], mean[lo:hi], v, j, k,
-                       qterms, ncov, slice_runs(covs, lo, hi), out[lo:hi], d[lo:hi], S[lo:hi],
-                       slice_runs(covs_out, lo, hi))
 
 
 @njit(cache=True)
@@ -536,7 +501,8 @@ def _displacement_kernel(raw, frac, k, heading, vehicle, out):
         out[b, 1] = s * dpx + c * dpy
 
 
-_ALL = np.zeros(0, np.int64)
+#: the ``vehicle`` argument of the window kernels meaning "every vehicle" (no index)
+ALL_VEHICLES = np.zeros(0, np.int64)
 #: (q_a, q_b, q_theta) dt^2 rows (1 or N, 3) and "any q_b != 0" of each (q, dt) seen
 _QTERMS: dict = {}
 
@@ -626,8 +592,7 @@ class OdometryBlock:
         if hit is None:
             c1 = np.empty((self.B, self.N, 2))
             c2 = np.empty((self.B, self.N, 3))
-            call_split(_window_sums_kernel, self.B, 8 * self.B * self.N * (k - j), "b--bb",
-                       self.raw, j, k, c1, c2)
+            _window_sums_kernel(self.raw, j, k, c1, c2)
             hit = self._wsums[key] = (c1, c2)
         return hit
 
@@ -659,12 +624,12 @@ class OdometryBlock:
         (B, N, 2), the two parameters of the window's Jacobian Phi(k, j).
         """
         self._check_window(j, k)
-        mean = _f64(mean)
+        mean = f64(mean)
         if mean.shape != (self.B, self.N, 3):
             raise ValueError(f"mean must have shape {(self.B, self.N, 3)}, got {mean.shape}")
         out = np.empty_like(mean)
         d = np.empty((self.B, self.N, 2))
-        _advance_kernel(self.raw, mean, _ALL, j, k, out, d)
+        _advance_kernel(self.raw, mean, ALL_VEHICLES, j, k, out, d)
         return out, d
 
     def window(self, mean: np.ndarray, j: int, k: int, q=None,
@@ -683,9 +648,9 @@ class OdometryBlock:
             self._check_window(j, k)
         B = self.B
         M = self.N if vehicle is None else 1
-        mean = _f64(mean).reshape(B, M, 3)
-        covs = tuple([_f64(P).reshape(B, M, 3, 3) for P in covs])
-        veh = _ALL if vehicle is None else self._vehicles(vehicle)
+        mean = f64(mean).reshape(B, M, 3)
+        covs = tuple([f64(P).reshape(B, M, 3, 3) for P in covs])
+        veh = ALL_VEHICLES if vehicle is None else self._vehicles(vehicle)
         out, d, S, new = self._window(mean, j, k, q, covs, veh)
         if vehicle is not None:
             return out[:, 0], d[:, 0], S[:, 0], tuple([P[:, 0] for P in new])
@@ -701,10 +666,8 @@ class OdometryBlock:
         c1, c2 = self._window_sums(j, k)
         an = self._aniso_sums(j, k) if aniso else c1
         # (a placeholder tuple when there are no covariances: typed, never touched)
-        call_split(_window_kernel, B, B * M * (1 + len(covs)) * 64,
-                   "bbbbb" + "-b"[veh.shape[0] == B] + "----tbbbt", self.raw, c1, c2, an,
-                   mean, veh, j, k, qterms, len(covs), covs or (S,), out, d, S,
-                   new or (S,))
+        _window_kernel(self.raw, c1, c2, an, mean, veh, j, k, qterms, len(covs), covs or (S,), out,
+                       d, S, new or (S,))
         return out, d, S, new
 
     def window_runs(self, mean: np.ndarray, js: np.ndarray, ks: np.ndarray, q=None,
@@ -714,12 +677,12 @@ class OdometryBlock:
         unchanged, d = 0, S = 0). Run b's results are bit-identical to those of
         ``window(mean, js[b], ks[b])``. Returns ``(mean_k, d, S, covs_k)``."""
         B = self.B
-        js = _batch(js, (B,), np.int64, "js")
-        ks = _batch(ks, (B,), np.int64, "ks")
+        js = as_batch(js, (B,), np.int64, "js")
+        ks = as_batch(ks, (B,), np.int64, "ks")
         if np.any(js < 0) or np.any(ks < js) or np.any(ks > self.T):
             raise ValueError(f"windows must satisfy 0 <= js <= ks <= T={self.T}")
-        mean = _f64(mean).reshape(B, self.N, 3)
-        covs = tuple([_f64(P).reshape(B, self.N, 3, 3) for P in covs])
+        mean = f64(mean).reshape(B, self.N, 3)
+        covs = tuple([f64(P).reshape(B, self.N, 3, 3) for P in covs])
         return self._window_runs(mean, js, ks, q, covs)
 
     def _window_runs(self, mean: np.ndarray, js: np.ndarray, ks: np.ndarray, q,
@@ -737,16 +700,14 @@ class OdometryBlock:
         else:
             c1 = np.empty((B, self.N, 2))
             c2 = np.empty((B, self.N, 3))
-            work = 8 * B * self.N * int(np.max(ks - js))
-            call_split(_window_sums_runs_kernel, B, work, "bbbbb", self.raw, js, ks, c1, c2)
+            _window_sums_runs_kernel(self.raw, js, ks, c1, c2)
             if aniso:
                 an = np.empty((B, self.N, 2))
                 _aniso_runs_kernel(self.raw, js, ks, an)
             else:
                 an = c1
-        call_split(_window_runs_kernel, B, B * M * (1 + len(covs)) * 64, "bbbbbbb--tbbbt",
-                   self.raw, c1, c2, an, mean, js, ks, qterms, len(covs), covs or (S,), out,
-                   d, S, new or (S,))
+        _window_runs_kernel(self.raw, c1, c2, an, mean, js, ks, qterms, len(covs), covs or (S,),
+                            out, d, S, new or (S,))
         return out, d, S, new
 
     def _q_terms(self, q) -> tuple[np.ndarray, bool]:
@@ -785,7 +746,7 @@ class OdometryBlock:
         The same operations as :meth:`advance_mean` (``mean + d``): bit-identical at k.
         """
         self._check_window(j, k)
-        mean = _f64(mean)
+        mean = f64(mean)
         if mean.shape != (self.B, self.N, 3):
             raise ValueError(f"mean must have shape {(self.B, self.N, 3)}, got {mean.shape}")
         out = np.empty((self.B, k - j, self.N, 3))
@@ -822,12 +783,12 @@ class OdometryBlock:
         qterms, aniso = self._q_terms(q)
         B, N = self.B, self.N
         if vehicle is None:
-            head = _f64(heading)
-            veh = _ALL
+            head = f64(heading)
+            veh = ALL_VEHICLES
             if head.shape != (B, N):
                 raise ValueError(f"heading must have shape {(B, N)}, got {head.shape}")
         else:
-            head = _f64(heading).reshape(B, 1)
+            head = f64(heading).reshape(B, 1)
             veh = self._vehicles(vehicle)
         S = np.zeros((B, head.shape[1], 3, 3))
         if k > j:
@@ -837,8 +798,8 @@ class OdometryBlock:
         return S if vehicle is None else S[:, 0]
 
     def _vehicles(self, vehicle) -> np.ndarray:
-        v = _batch(vehicle, (self.B,), np.int64, "vehicle")
-        if _first_outside(v, 0, self.N - 1) >= 0:
+        v = as_batch(vehicle, (self.B,), np.int64, "vehicle")
+        if first_outside(v, 0, self.N - 1) >= 0:
             raise ValueError(f"vehicle indices must be in [0, {self.N - 1}], got {v}")
         return v
 
@@ -846,7 +807,7 @@ class OdometryBlock:
                     vehicle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`advance_mean` for one vehicle per run: ``pose`` (B, 3) of ``vehicle`` (B,)."""
         self._check_window(j, k)
-        pose = _f64(pose)
+        pose = f64(pose)
         if pose.shape != (self.B, 3):
             raise ValueError(f"pose must have shape {(self.B, 3)}, got {pose.shape}")
         out = np.empty((self.B, 1, 3))
@@ -867,7 +828,7 @@ class OdometryBlock:
         self._check_window(0, k)
         B = self.B
         out = np.empty((B, 2))
-        _displacement_kernel(self.raw, _batch(frac_index, (B,), name="frac_index"), k,
-                             _batch(heading_k, (B,), name="heading_k"),
+        _displacement_kernel(self.raw, as_batch(frac_index, (B,), name="frac_index"), k,
+                             as_batch(heading_k, (B,), name="heading_k"),
                              self._vehicles(vehicle), out)
         return out

@@ -71,7 +71,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .models import OdometryBlock, _f64, apply_phi
+from .models import OdometryBlock, apply_phi, f64
 
 __all__ = ["second_order_window", "SecondOrderWindow"]
 
@@ -197,7 +197,7 @@ def second_order_window(odo: OdometryBlock, mean: np.ndarray, heading_var: np.nd
     """
     B, N = odo.B, odo.N
     state = _AnchorState(B, N)
-    var_t = _f64(heading_var)
+    var_t = f64(heading_var)
     if var_t.shape != (B, N):
         raise ValueError(f"heading_var must have shape {(B, N)}, got {var_t.shape}")
     if not np.all(var_t >= 0.0):
@@ -224,7 +224,7 @@ class _AnchorState:
 def _continue(odo: OdometryBlock, state: _AnchorState, mean, j: int, k: int, q):
     odo._check_window(j, k)
     B, N = odo.B, odo.N
-    mean = _f64(mean)
+    mean = f64(mean)
     if mean.shape != (B, N, 3):
         raise ValueError(f"mean must have shape {(B, N, 3)}, got {mean.shape}")
     qterms, _ = odo._q_terms(q)

@@ -37,7 +37,7 @@ def test_readme_names_the_extras_and_the_mrclam_source():
 
 
 def test_first_run_says_it_compiles(monkeypatch, tmp_path, capsys):
-    import estimators.threads as threads
+    import coopnav_kernels as threads
 
     monkeypatch.setattr(threads, "kernels_cached", lambda: False)
     assert main(["reproduce", "table1", "--runs", "2", "--out", str(tmp_path / "a"),
@@ -51,7 +51,7 @@ def test_first_run_says_it_compiles(monkeypatch, tmp_path, capsys):
 
 
 def test_kernels_cached_reads_numba_s_cache():
-    from estimators.threads import kernels_cached
+    from coopnav_kernels import kernels_cached
 
     assert isinstance(kernels_cached(), bool)
     # once both core kernels have run in this process, they are in numba's cache

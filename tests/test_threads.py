@@ -1,4 +1,4 @@
-"""Splitting batch loops over threads changes no number (estimators.threads)."""
+"""Splitting batch loops over threads changes no number (coopnav_kernels)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 import coopnav_env.world as world_mod
+import coopnav_kernels as threads
 from coopnav_env import preset, run_monte_carlo
 from coopnav_env.vector_env import CoopNavVectorEnv
-from estimators import available, threads
+from estimators import available
 
 
 @pytest.fixture(params=["twins", "pool"])
@@ -111,9 +112,8 @@ _LAYER_SCRIPT = """
 import os
 
 import numpy as np
-from numba.np.ufunc import parallel as npar
 from coopnav_env.vector_env import CoopNavVectorEnv
-from estimators import threads
+import coopnav_kernels as threads
 env = CoopNavVectorEnv(num_envs=64, estimator="alg2")
 obs, _ = env.reset(seed=5)
 a = np.zeros((64, 4), np.int64)
@@ -121,7 +121,10 @@ a[:, 0] = 1
 for _ in range(3):
     obs, *_ = env.step(a)
 import numba
-layer = numba.threading_layer() if npar._is_initialized else "none"
+try:
+    layer = numba.threading_layer()
+except ValueError:  # no layer started
+    layer = "none"
 print(threads._twins_ready(), layer, repr(float(obs.sum())))
 """
 
@@ -153,11 +156,12 @@ def test_numba_openmp_layer_is_never_started():
 def test_cold_twins_wait_for_a_long_run(monkeypatch):
     """A twin neither compiled nor cached runs on the pool until its kernel has spent
     TWIN_AFTER_SECONDS there (short commands skip its 1-3 s compile); results agree."""
-    from estimators.models import _window_kernel
+    from estimators.models import _window_kernel as declared
 
     monkeypatch.setattr(threads, "_on_disk", lambda d: False)
     monkeypatch.setattr(threads, "MIN_WORK", 0)
-    twin = threads._TWINS[_window_kernel]
+    _window_kernel, twin = declared.kernel, declared.twin
+    assert threads._TWINS[_window_kernel] is twin
     monkeypatch.setattr(twin, "overloads", {})  # as in a fresh process
     threads.set_twin_mode("auto")
     try:
