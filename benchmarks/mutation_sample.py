@@ -38,7 +38,7 @@ PLAN = {
                                "tests/test_mutants.py"]),
     "estimators/validation.py": (8, ["tests/test_bad_input.py",
                                      "tests/test_bad_input_properties.py"]),
-    "estimators/threads.py": (4, ["tests/test_threads.py"]),
+    "coopnav_kernels/__init__.py": (4, ["tests/test_threads.py"]),
     "estimators/cona.py": (4, ["tests/test_estimators.py", "tests/test_bad_input.py"]),
     "coopnav_env/world.py": (6, ["tests/test_world.py", "tests/test_mutants.py"]),
     "coopnav_env/env.py": (6, ["tests/test_env_api.py", "tests/test_env_behaviour.py",

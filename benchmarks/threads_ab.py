@@ -16,17 +16,19 @@ speed differs.
 
 from __future__ import annotations
 
-import sys
+import argparse
 
 from speed_targets import bench_vector
 
-from estimators import threads
+import coopnav_kernels as threads
 
 
 def main() -> None:
-    B = int(sys.argv[1]) if len(sys.argv) > 1 else 1024
-    steps = int(sys.argv[2]) if len(sys.argv) > 2 else 119
-    rounds = int(sys.argv[3]) if len(sys.argv) > 3 else 4
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    for name, default in (("B", 1024), ("steps", 119), ("rounds", 4)):
+        p.add_argument(name, type=int, nargs="?", default=default, help=f"default {default}")
+    args = p.parse_args()
+    B, steps, rounds = args.B, args.steps, args.rounds
     twins = dict(threads._TWINS)
 
     def mode(name: str) -> None:

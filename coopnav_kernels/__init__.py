@@ -229,27 +229,11 @@ def slice_runs(arrays, lo, hi):  # pragma: no cover - only called from numba
     raise NotImplementedError
 
 
-def _cut1(arrays, lo, hi):
-    return (arrays[0][lo:hi],)
-
-
-def _cut2(arrays, lo, hi):
-    return (arrays[0][lo:hi], arrays[1][lo:hi])
-
-
-def _cut3(arrays, lo, hi):
-    return (arrays[0][lo:hi], arrays[1][lo:hi], arrays[2][lo:hi])
-
-
-def _cut4(arrays, lo, hi):
-    return (arrays[0][lo:hi], arrays[1][lo:hi], arrays[2][lo:hi], arrays[3][lo:hi])
-
-
 @overload(slice_runs, jit_options={"cache": True})
 def _slice_runs(arrays, lo, hi):
-    # one implementation per tuple length (a tuple's length is part of its type)
-    if isinstance(arrays, types.BaseTuple) and 1 <= len(arrays) <= 4:
-        return (_cut1, _cut2, _cut3, _cut4)[len(arrays) - 1]
+    if isinstance(arrays, types.BaseTuple):  # one implementation per length (part of the type)
+        cut = "".join(f"arrays[{i}][lo:hi], " for i in range(len(arrays)))
+        return eval(compile(f"lambda arrays, lo, hi: ({cut})", __file__, "eval"))
     return None
 
 
