@@ -315,46 +315,43 @@ class BatchKernel:
             _PROBES.append(kernel)
 
     def __call__(self, *args) -> None:
+        kernel, layout = self.kernel, self.layout
         B = args[self._b].shape[0]
         if B < 2:  # the common small case, first
-            self.kernel(*args)
+            kernel(*args)
             return
-        _call_split(self.kernel, B, self._work(*args), self.layout, *args)
-
-
-def _call_split(kernel: Callable, B: int, work: int, layout: str, *args) -> None:
-    """``kernel(*args)`` split over the batch axis (twin, pool or not at all)."""
-    if work < PAR_MIN_WORK and work < MIN_WORK:
-        kernel(*args)
-        return
-    twin = _TWINS.get(kernel)
-    cold = False
-    if twin is not None and _twins_ready():
-        if _twin_warm(kernel, twin):
-            k = _slices(B, work, PAR_MIN_WORK)
-            if k > 1:
-                twin(k, *args)
-            else:
-                kernel(*args)
+        work = self._work(*args)
+        if work < PAR_MIN_WORK and work < MIN_WORK:
+            kernel(*args)
             return
-        cold = True
-    if _slices(B, work) <= 1:
-        kernel(*args)
-        return
+        twin = _TWINS.get(kernel)
+        cold = False
+        if twin is not None and _twins_ready():
+            if _twin_warm(kernel, twin):
+                k = _slices(B, work, PAR_MIN_WORK)
+                if k > 1:
+                    twin(k, *args)
+                else:
+                    kernel(*args)
+                return
+            cold = True
+        if _slices(B, work) <= 1:
+            kernel(*args)
+            return
 
-    def part(lo: int, hi: int) -> None:
-        kernel(*[a[lo:hi] if c == "b" or c == "a" and a.shape[0] == B
-                 else tuple([x[lo:hi] for x in a]) if c == "t" else a
-                 for c, a in zip(layout, args)])
+        def part(lo: int, hi: int) -> None:
+            kernel(*[a[lo:hi] if c == "b" or c == "a" and a.shape[0] == B
+                     else tuple([x[lo:hi] for x in a]) if c == "t" else a
+                     for c, a in zip(layout, args)])
 
-    if not cold:
+        if not cold:
+            run_split(part, B, work)
+            return
+        compiled = len(kernel.overloads)
+        t0 = time.perf_counter()
         run_split(part, B, work)
-        return
-    compiled = len(kernel.overloads)
-    t0 = time.perf_counter()
-    run_split(part, B, work)
-    if len(kernel.overloads) != compiled:  # this call compiled the kernel: not its run time
-        return
-    spent = _pool_seconds[kernel] = _pool_seconds.get(kernel, 0.0) + time.perf_counter() - t0
-    if spent >= TWIN_AFTER_SECONDS:
-        _warm.pop(kernel, None)  # decided again at the next call: compile the twin
+        if len(kernel.overloads) != compiled:  # this call compiled the kernel: not run time
+            return
+        spent = _pool_seconds[kernel] = _pool_seconds.get(kernel, 0.0) + time.perf_counter() - t0
+        if spent >= TWIN_AFTER_SECONDS:
+            _warm.pop(kernel, None)  # decided again at the next call: compile the twin
