@@ -61,6 +61,16 @@ def test_vector_env_is_bit_identical_for_any_thread_count(always_split):
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
 
 
+def test_every_declared_twin_runs(always_split):
+    """The two scenarios above run every batch kernel through its generated twin (so the
+    bit-identity they check covers each layout)."""
+    if always_split != "twins" or not threads._twins_ready():
+        pytest.skip("twins only (numba's TBB layer)")
+    _episode(2), _table1(2)
+    assert len(threads._TWINS) >= 11
+    assert all(twin.signatures for twin in threads._TWINS.values())
+
+
 def test_thread_count_is_validated(monkeypatch):
     for bad in (0, -1, 1.5, True, "2"):
         with pytest.raises(ValueError, match="threads must be a positive integer"):
