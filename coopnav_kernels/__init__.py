@@ -258,8 +258,8 @@ _LAYOUT = "bat-"  # the letters of a batch_kernel layout (see batch_kernel)
 def batch_kernel(layout: str, work: str, probe: bool = False) -> Callable:
     """Decorator: declare an ``@njit`` kernel whose outer loop runs over the batch axis,
     and generate its parallel twin. Calling the result calls the kernel on contiguous
-    slices of runs, split as :func:`run_split` decides (an unsplit call goes straight to
-    the kernel, unsliced).
+    slices of runs, through the twin or the pool as described above (an unsplit call goes
+    straight to the kernel, unsliced).
 
     ``layout`` has one letter per argument: ``b`` an array whose first axis is the batch
     (sliced; the first one gives B), ``t`` a tuple of such arrays, ``a`` an array sliced
