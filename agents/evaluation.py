@@ -38,11 +38,12 @@ from typing import Any
 import numpy as np
 
 from coopnav_env.metrics import ci95
+from estimators.registry import Registry
 
 from .base import Policy
 
 __all__ = ["EvalResult", "evaluate_policy", "make_policy", "register_policy", "policy_names",
-           "POLICIES", "EVAL_SEED",
+           "POLICY_FACTORIES", "EVAL_SEED",
            "TRAIN_SEED_LIMIT", "METRICS"]
 
 #: first evaluation seed by default; training seeds stay below TRAIN_SEED_LIMIT
@@ -51,10 +52,6 @@ TRAIN_SEED_LIMIT = 10**9
 #: the per-episode metrics, in table order
 METRICS = ("cauv_error_m", "fauv_error_m", "surfacing_seconds", "surfacings", "reward",
            "cauv_std_m")
-
-#: the built-in policy names (:func:`policy_names` includes registered ones)
-POLICIES = ("round_robin", "fig7", "fig8", "periodic", "greedy", "planner", "privileged",
-            "pretrained", "pretrained-decentralized")
 
 
 def task_of(env: Any) -> Any:
@@ -131,34 +128,36 @@ def _schedule(cls_name: str, seeded: bool = False) -> Callable[..., Policy]:
     return make
 
 
+def _check(name: str, factory: Any) -> None:
+    if name.endswith(".zip"):
+        raise ValueError(f"policy name must be a non-empty string not ending in .zip, got "
+                         f"{name!r}")
+
+
 #: policy name -> factory(env, seed, **kwargs) (``register_policy`` adds to it)
-_FACTORIES: dict[str, Callable[..., Policy]] = {
-    "round_robin": _schedule("RoundRobin"), "fig7": _schedule("Fig7Schedule"),
-    "fig8": _schedule("Fig8Schedule", seeded=True), "periodic": _periodic,
-    "greedy": _greedy, "planner": _lookahead(False), "privileged": _lookahead(True),
-    "pretrained": _pretrained("pretrained"),
-    "pretrained-decentralized": _pretrained("pretrained-decentralized"),
-}
+POLICY_FACTORIES = Registry("policy", check=_check)
+for _name, _factory in {
+        "round_robin": _schedule("RoundRobin"), "fig7": _schedule("Fig7Schedule"),
+        "fig8": _schedule("Fig8Schedule", seeded=True), "periodic": _periodic,
+        "greedy": _greedy, "planner": _lookahead(False), "privileged": _lookahead(True),
+        "pretrained": _pretrained("pretrained"),
+        "pretrained-decentralized": _pretrained("pretrained-decentralized")}.items():
+    POLICY_FACTORIES.register(_name, _factory)
 
 
 def register_policy(name: str, factory: Callable[..., Policy], replace: bool = False) -> None:
     """Make ``factory(env, seed, **kwargs) -> Policy`` available as ``make_policy(name, ..)``
     and ``coopnav evaluate --policy name`` (a policy class taking ``(env, **kwargs)``
     works too: the seed is then not passed)."""
-    if not isinstance(name, str) or not name or name.endswith(".zip"):
-        raise ValueError(f"policy name must be a non-empty string not ending in .zip, got "
-                         f"{name!r}")
-    if name in _FACTORIES and not replace:
-        raise ValueError(f"policy {name!r} is already registered; pass replace=True")
     if isinstance(factory, type):
         cls = factory
         factory = lambda env, seed, **kw: cls(env, **kw)  # noqa: E731
-    _FACTORIES[name] = factory
+    POLICY_FACTORIES.register(name, factory, replace)
 
 
 def policy_names() -> tuple[str, ...]:
     """Every registered policy name (built-in ones first)."""
-    return tuple(_FACTORIES)
+    return tuple(POLICY_FACTORIES.names())
 
 
 def make_policy(name: str, env: Any, seed: int | None = 0, **kwargs: Any) -> Policy:
@@ -168,17 +167,11 @@ def make_policy(name: str, env: Any, seed: int | None = 0, **kwargs: Any) -> Pol
     ``env``: the env, its EnvConfig or a dict of env arguments. ``kwargs`` go to
     the policy's constructor (e.g. ``threshold_m`` for ``greedy``).
     """
-    if not isinstance(name, str):
-        raise ValueError(f"policy must be one of {', '.join(policy_names())} or a path to a "
-                         f"model .zip, got {name!r}")
-    if name.endswith(".zip"):
+    if isinstance(name, str) and name.endswith(".zip"):
         from .training import load_policy
 
         return load_policy(name, env=env)
-    if name not in _FACTORIES:
-        raise ValueError(f"policy must be one of {', '.join(policy_names())} or a path to a "
-                         f"model .zip, got {name!r}")
-    return _FACTORIES[name](env, seed, **kwargs)
+    return POLICY_FACTORIES.get(name, " or a path to a model .zip")(env, seed, **kwargs)
 
 
 @dataclass

@@ -3,7 +3,7 @@
     PYTHONPATH=$PWD python benchmarks/record_table1.py --save before.npz
     PYTHONPATH=$PWD python benchmarks/record_table1.py --compare before.npz
 
-Runs ``run_monte_carlo(preset("paper_table1"), all 7, runs=400, seed=0)`` and
+Runs ``run_monte_carlo(preset("paper_table1"), table1_estimators(), runs=400, seed=0)`` and
 either saves every estimator's (runs, N) error array or prints the largest
 relative difference against a saved file (the speed work must keep results to
 ~1e-9 relative).
@@ -16,7 +16,7 @@ import argparse
 import numpy as np
 
 from coopnav_env import preset
-from coopnav_env.reproduce import TABLE1_ESTIMATORS
+from coopnav_env.reproduce import table1_estimators
 from coopnav_env.runner import run_monte_carlo
 
 
@@ -26,7 +26,7 @@ def main() -> None:
     p.add_argument("--compare")
     p.add_argument("--runs", type=int, default=400)
     args = p.parse_args()
-    res = run_monte_carlo(preset("paper_table1"), TABLE1_ESTIMATORS, runs=args.runs, seed=0,
+    res = run_monte_carlo(preset("paper_table1"), table1_estimators(), runs=args.runs, seed=0,
                           progress=False)
     arrays = {f"err_{n}": res.err[n] for n in res.names}
     arrays.update({f"nees_{n}": res.nees[n] for n in res.names})

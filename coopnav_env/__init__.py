@@ -52,30 +52,6 @@ def _register() -> None:
         register("aec", "coopnav/coopnav_v0", entry_point="coopnav_env.env:env")
 
 
-def _register_task_ids(task) -> None:
-    """Register a task's Gymnasium id (single-agent, vector entry point) and PettingZoo ids."""
-    import functools
-
-    import gymnasium
-
-    if task.id not in gymnasium.registry:
-        gymnasium.register(id=task.id, entry_point="coopnav_env.wrappers:SchedulingEnv",
-                           vector_entry_point="coopnav_env.vector_env:CoopNavVectorEnv",
-                           kwargs={"task": task.id})
-    try:
-        from pettingzoo import aec_registry, parallel_registry, register
-    except ImportError:  # pragma: no cover
-        return
-    from .env import env as aec_env
-    from .env import parallel_env as par_env
-
-    if task.pettingzoo_id not in parallel_registry:
-        register("parallel", task.pettingzoo_id,
-                 entry_point=functools.partial(par_env, task=task.id))
-    if task.pettingzoo_id not in aec_registry:
-        register("aec", task.pettingzoo_id, entry_point=functools.partial(aec_env, task=task.id))
-
-
 _register()
 from .tasks import available_tasks  # noqa: E402  (registers the suite's ids)
 

@@ -141,14 +141,15 @@ def bench_filterpy(runs_timed: int = 2, runs_total: int = 400) -> dict[str, Any]
 
 def bench_table1(runs: int = 400, repeat: int = 1) -> dict[str, Any]:
     """Wall seconds of Table I at paper size, every registered Table I estimator."""
-    from .reproduce import TABLE1_ESTIMATORS, table1
+    from .reproduce import table1, table1_estimators
 
+    names = table1_estimators()
     best = math.inf
     for _ in range(repeat):
         t0 = time.perf_counter()
-        table1(runs=runs, seed=0, out=None, progress=False, estimators=TABLE1_ESTIMATORS)
+        table1(runs=runs, seed=0, out=None, progress=False, estimators=names)
         best = min(best, time.perf_counter() - t0)
-    return {"seconds": best, "runs": runs, "estimators": TABLE1_ESTIMATORS}
+    return {"seconds": best, "runs": runs, "estimators": names}
 
 
 # ----------------------------------------------------------------------------- envs

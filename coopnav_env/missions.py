@@ -4,8 +4,9 @@ Open-loop missions give controls as a function of time only (the same for every
 run; vectorized over time). Closed-loop missions (waypoints, user callables
 with ``closed_loop=True``) compute each step's control from the true pose.
 
-Build one with :func:`make_mission` from a :class:`~coopnav_env.config.MissionConfig`,
-or wrap any callable with :class:`CallableMission`.
+Build one with :func:`make_mission` from a :class:`~coopnav_env.config.MissionConfig`
+(each ``kind`` is a builder registered in :data:`MISSIONS`), or wrap any callable with
+:class:`CallableMission`.
 """
 
 from __future__ import annotations
@@ -14,10 +15,12 @@ from collections.abc import Callable
 
 import numpy as np
 
+from estimators.registry import Registry
+
 from .config import MissionConfig
 
 __all__ = ["Mission", "survey_controls", "lane_survey_controls", "lane_turns",
-           "CallableMission", "make_mission"]
+           "CallableMission", "make_mission", "MISSIONS"]
 
 
 def survey_controls(t: np.ndarray, speed: float, leg_length: float, turn_rate: float,
@@ -176,74 +179,95 @@ class CallableMission(Mission):
         return self._check(self.fn(t, pose), pose.shape)
 
 
+#: ``mission.kind`` -> ``builder(cfg, n_vehicles) -> Mission`` (vehicle 0 = CAUV)
+MISSIONS = Registry("mission.kind")
+
+
 def make_mission(cfg: MissionConfig, n_vehicles: int) -> Mission:
     """The mission described by ``cfg`` for ``n_vehicles`` vehicles (vehicle 0 = CAUV)."""
-    N = n_vehicles
+    return MISSIONS.get(cfg.kind)(cfg, n_vehicles)
+
+
+@MISSIONS.register("shared_survey")
+def _shared_survey(cfg: MissionConfig, N: int) -> Mission:
+    def fn(t):
+        u = survey_controls(t, cfg.speed, cfg.leg_length, cfg.turn_rate)
+        return np.broadcast_to(u[:, None, :], (len(t), N, 3)).copy()
+    return _OpenLoop(N, fn, np.zeros((N, 3)))
+
+
+@MISSIONS.register("survey")
+def _survey(cfg: MissionConfig, N: int) -> Mission:
     sv = (cfg.speed, cfg.leg_length, cfg.turn_rate)
-    if cfg.kind == "shared_survey":
-        def fn(t):
-            u = survey_controls(t, *sv)
-            return np.broadcast_to(u[:, None, :], (len(t), N, 3)).copy()
-        return _OpenLoop(N, fn, np.zeros((N, 3)))
-    if cfg.kind == "survey":
-        period = 2 * (cfg.leg_length / cfg.speed + np.pi / cfg.turn_rate)
-        def fn(t):
-            return np.stack([survey_controls(t, *sv, phase=n * period / N) for n in range(N)], 1)
-        starts = np.zeros((N, 3))
-        starts[:, 1] = 25.0 * np.arange(N)
-        return _OpenLoop(N, fn, starts)
-    if cfg.kind in ("fig2", "circles"):
-        w = cfg.circle_speed / cfg.circle_radius
-        first_circler = 1 if cfg.kind == "fig2" else 0
-        def fn(t):
-            u = np.zeros((len(t), N, 3))
-            if first_circler == 1:
-                u[:, 0] = survey_controls(t, *sv)
-            u[:, first_circler:, 0] = cfg.circle_speed
-            sign = np.where(np.arange(first_circler, N) % 2 == 1, 1.0, -1.0)
-            u[:, first_circler:, 2] = w * sign
-            return u
-        starts = np.zeros((N, 3))
-        if cfg.kind == "fig2":
-            # FAUVs spread over the CAUV's survey area (legs along x, stacked in y)
-            spacing = 2 * cfg.speed / cfg.turn_rate
-            for i in range(1, N):
-                frac = i / N
-                starts[i, 0] = cfg.leg_length * (0.2 + 0.6 * ((i - 1) % 2))
-                starts[i, 1] = spacing * (1.5 * frac * (N - 1) / 2)
-        else:
-            starts[:, 0] = 3 * cfg.circle_radius * np.arange(N)
-        return _OpenLoop(N, fn, starts)
-    if cfg.kind == "lanes":
-        # lane l spans y in [(l - mid) spacing, (l - mid + 1) spacing); the CAUV takes the
-        # middle lane, the FAUVs the others in order
-        mid = (N - 1) // 2
-        lanes = [mid] + [lane for lane in range(N) if lane != mid]
-        speeds = [cfg.speed] + [cfg.fauv_speed] * (N - 1)
+    period = 2 * (cfg.leg_length / cfg.speed + np.pi / cfg.turn_rate)
+    def fn(t):
+        return np.stack([survey_controls(t, *sv, phase=n * period / N) for n in range(N)], 1)
+    starts = np.zeros((N, 3))
+    starts[:, 1] = 25.0 * np.arange(N)
+    return _OpenLoop(N, fn, starts)
 
-        def fn(t):
-            return np.stack([lane_survey_controls(t, speeds[n], cfg.leg_length, cfg.turn_rate,
-                                                  cfg.spacing) for n in range(N)], 1)
-        starts = np.zeros((N, 3))
-        starts[:, 1] = (np.array(lanes) - mid) * cfg.spacing
-        return _OpenLoop(N, fn, starts)
-    if cfg.kind == "stations":
-        # FAUV i circles station (i spacing, +-spacing) beside the CAUV's transect along x
-        w = cfg.circle_speed / cfg.circle_radius
 
-        def fn(t):
-            u = np.zeros((len(t), N, 3))
-            u[:, 0, 0] = cfg.speed
-            u[:, 1:, 0] = cfg.circle_speed
-            u[:, 1:, 2] = w * np.where(np.arange(1, N) % 2 == 1, 1.0, -1.0)
-            return u
-        starts = np.zeros((N, 3))
+@MISSIONS.register("fig2")
+@MISSIONS.register("circles")
+def _circles(cfg: MissionConfig, N: int) -> Mission:
+    sv = (cfg.speed, cfg.leg_length, cfg.turn_rate)
+    w = cfg.circle_speed / cfg.circle_radius
+    first_circler = 1 if cfg.kind == "fig2" else 0
+    def fn(t):
+        u = np.zeros((len(t), N, 3))
+        if first_circler == 1:
+            u[:, 0] = survey_controls(t, *sv)
+        u[:, first_circler:, 0] = cfg.circle_speed
+        sign = np.where(np.arange(first_circler, N) % 2 == 1, 1.0, -1.0)
+        u[:, first_circler:, 2] = w * sign
+        return u
+    starts = np.zeros((N, 3))
+    if cfg.kind == "fig2":
+        # FAUVs spread over the CAUV's survey area (legs along x, stacked in y)
+        spacing = 2 * cfg.speed / cfg.turn_rate
         for i in range(1, N):
-            side = 1.0 if i % 2 == 1 else -1.0
-            # on the circle below (left turns) or above (right turns) the station, heading 0
-            starts[i, 0] = i * cfg.spacing
-            starts[i, 1] = side * cfg.spacing - side * cfg.circle_radius
-        return _OpenLoop(N, fn, starts)
-    if cfg.kind == "waypoints":
-        return _Waypoints(N, cfg)
-    raise ValueError(f"mission.kind {cfg.kind!r} is not supported")  # pragma: no cover
+            frac = i / N
+            starts[i, 0] = cfg.leg_length * (0.2 + 0.6 * ((i - 1) % 2))
+            starts[i, 1] = spacing * (1.5 * frac * (N - 1) / 2)
+    else:
+        starts[:, 0] = 3 * cfg.circle_radius * np.arange(N)
+    return _OpenLoop(N, fn, starts)
+
+
+@MISSIONS.register("lanes")
+def _lanes(cfg: MissionConfig, N: int) -> Mission:
+    # lane l spans y in [(l - mid) spacing, (l - mid + 1) spacing); the CAUV takes the
+    # middle lane, the FAUVs the others in order
+    mid = (N - 1) // 2
+    lanes = [mid] + [lane for lane in range(N) if lane != mid]
+    speeds = [cfg.speed] + [cfg.fauv_speed] * (N - 1)
+
+    def fn(t):
+        return np.stack([lane_survey_controls(t, speeds[n], cfg.leg_length, cfg.turn_rate,
+                                              cfg.spacing) for n in range(N)], 1)
+    starts = np.zeros((N, 3))
+    starts[:, 1] = (np.array(lanes) - mid) * cfg.spacing
+    return _OpenLoop(N, fn, starts)
+
+
+@MISSIONS.register("stations")
+def _stations(cfg: MissionConfig, N: int) -> Mission:
+    # FAUV i circles station (i spacing, +-spacing) beside the CAUV's transect along x
+    w = cfg.circle_speed / cfg.circle_radius
+
+    def fn(t):
+        u = np.zeros((len(t), N, 3))
+        u[:, 0, 0] = cfg.speed
+        u[:, 1:, 0] = cfg.circle_speed
+        u[:, 1:, 2] = w * np.where(np.arange(1, N) % 2 == 1, 1.0, -1.0)
+        return u
+    starts = np.zeros((N, 3))
+    for i in range(1, N):
+        side = 1.0 if i % 2 == 1 else -1.0
+        # on the circle below (left turns) or above (right turns) the station, heading 0
+        starts[i, 0] = i * cfg.spacing
+        starts[i, 1] = side * cfg.spacing - side * cfg.circle_radius
+    return _OpenLoop(N, fn, starts)
+
+
+MISSIONS.register("waypoints", lambda cfg, N: _Waypoints(N, cfg))

@@ -23,7 +23,7 @@ from .io import OutputDir
 from .metrics import ci95, summarize
 from .runner import run_monte_carlo
 
-__all__ = ["PAPER_TABLE1", "TABLE1_ESTIMATORS", "CONSISTENT_ESTIMATORS", "table1",
+__all__ = ["PAPER_TABLE1", "table1_estimators", "consistent_estimators", "table1",
            "obs_time_sweep", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig2", "EXPERIMENTS"]
 
 #: Table I of the paper: mean Euclidean CAUV error (m) and variance over 400 runs.
@@ -33,13 +33,27 @@ PAPER_TABLE1: dict[str, tuple[float | None, float | None]] = {
     "cona_modified": (22.3, None),
     "alg1": (3.3, 2.4),
     "alg2": (3.0, 1.6),
-    "cekf": (None, None),
-    "ci": (None, None),
 }
-TABLE1_ESTIMATORS = list(PAPER_TABLE1)
-#: Consistency variants (not in the paper), extra rows of Table I and curves of Fig. 3.
-CONSISTENT_ESTIMATORS = ["prediction_som", "alg2_fej", "alg2_fej_som", "alg2_fej_so",
-                         "cekf_fej", "cekf_fej_som", "cekf_fej_so"]
+
+
+def table1_estimators() -> list[str]:
+    """Table I's rows: the paper's, then every other registered estimator that is not a
+    variant of another (the references: the centralized EKF, covariance intersection)."""
+    from estimators import available, family
+
+    return [*PAPER_TABLE1, *(n for n in available() if family(n) == n and n not in PAPER_TABLE1)]
+
+
+def consistent_estimators() -> list[str]:
+    """The registered variants not in the paper (the consistency variants: extra rows of
+    Table I and curves of Fig. 3), each family after its Table I row."""
+    from estimators import available, family
+
+    rows = table1_estimators()
+    return sorted((n for n in available() if n not in rows),
+                  key=lambda n: rows.index(family(n)))
+
+
 LABELS = {"prediction": "Prediction", "cona": "CONA", "cona_modified": "CONA, modified",
           "alg1": "Alg1", "alg2": "Alg2", "cekf": "Centralized EKF (reference)",
           "ci": "Covariance intersection (reference)",
@@ -78,19 +92,20 @@ def _guarded(cfg: ScenarioConfig, obs: float) -> ScenarioConfig:
 
 # ----------------------------------------------------------------------------- Table I
 def table1(runs: int = 400, seed: int = 0, out: str | Path | None = None,
-           estimators: Sequence[str] = (*TABLE1_ESTIMATORS, *CONSISTENT_ESTIMATORS),
+           estimators: Sequence[str] | None = None,
            progress: bool = True,
            config: ScenarioConfig | None = None) -> dict[str, Any]:
     """Table I: mean CAUV eq. 7 error and its variance over runs, every algorithm.
 
     4 AUVs sharing one control sequence, random initial poses, 300 s,
-    observation time 5 s, no GPS (preset ``paper_table1``). The paper's rows
-    (:data:`TABLE1_ESTIMATORS`) come first; the consistency variants
-    (:data:`CONSISTENT_ESTIMATORS`) are extra rows. Estimators never change the
-    simulated world, so adding rows leaves the others' numbers bit-identical.
+    observation time 5 s, no GPS (preset ``paper_table1``). By default every registered
+    estimator: the rows of :func:`table1_estimators` first, then the consistency
+    variants (:func:`consistent_estimators`). Estimators never change the simulated
+    world, so adding rows leaves the others' numbers bit-identical.
     """
     cfg = config or preset("paper_table1")
-    names = _available(estimators)
+    names = _available(table1_estimators() + consistent_estimators() if estimators is None
+                       else estimators)
     t0 = time.perf_counter()
     res = run_monte_carlo(cfg, names, runs=runs, seed=seed, progress=progress)
     secs = time.perf_counter() - t0

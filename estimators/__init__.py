@@ -12,51 +12,43 @@ Estimators see odometry, ranges, messages and GPS fixes, never the truth.
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
-
 from .base import Estimator, drive_block
+from .registry import Registry
 
 __all__ = ["Estimator", "drive_block", "make_estimator", "available", "estimator_class",
-           "register_estimator"]
-
-_REGISTRY: dict[str, type[Estimator]] | None = None
+           "register_estimator", "family", "REGISTRY"]
 
 
-def _registry() -> dict[str, type[Estimator]]:
-    global _REGISTRY
-    if _REGISTRY is None:
-        reg: dict[str, type[Estimator]] = {}
-        for mod in sorted(m.name for m in pkgutil.iter_modules(__path__)):
-            module = importlib.import_module(f"{__name__}.{mod}")
-            reg.update(getattr(module, "ESTIMATORS", {}))
-        _REGISTRY = reg
-    return _REGISTRY
+def _check(name: str, cls: object) -> None:
+    if not (isinstance(cls, type) and issubclass(cls, Estimator)):
+        raise ValueError(f"estimator class must subclass estimators.Estimator, got {cls!r}")
+
+
+#: every estimator: the ``ESTIMATORS`` dicts of this package's modules, then registered ones
+REGISTRY = Registry("estimator", __name__, lambda m: getattr(m, "ESTIMATORS", {}), _check)
 
 
 def register_estimator(name: str, cls: type[Estimator], replace: bool = False) -> None:
     """Add an estimator class defined outside this package under ``name`` (the modules
     of this package register theirs with a module-level ``ESTIMATORS`` dict)."""
-    if not isinstance(name, str) or not name:
-        raise ValueError(f"estimator name must be a non-empty string, got {name!r}")
-    if not (isinstance(cls, type) and issubclass(cls, Estimator)):
-        raise ValueError(f"estimator class must subclass estimators.Estimator, got {cls!r}")
-    reg = _registry()
-    if name in reg and reg[name] is not cls and not replace:
-        raise ValueError(f"estimator {name!r} is already registered; pass replace=True")
-    reg[name] = cls
+    REGISTRY.register(name, cls, replace)
 
 
 def available() -> list[str]:
     """Names accepted by :func:`make_estimator`."""
-    return list(_registry())
+    return REGISTRY.names()
 
 
 def estimator_class(name: str) -> type[Estimator]:
-    reg = _registry()
-    if name not in reg:
-        raise ValueError(f"estimator must be one of {', '.join(reg)}, got {name!r}")
-    return reg[name]
+    return REGISTRY.get(name)
+
+
+def family(name: str) -> str:
+    """The most basic registered estimator whose class ``name``'s class derives from
+    (``alg2`` for ``alg2_fej_so``), or ``name`` itself."""
+    mro = estimator_class(name).__mro__
+    return min((n for n, c in REGISTRY.items() if c in mro), key=lambda n: -mro.index(
+        REGISTRY.get(n)))
 
 
 def make_estimator(name: str, **kwargs) -> Estimator:

@@ -18,7 +18,7 @@ import argparse
 from scipy.stats import chi2
 
 from coopnav_env import preset, run_monte_carlo
-from coopnav_env.reproduce import TABLE1_ESTIMATORS
+from coopnav_env.reproduce import table1_estimators
 
 
 def main() -> None:
@@ -31,7 +31,7 @@ def main() -> None:
     rows = {}
     for c in args.currents:
         cfg = base.with_(current=(c, 0.0))
-        res = run_monte_carlo(cfg, TABLE1_ESTIMATORS, runs=args.runs, seed=args.seed,
+        res = run_monte_carlo(cfg, table1_estimators(), runs=args.runs, seed=args.seed,
                               progress=False)
         rows[c] = {n: (res.err[n][:, 0].mean(), res.nees[n][:, 0].mean()) for n in res.names}
     lo = chi2.ppf(0.025, 3 * args.runs) / args.runs

@@ -63,10 +63,6 @@ NAME = "consistency"
 OUT_KIND = "file"
 HELP = "average NEES of each estimator with 95% chi-square bounds (which are consistent)"
 
-DEFAULT_NAMES = ("prediction", "cona", "cona_modified", "alg1", "alg2", "cekf", "ci",
-                 "prediction_som", "alg2_fej", "alg2_fej_som", "alg2_fej_so", "cekf_fej",
-                 "cekf_fej_som", "cekf_fej_so")
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_scenario_args(p, default="paper_table1")
@@ -303,10 +299,11 @@ def run(args: argparse.Namespace) -> int:
     from estimators import available
 
     from ..io import atomic_write_json, to_jsonable
+    from ..reproduce import consistent_estimators, table1_estimators
 
     cfg = scenario_from_args(args)
     reg = available()
-    names = list(args.estimators) if args.estimators else [n for n in DEFAULT_NAMES if n in reg]
+    names = list(args.estimators or table1_estimators() + consistent_estimators())
     for n in names:
         if n not in reg:
             raise ValueError(f"--estimators: each name must be one of {', '.join(reg)}, "

@@ -63,8 +63,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cauv", nargs="+", default=["1"], metavar="ROBOT",
                    help="robot(s) to use as the CAUV, one replay each, or 'all' (default: 1)")
     p.add_argument("--estimator", nargs="+", default=None, metavar="NAME",
-                   help="estimators to run (default: every available one of prediction, "
-                        "alg1, alg2, cekf, ci, cona); 'dead_reckoning' = prediction")
+                   help="estimators to run (default: every registered one that is not a "
+                        "variant of another); 'dead_reckoning' = prediction")
     p.add_argument("--slot", type=_float("--slot"), default=None, metavar="SECONDS",
                    help="TDMA thinning: at most one range every SECONDS (default: all ranges)")
     p.add_argument("--schedule", choices=SCHEDULES, default=d.schedule,
@@ -122,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
 
     from .. import __version__
     from ..io import OutputDir
-    from ..replay.driver import DEFAULT_ESTIMATORS, ReplaySettings, replay_dataset
+    from ..replay.driver import ReplaySettings, default_estimators, replay_dataset
     from ..replay.mrclam import load_mrclam
     from ._common import show_progress
 
@@ -133,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
     cauvs = _cauvs(args.cauv, ds.subjects, ds.skipped)
     reg = available()
     if args.estimator is None:
-        names = [n for n in DEFAULT_ESTIMATORS if n in reg]
+        names = default_estimators()
     else:
         names = [_ALIASES.get(n, n) for n in args.estimator]
         for n in names:

@@ -89,7 +89,7 @@ from pathlib import Path
 
 import numpy as np
 
-from estimators import available, drive_block, make_estimator
+from estimators import available, drive_block, family, make_estimator
 from estimators.events import RangeEvent, TxEvent
 from estimators.models import OdometryBlock, wrap
 
@@ -97,15 +97,19 @@ from ..metrics import pose_nees
 from .mrclam import MrclamDataset
 
 __all__ = ["ReplaySettings", "ReplayInput", "EstimatorScore", "ReplayResult", "prepare",
-           "replay", "replay_dataset", "result_key", "DEFAULT_ESTIMATORS", "DIRECTIONS",
+           "replay", "replay_dataset", "result_key", "default_estimators", "DIRECTIONS",
            "SCHEDULES"]
 
 DIRECTIONS = ("both", "cauv", "fauv")
 SCHEDULES = ("first", "round_robin")
-#: estimators run by default (those available), in this order
-DEFAULT_ESTIMATORS = ("prediction", "alg1", "alg2", "cekf", "ci", "cona")
 #: JSON key of an estimator (the issue's schema calls prediction-only "dead_reckoning")
 _KEYS = {"prediction": "dead_reckoning"}
+
+
+def default_estimators() -> list[str]:
+    """What a replay runs by default: every registered estimator that is not a variant of
+    another (the consistency variants are asked for by name)."""
+    return [n for n in available() if family(n) == n]
 
 
 def result_key(name: str) -> str:
@@ -519,15 +523,14 @@ def replay(inp: ReplayInput, estimators: Sequence[str] | dict[str, Callable] | N
     Parameters
     ----------
     inp : from :func:`prepare`
-    estimators : registry names (default: :data:`DEFAULT_ESTIMATORS` that are
-        available), or ``{name: factory(n_vehicles, dt, q, range_var, gate_prob,
+    estimators : registry names (default: :func:`default_estimators`), or ``{name: factory(n_vehicles, dt, q, range_var, gate_prob,
         quantize, frame_bytes) -> Estimator}``
     progress : object with ``update(n)`` (e.g. :func:`coopnav_env.runner.progress_bar`)
     check_numerics : raise if an estimate turns NaN/inf or a covariance indefinite
     """
     s = inp.settings
     if estimators is None:
-        estimators = [n for n in DEFAULT_ESTIMATORS if n in available()]
+        estimators = default_estimators()
     if isinstance(estimators, dict):
         factories = dict(estimators)
     else:
@@ -598,7 +601,7 @@ def replay_dataset(ds: MrclamDataset, cauvs: Sequence[int], estimators=None,
     inputs = [prepare(ds, c, s) for c in cauvs]
     names = estimators
     if names is None:
-        names = [n for n in DEFAULT_ESTIMATORS if n in available()]
+        names = default_estimators()
     n_est = len(names)
     total = sum(-(-inp.K // s.block_steps) for inp in inputs) * n_est
     bar = progress_bar(total, f"replay {ds.name}", progress)

@@ -17,15 +17,16 @@ Adding a task means adding one file to this package that defines ``TASK = Task(.
 
 from __future__ import annotations
 
-import importlib
 import math
-import pkgutil
 from dataclasses import dataclass, field
 from typing import Any
 
+from estimators.registry import Registry
+
 from ..config import ScenarioConfig
 
-__all__ = ["Task", "register_task", "get_task", "available_tasks", "suite_tasks", "task_ids"]
+__all__ = ["Task", "register_task", "get_task", "available_tasks", "suite_tasks", "task_ids",
+           "register_ids", "TASKS"]
 
 
 @dataclass(frozen=True)
@@ -130,52 +131,60 @@ class Task:
                 "observation": self.observation, "description": self.description}
 
 
-_TASKS: dict[str, Task] = {}
-_SUITE: list[str] = []  # the ids of this package's task files
-_SCANNED = False
+def _check(name: str, task: Any) -> None:
+    if not isinstance(task, Task):
+        raise ValueError(f"register_task needs a Task, got {type(task).__name__}")
+
+
+def _found(module: Any) -> dict[str, Task]:
+    task = getattr(module, "TASK", None)
+    return {task.id: task} if isinstance(task, Task) else {}
+
+
+#: task id -> Task: the ``TASK`` of every file of this package, then registered ones
+TASKS = Registry("task", __name__, _found, _check, added=lambda name, task: register_ids(task))
 
 
 def register_task(task: Task, replace: bool = False) -> Task:
-    """Add ``task`` to the registry (and Gymnasium's / PettingZoo's, once coopnav_env is
-    imported). A different task under an existing id is an error unless ``replace``."""
-    if not isinstance(task, Task):
-        raise ValueError(f"register_task needs a Task, got {type(task).__name__}")
-    old = _TASKS.get(task.id)
-    if old is not None and old != task and not replace:
-        raise ValueError(f"task id {task.id!r} is already registered with other settings; "
-                         f"bump the version or pass replace=True")
-    _TASKS[task.id] = task
-    from .. import _register_task_ids
-
-    _register_task_ids(task)
-    return task
+    """Add ``task`` to the registry and its ids to Gymnasium's and PettingZoo's. A
+    different task under an existing id is an error unless ``replace`` (bump the version)."""
+    _check("", task)
+    return TASKS.register(task.id, task, replace)
 
 
-def _scan() -> None:
-    global _SCANNED
-    if _SCANNED:
+def register_ids(task: Task) -> None:
+    """Register a task's Gymnasium id (single-agent, vector entry point) and PettingZoo ids."""
+    import functools
+
+    import gymnasium
+
+    if task.id not in gymnasium.registry:
+        gymnasium.register(id=task.id, entry_point="coopnav_env.wrappers:SchedulingEnv",
+                           vector_entry_point="coopnav_env.vector_env:CoopNavVectorEnv",
+                           kwargs={"task": task.id})
+    try:
+        from pettingzoo import aec_registry, parallel_registry, register
+    except ImportError:  # pragma: no cover
         return
-    _SCANNED = True
-    for m in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if m.name.startswith("_"):
-            continue
-        mod = importlib.import_module(f"{__name__}.{m.name}")
-        task = getattr(mod, "TASK", None)
-        if isinstance(task, Task):
-            register_task(task)
-            _SUITE.append(task.id)
+    from ..env import env as aec_env
+    from ..env import parallel_env as par_env
+
+    if task.pettingzoo_id not in parallel_registry:
+        register("parallel", task.pettingzoo_id,
+                 entry_point=functools.partial(par_env, task=task.id))
+    if task.pettingzoo_id not in aec_registry:
+        register("aec", task.pettingzoo_id, entry_point=functools.partial(aec_env, task=task.id))
 
 
 def available_tasks() -> list[Task]:
     """Every registered task, in id order."""
-    _scan()
-    return [_TASKS[k] for k in sorted(_TASKS)]
+    return [TASKS.get(k) for k in sorted(TASKS.names())]
 
 
 def suite_tasks() -> list[Task]:
     """The suite: the tasks of this package's files (not those registered by user code)."""
-    _scan()
-    return [_TASKS[k] for k in sorted(_SUITE)]
+    TASKS.names()
+    return [TASKS.get(k) for k in sorted(TASKS.scanned)]
 
 
 def task_ids() -> list[str]:
@@ -187,13 +196,10 @@ def get_task(task: str | Task) -> Task:
     ``coopnav/spread_v1``), or the Task itself."""
     if isinstance(task, Task):
         return task
-    _scan()
     if not isinstance(task, str):
         raise ValueError(f"task must be a task id or a Task, got {type(task).__name__}")
     key = task if task.startswith("coopnav/") else f"coopnav/{task}"
-    if key in _TASKS:
-        return _TASKS[key]
-    for t in _TASKS.values():
-        if t.pettingzoo_id == key:
+    for t in available_tasks():
+        if key in (t.id, t.pettingzoo_id):
             return t
-    raise ValueError(f"task must be one of {', '.join(sorted(_TASKS))}, got {task!r}")
+    raise ValueError(f"task must be one of {', '.join(task_ids())}, got {task!r}")
