@@ -77,10 +77,10 @@ import numpy as np
 from coopnav_env.io import atomic_write_json
 from coopnav_env.vector_env import CoopNavVectorEnv
 
-from .base import Policy, PolicySpec, SurfacingEvents, shield_surfacing, spec_of
+from .base import Policy, SurfacingEvents, shield_surfacing, spec_of
 
 __all__ = ["TrainConfig", "TrainingVectorEnv", "train", "load_policy", "ModelPolicy",
-           "latest_checkpoint", "SEED_STRIDE", "resolve_budget", "task_train_config",
+           "latest_checkpoint", "model_meta", "SEED_STRIDE", "resolve_budget", "task_train_config",
            "pretrained_path", "search_teacher", "advice_features", "teacher_data",
            "reference_policy", "teacher_policy"]
 
@@ -962,7 +962,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
 # --------------------------------------------------------------------------
 # using a trained model
 # --------------------------------------------------------------------------
-def _model_meta(path: Path) -> dict[str, Any]:
+def model_meta(path: Path) -> dict[str, Any]:
     """model.json beside the zip, or the run's train_config.json for a checkpoint."""
     for p in (path.with_suffix(".json"), path.parent / "train_config.json",
               path.parent.parent / "train_config.json"):
@@ -1056,7 +1056,7 @@ def load_policy(path: str | Path, env: Any = None) -> ModelPolicy:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"policy model {str(path)!r} not found")
-    meta = _model_meta(path)
+    meta = model_meta(path)
     from stable_baselines3 import PPO
 
     model = PPO.load(str(path), device="cpu")
@@ -1075,10 +1075,6 @@ def training_seed_range(meta: dict[str, Any]) -> tuple[int, int] | None:
         lo = int(meta["seed"]) * SEED_STRIDE
         return lo, lo + SEED_STRIDE
     return (int(r[0]), int(r[1])) if r is not None else None
-
-
-def spec_dict(spec: PolicySpec) -> dict[str, Any]:
-    return spec.to_dict()
 
 
 # --------------------------------------------------------------------------

@@ -1,7 +1,9 @@
 """The ``coopnav`` command line.
 
-Sub-commands are the modules of :mod:`coopnav_env.commands`; each defines
-``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int`` and
+Sub-commands are the modules of :mod:`coopnav_env.commands` and the modules other
+packages declare under the ``coopnav.commands`` entry points (``agents`` declares
+``evaluate`` and ``train``: the CLI finds them without importing an upper layer). Each
+defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int`` and
 imports its heavy dependencies inside ``run``; ``OUT_KIND`` (``"file"``, ``"dir"``
 or ``"dir-add"``) says what ``--out`` is, and it is checked before ``run`` starts.
 A ``ValueError`` raised by a command (bad input) is printed as
@@ -12,21 +14,42 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import pkgutil
 import sys
+from pathlib import Path
 
-from . import __version__, commands
+from estimators.registry import Registry
+
+from . import __version__
+
+#: command name -> module (this package's ``commands``, then the entry points)
+COMMANDS = Registry("command", f"{__package__}.commands",
+                    lambda m: {m.NAME: m} if hasattr(m, "NAME") and hasattr(m, "run") else {})
+
+
+def declared_commands() -> dict[str, str]:
+    """Command name -> module of the ``coopnav.commands`` entry points: the installed
+    metadata's and, run from a checkout, its ``pyproject.toml``'s (an editable install's
+    metadata is as old as the install)."""
+    from importlib.metadata import entry_points
+
+    mods = {ep.name: ep.value for ep in entry_points(group="coopnav.commands")}
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    if pyproject.is_file():
+        try:
+            import tomllib
+        except ImportError:  # Python 3.10
+            import tomli as tomllib
+        project = tomllib.loads(pyproject.read_text()).get("project", {})
+        if project.get("name") == "coopnav":
+            mods.update(project.get("entry-points", {}).get("coopnav.commands", {}))
+    return mods
 
 
 def _command_modules():
-    mods = []
-    for m in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
-        if m.name.startswith("_"):
-            continue
-        mod = importlib.import_module(f"{commands.__name__}.{m.name}")
-        if hasattr(mod, "NAME") and hasattr(mod, "run"):
-            mods.append(mod)
-    return mods
+    for name, module in declared_commands().items():
+        if name not in COMMANDS:
+            COMMANDS.register(name, importlib.import_module(module))
+    return [COMMANDS.get(n) for n in sorted(COMMANDS.names())]
 
 
 def build_parser() -> argparse.ArgumentParser:

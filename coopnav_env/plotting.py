@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 
-def _plt():
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (an ImportError naming the ``plot`` extra)."""
     try:
         import matplotlib
     except ImportError as e:  # pragma: no cover
@@ -21,7 +22,7 @@ def plot_tracks(truth: np.ndarray, estimates: dict[str, np.ndarray], path, title
 
     ``truth`` (K+1, N, 3); ``estimates`` {label: (K+1, N, 3)}.
     """
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 6))
     N = truth.shape[1]
     styles = ["--", ":", "-.", (0, (5, 1, 1, 1))]
@@ -47,7 +48,7 @@ def plot_tracks(truth: np.ndarray, estimates: dict[str, np.ndarray], path, title
 
 def plot_table1(algos: dict, path, runs: int) -> None:
     """Bar chart of Table I: measured mean CAUV error (95 % CI) beside the paper's."""
-    plt = _plt()
+    plt = pyplot()
     names = list(algos)
     x = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(max(8.0, 0.8 * len(names)), 4.3))
@@ -72,7 +73,7 @@ def plot_table1(algos: dict, path, runs: int) -> None:
 
 def plot_sweep(sweep: dict, path, which: str = "cauv", title: str = "") -> None:
     """Error against observation time for every estimator (with 95 % CI bands)."""
-    plt = _plt()
+    plt = pyplot()
     t = np.array(sweep["observation_times"])
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for n, c in sweep["curves"].items():
@@ -92,7 +93,7 @@ def plot_sweep(sweep: dict, path, which: str = "cauv", title: str = "") -> None:
 
 def plot_fig4(sweep: dict, path) -> None:
     """Fig. 4: (a) CAUV and FAUV error vs observation time; (b) FAUV curve shifted."""
-    plt = _plt()
+    plt = pyplot()
     t = np.array(sweep["observation_times"])
     k = sweep["n_auvs"] - 1
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
@@ -117,7 +118,7 @@ def plot_fig4(sweep: dict, path) -> None:
 
 def plot_xerror(r: dict, path, title: str = "", vehicles=(0,)) -> None:
     """Figs. 5-8: x error of one run with the filter's +-3 sigma region."""
-    plt = _plt()
+    plt = pyplot()
     t = np.array(r["times"])
     fig, axes = plt.subplots(len(vehicles), 1, figsize=(8, 3.2 * len(vehicles)), squeeze=False)
     for ax, v in zip(axes[:, 0], vehicles):
@@ -143,7 +144,7 @@ def plot_nees_per_slot(rep: dict, path, key: str = "cauv_pose_anees_per_slot",
                        bounds_key: str = "pose_3dof", ylabel: str = "CAUV pose ANEES (3 dof)"
                        ) -> None:
     """Per-slot average NEES of every estimator with the 95 % chi-square band (log scale)."""
-    plt = _plt()
+    plt = pyplot()
     lo, hi = rep["bounds_95"][bounds_key]
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for i, (n, r) in enumerate(rep["estimators"].items()):

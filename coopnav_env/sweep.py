@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import load_toml, preset, read_toml
+from .config import ScenarioConfig, load_toml, preset, read_toml
 from .io import atomic_write_json, atomic_write_text
 from .metrics import ci95, summarize
 
@@ -140,11 +140,9 @@ def _points(spec: SweepSpec) -> list[dict[str, Any]]:
 
 
 def _scenario(spec: SweepSpec, point: dict[str, Any]):
-    from .config import _apply
-
     base = load_toml(spec.base["config"]) if "config" in spec.base else preset(
         spec.base["preset"])
-    cfg = _apply(base, _flat_to_nested(spec.scenario), "")
+    cfg = ScenarioConfig.from_dict(_flat_to_nested(spec.scenario), base=base)
     point = dict(point)
     obs = point.get("observation_time")
     # the guard time follows a short slot; a slot that is not a positive number is left to
@@ -158,7 +156,7 @@ def _scenario(spec: SweepSpec, point: dict[str, Any]):
                              f"{2 * cfg.dt:g} s (the guard time, half the slot at most, is a "
                              f"multiple of dt > 0); or set acoustic.sound_speed = inf")
         point["acoustic.guard_time"] = guard
-    return _apply(cfg, _flat_to_nested(point), "")
+    return ScenarioConfig.from_dict(_flat_to_nested(point), base=cfg)
 
 
 def plan_tasks(spec: SweepSpec) -> list[dict[str, Any]]:

@@ -32,9 +32,9 @@ from coopnav_env.io import OutputDir, to_jsonable
 
 
 def plot(results, path) -> None:
-    from coopnav_env.plotting import _plt
+    from coopnav_env.plotting import pyplot
 
-    plt = _plt()
+    plt = pyplot()
     names = [r.policy if not r.policy.endswith(".zip") else Path(r.policy).parent.name
              for r in results]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))

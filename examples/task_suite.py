@@ -100,9 +100,9 @@ def table(doc: dict, budget: float) -> str:
 def picture(task, path: Path, seed: int) -> None:
     """The task's layout (true tracks of one episode under greedy) and its CAUV error."""
     from coopnav_env.env import parallel_env
-    from coopnav_env.plotting import _plt
+    from coopnav_env.plotting import pyplot
 
-    plt = _plt()
+    plt = pyplot()
     env = parallel_env(task=task.id, render_mode="rgb_array")
     pol = make_policy("greedy", {"task": task.id}, seed=seed)
     obs, infos = env.reset(seed=seed)

@@ -1,1 +1,2 @@
-"""Sub-commands of the ``coopnav`` CLI, one module each (see :mod:`coopnav_env.cli`)."""
+"""Sub-commands of the ``coopnav`` CLI, one module each (see :mod:`coopnav_env.cli`; the
+scheduling layer's are in :mod:`agents.commands`)."""

@@ -54,7 +54,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ._common import add_scenario_args, positive_int, scenario_from_args, show_progress
+from .common import add_scenario_args, positive_int, scenario_from_args, show_progress
 
 if TYPE_CHECKING:
     from ..config import ScenarioConfig

@@ -44,7 +44,7 @@ def _nonneg_int(text: str) -> int:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from ._common import positive_int
+    from .common import positive_int
 
     p.add_argument("--max-auvs", type=_team_size, default=5, metavar="N",
                    help="largest team analysed, from 2 AUVs up (default: 5, at most 10)")
@@ -72,7 +72,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import json
 
-    from ._common import require_extra
+    from .common import require_extra
 
     require_extra("observability", "sympy", what="coopnav observability")
     from estimators.observability import (

@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     from ..io import OutputDir
     from ..replay.driver import ReplaySettings, default_estimators, replay_dataset
     from ..replay.mrclam import load_mrclam
-    from ._common import show_progress
+    from .common import show_progress
 
     ds = load_mrclam(args.path)
     if not args.quiet:

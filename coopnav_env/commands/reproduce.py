@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ._common import positive_int, show_progress
+from .common import positive_int, show_progress
 
 NAME = "reproduce"
 HELP = "reproduce the paper's Table I and Figures 2-8 (table1, fig2 .. fig8, all)"

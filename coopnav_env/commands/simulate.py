@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import add_scenario_args, scenario_from_args, show_progress
+from .common import add_scenario_args, scenario_from_args, show_progress
 
 NAME = "simulate"
 OUT_KIND = "dir"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import show_progress
+from .common import show_progress
 
 NAME = "sweep"
 OUT_KIND = "dir-add"

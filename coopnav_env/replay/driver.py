@@ -523,8 +523,9 @@ def replay(inp: ReplayInput, estimators: Sequence[str] | dict[str, Callable] | N
     Parameters
     ----------
     inp : from :func:`prepare`
-    estimators : registry names (default: :func:`default_estimators`), or ``{name: factory(n_vehicles, dt, q, range_var, gate_prob,
-        quantize, frame_bytes) -> Estimator}``
+    estimators : registry names (default: :func:`default_estimators`), or
+        ``{name: factory(n_vehicles, dt, q, range_var, gate_prob, quantize, frame_bytes)
+        -> Estimator}``
     progress : object with ``update(n)`` (e.g. :func:`coopnav_env.runner.progress_bar`)
     check_numerics : raise if an estimate turns NaN/inf or a covariance indefinite
     """

@@ -21,7 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ._common import positive_int, show_progress
+from coopnav_env.commands.common import positive_int, show_progress
 
 NAME = "train"
 OUT_KIND = "dir-add"
@@ -131,11 +131,11 @@ _FIELDS = ("algo", "estimator", "timesteps", "seed", "n_envs", "surfacing_budget
 def config_from_args(args: argparse.Namespace):
     """The :class:`agents.training.TrainConfig` of the command line: the v0 defaults (or
     the task's config file), then every flag given explicitly."""
-    from agents.training import TrainConfig, task_train_config
+    from ..training import TrainConfig, task_train_config
 
     fields: dict = {}
     if args.task is not None:
-        from ..tasks import get_task
+        from coopnav_env.tasks import get_task
 
         task = get_task(args.task).id
         fields.update(task_train_config(task, args.scheduler))
@@ -185,10 +185,10 @@ def config_from_args(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ._common import require_extra
+    from coopnav_env.commands.common import require_extra
 
     require_extra("rl", "torch", "stable_baselines3", what="coopnav train")
-    from agents.training import train
+    from ..training import train
 
     cfg = config_from_args(args)
     res = train(cfg, resume=args.resume, progress=show_progress(args))

@@ -24,7 +24,7 @@ import argparse
 import json
 import math
 
-from ._common import positive_int, show_progress
+from coopnav_env.commands.common import positive_int, show_progress
 
 NAME = "evaluate"
 OUT_KIND = "file"
@@ -64,26 +64,26 @@ def env_kwargs_for(args: argparse.Namespace) -> tuple[dict, dict | None]:
     """The env arguments of this evaluation and the model's metadata (None if not a model)."""
     from pathlib import Path
 
-    from agents.training import _model_meta, env_arguments_of, resolve_budget
+    from ..training import env_arguments_of, model_meta, resolve_budget
 
     meta = None
     kw: dict = {}
     if getattr(args, "task", None) is not None:
-        from ..tasks import get_task
+        from coopnav_env.tasks import get_task
 
         kw["task"] = get_task(args.task).id
     if args.policy.endswith(".zip"):
         if not Path(args.policy).is_file():
             raise ValueError(f"--policy {args.policy!r}: no such model file")
-        meta = _model_meta(Path(args.policy))
+        meta = model_meta(Path(args.policy))
         kw = env_arguments_of(meta)
     elif args.policy in ("pretrained", "pretrained-decentralized"):
-        from agents.training import PRETRAINED, pretrained_path
+        from ..training import PRETRAINED, pretrained_path
 
         if "task" not in kw:
             raise ValueError(f"--policy {args.policy} needs --task ID (one shipped model per "
                              f"task)")
-        meta = _model_meta(pretrained_path(kw["task"], PRETRAINED[args.policy]))
+        meta = model_meta(pretrained_path(kw["task"], PRETRAINED[args.policy]))
     if args.estimator is not None:
         kw["estimator"] = args.estimator
     if "task" not in kw:
@@ -97,13 +97,13 @@ def env_kwargs_for(args: argparse.Namespace) -> tuple[dict, dict | None]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from agents.evaluation import EVAL_SEED, evaluate_policy, format_table, make_policy
-    from agents.training import training_seed_range
+    from coopnav_env.io import atomic_write_json
 
-    from ..io import atomic_write_json
+    from ..evaluation import EVAL_SEED, evaluate_policy, format_table, make_policy
+    from ..training import training_seed_range
 
     if args.policy.endswith(".zip") or args.policy.startswith("pretrained"):
-        from ._common import require_extra
+        from coopnav_env.commands.common import require_extra
 
         require_extra("rl", "torch", "stable_baselines3", what="coopnav evaluate --policy MODEL")
     seed = EVAL_SEED if args.seed is None else args.seed
@@ -132,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         atomic_write_json(args.out, summary)
     if args.json:
-        from ..io import to_jsonable
+        from coopnav_env.io import to_jsonable
 
         print(json.dumps(to_jsonable(summary), indent=2))
     else:
