@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimators import available, drive_block, make_estimator
+from estimators import available, drive_block, estimator_class, make_estimator
 from estimators.alg2_slam_ekf import ALG2_UPLINK, FLAG_ABSOLUTE
 from estimators.base import POSE_COV_REPLY, POSE_COV_UPLINK
 from estimators.cona import CONA_REPLY, CONA_UPLINK, intersect_circles
@@ -19,8 +19,6 @@ from estimators.models import OdometryBlock
 
 DT = 0.1
 R = 0.5
-EKF_NAMES = ["alg1", "alg2", "cekf", "ci"]
-ALL_NAMES = ["prediction", "cona", "cona_modified", "alg1", "alg2", "cekf", "ci"]
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -61,11 +59,20 @@ def run_one(name, z=9.0, n_ranges=1, **kw):
 
 
 # ---------------------------------------------------------------------------- registry
-def test_registry_has_exactly_the_known_names():
-    # the seven of the paper's comparison, and the consistency variants
-    from coopnav_env.reproduce import CONSISTENT_ESTIMATORS
+def test_registry_is_the_modules_estimators_dicts():
+    import importlib
+    import pkgutil
 
-    assert sorted(available()) == sorted(ALL_NAMES + CONSISTENT_ESTIMATORS)
+    import estimators
+
+    found = {}
+    for m in pkgutil.iter_modules(estimators.__path__):
+        for name, cls in getattr(importlib.import_module(f"estimators.{m.name}"),
+                                 "ESTIMATORS", {}).items():
+            assert name not in found and cls.name == name
+            found[name] = cls
+    assert {"prediction", "alg1", "alg2", "cekf", "ci", "cona"} <= set(found)
+    assert {n: estimator_class(n) for n in available()} == found
     with pytest.raises(ValueError, match="estimator must be one of"):
         make_estimator("alg3", n_vehicles=2, dt=DT, q=(0, 0, 0), range_var=R)
 
@@ -234,7 +241,7 @@ def test_alg1_delay_update_hand_computed():
 
 
 # ---------------------------------------------------------------------------- loss, gating
-@pytest.mark.parametrize("name", ALL_NAMES)
+@pytest.mark.parametrize("name", available())
 def test_lost_packet_changes_nothing(name):
     est = make(name)
     mean, cov = prior_case()
@@ -245,7 +252,7 @@ def test_lost_packet_changes_nothing(name):
     assert est.updates[0] == 0
 
 
-@pytest.mark.parametrize("name", EKF_NAMES)
+@pytest.mark.parametrize("name", available())
 def test_gate_rejects_an_injected_outlier(name):
     mean, cov = prior_case()
     gated = make(name, gate_prob=0.99)
@@ -253,6 +260,10 @@ def test_gate_rejects_an_injected_outlier(name):
     for e in (gated, open_):
         e.reset(mean, cov)
         drive_block(e, still(1, 2, 10), exchange(10, 1, 10.0 + 40.0))  # 40 m multipath
+    if open_.updates[0] == 0:  # no update from one range (prediction only, CONA): no gate
+        assert gated.rejected[0] == 0 and gated.updates[0] == 0
+        np.testing.assert_array_equal(gated.mean, open_.mean)
+        return
     assert gated.rejected[0] == 1 and gated.updates[0] == 0
     np.testing.assert_array_equal(gated.mean, mean)
     assert open_.rejected[0] == 0 and abs(open_.mean[0, 0, 0]) > 1.0
@@ -437,7 +448,7 @@ def test_message_layouts_fit_the_frame_and_show_their_byte_map():
         assert layout.size == size <= 32
         assert text.startswith(f"{layout.name}: {size} bytes")
         assert len(text.splitlines()) == len(layout.fields) + 1
-    for name in ALL_NAMES:
+    for name in available():
         est = make(name)
         for layout in (est.uplink, est.downlink):
             assert layout is None or layout.size <= 32

@@ -25,7 +25,7 @@ class InflatedAlg2(ALG2["alg2"]):
         super().__init__(n_vehicles, dt, 4.0 * np.asarray(q, float), range_var, **kwargs)
 
 
-def test_a_new_estimator_runs_everywhere():
+def test_a_new_estimator_runs_everywhere(tmp_path, capsys):
     register_estimator("alg2_inflated_test", InflatedAlg2)
     assert "alg2_inflated_test" in available()
     est = make_estimator("alg2_inflated_test", n_vehicles=3, dt=0.1, q=(0.02, 0.02, 1e-4),
@@ -39,6 +39,20 @@ def test_a_new_estimator_runs_everywhere():
     obs, _ = env.reset(seed=0)
     obs, *_ = env.step({"cauv": 1, "fauv_1": 0, "fauv_2": 0, "fauv_3": 0})
     assert env.observation_space("cauv").contains(obs["cauv"])
+    # the replay of a recording, by name on the command line
+    import json
+
+    from coopnav_env.cli import main
+    from coopnav_env.reproduce import consistent_estimators
+    from test_replay import write_dataset
+
+    ds = write_dataset(tmp_path / "Synthetic_Dataset", duration=30.0)
+    assert main(["replay", "mrclam", str(ds), "--estimator", "alg2", "alg2_inflated_test",
+                 "--json", "--quiet"]) == 0
+    robot = json.loads(capsys.readouterr().out)["robots"]["1"]
+    assert robot["alg2_inflated_test"]["mean_error_m"] != robot["alg2"]["mean_error_m"]
+    # a variant of alg2: an extra row of Table I and of coopnav consistency by default
+    assert "alg2_inflated_test" in consistent_estimators()
     with pytest.raises(ValueError, match="already registered"):
         register_estimator("alg2", InflatedAlg2)
     with pytest.raises(ValueError, match="must subclass"):

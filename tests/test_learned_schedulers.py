@@ -110,7 +110,7 @@ def test_decentralized_actors_read_only_their_own_observation(tiny):
 def test_cli_flags_override_the_task_config(tmp_path):
     import argparse
 
-    from coopnav_env.commands.train import add_arguments, config_from_args
+    from agents.commands.train import add_arguments, config_from_args
 
     p = argparse.ArgumentParser()
     add_arguments(p)

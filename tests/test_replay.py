@@ -18,9 +18,9 @@ import pytest
 
 from coopnav_env.cli import main
 from coopnav_env.replay.driver import (
-    DEFAULT_ESTIMATORS,
     ReplaySettings,
     _hold_average,
+    default_estimators,
     prepare,
     replay,
     replay_dataset,
@@ -333,7 +333,7 @@ def test_cli_json_schema_and_out(synth, tmp_path, capsys):
     assert doc["dataset"] == "Synthetic_Dataset"
     assert set(doc["robots"]) == {"1", "2", "3"}
     for cauv, entry in doc["robots"].items():
-        assert set(entry) == {result_key(n) for n in DEFAULT_ESTIMATORS if n in available()}
+        assert set(entry) == {result_key(n) for n in default_estimators()}
         dr = entry["dead_reckoning"]
         assert isinstance(dr["mean_error_m"], float) and dr["mean_error_m"] < 0.02
         assert set(dr["per_robot"]) == {"1", "2", "3"}

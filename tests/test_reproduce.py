@@ -13,8 +13,8 @@ import pytest
 from coopnav_env.cli import main
 from coopnav_env.io import MARKER
 from coopnav_env.reproduce import (
-    CONSISTENT_ESTIMATORS,
     PAPER_TABLE1,
+    consistent_estimators,
     crossing_claims,
     fig2,
     fig4,
@@ -24,7 +24,9 @@ from coopnav_env.reproduce import (
     obs_time_sweep,
     shift_factor,
     table1,
+    table1_estimators,
 )
+from estimators import available
 
 
 @pytest.fixture(scope="module")
@@ -41,8 +43,11 @@ def test_table1_command_writes_the_documented_json(tmp_path, capsys):
                                                "run.json", MARKER}
     data = json.loads((out / "table1.json").read_text())
     assert data["runs"] == 12
-    assert set(data["algorithms"]) == {"prediction", "cona", "cona_modified", "alg1", "alg2",
-                                       "cekf", "ci", *CONSISTENT_ESTIMATORS}
+    # every registered estimator: the paper's rows, the references, then the variants
+    assert list(data["algorithms"]) == table1_estimators() + consistent_estimators()
+    assert sorted(data["algorithms"]) == sorted(available())
+    assert table1_estimators()[:5] == list(PAPER_TABLE1)
+    assert {"cekf", "ci"} <= set(table1_estimators()) and "alg2_fej" in consistent_estimators()
     for s in data["algorithms"].values():
         assert s["mean_error_m"] > 0 and s["variance"] >= 0
     meta = json.loads((out / "run.json").read_text())
@@ -65,7 +70,7 @@ def test_table1_claims_at_100_runs(t1):
     assert abs(a["alg2"] - a["cekf"]) < 0.03
     assert a["alg2"] < a["ci"] < a["prediction"]
     assert t1["algorithms"]["alg1"]["nees_cauv"] > 2 * t1["algorithms"]["alg2"]["nees_cauv"]
-    assert set(PAPER_TABLE1) | set(CONSISTENT_ESTIMATORS) == set(t1["algorithms"])
+    assert list(t1["algorithms"]) == table1_estimators() + consistent_estimators()
 
 
 def test_observation_time_sweep_and_claims():
