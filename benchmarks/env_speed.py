@@ -17,22 +17,19 @@ import time
 
 import numpy as np
 
-from coopnav_env import World, estimator_from_config, parallel_env
+from coopnav_env import World, estimator_from_config
+from coopnav_env.bench import bench_env, bench_vector, random_actions
 from coopnav_env.env import make_env_config
-from coopnav_env.vector_env import CoopNavVectorEnv
 from coopnav_env.wrappers import SchedulingEnv
 from estimators import available, drive_block
 
 
 def actions(policy: str, steps: int, B: int = 1, seed: int = 0) -> np.ndarray:
     """(steps, B, 4) central-scheduler actions."""
+    if policy == "random":
+        return random_actions(steps, B, 3, seed)
     a = np.zeros((steps, B, 4), np.int64)
-    if policy == "range":
-        a[..., 0] = 1 + (np.arange(steps)[:, None] + np.arange(B)[None]) % 3
-    else:
-        rng = np.random.default_rng(seed)
-        a[..., 0] = rng.integers(0, 4, (steps, B))
-        a[..., 1:] = rng.integers(0, 2, (steps, B, 3))
+    a[..., 0] = 1 + (np.arange(steps)[:, None] + np.arange(B)[None]) % 3
     return a
 
 
@@ -52,19 +49,6 @@ def bench_core(est: str, acts: np.ndarray) -> float:
     return len(acts) / (time.perf_counter() - t)
 
 
-def bench_parallel(est: str, acts: np.ndarray) -> float:
-    env = parallel_env(estimator=est)
-    env.reset(seed=0)
-    names = env.possible_agents
-    dicts = [dict(zip(names, a[0].tolist(), strict=True)) for a in acts]
-    t = time.perf_counter()
-    for d in dicts:
-        if not env.agents:
-            env.reset()
-        env.step(d)
-    return len(acts) / (time.perf_counter() - t)
-
-
 def bench_single(est: str, acts: np.ndarray) -> float:
     env = SchedulingEnv(estimator=est)
     env.reset(seed=0)
@@ -73,16 +57,6 @@ def bench_single(est: str, acts: np.ndarray) -> float:
         if env.step(a[0])[3]:
             env.reset()
     return len(acts) / (time.perf_counter() - t)
-
-
-def bench_vector(est: str, acts: np.ndarray) -> float:
-    env = CoopNavVectorEnv(num_envs=acts.shape[1], estimator=est)
-    env.reset(seed=0)
-    env.step(acts[0])
-    t = time.perf_counter()
-    for a in acts[1:]:
-        env.step(a)
-    return acts.shape[1] * (len(acts) - 1) / (time.perf_counter() - t)
 
 
 def main() -> None:
@@ -98,11 +72,13 @@ def main() -> None:
         a1 = actions(policy, args.steps)
         print(f"[{policy}] core (World.step_slot + drive_block), B=1: "
               f"{bench_core(est, a1):7.0f} steps/s")
-        print(f"[{policy}] ParallelEnv, B=1:   {bench_parallel(est, a1):7.0f} steps/s")
+        par = bench_env(estimator=est, steps=len(a1), actions=a1)["steps_per_s"]
+        print(f"[{policy}] ParallelEnv, B=1:   {par:7.0f} steps/s")
         print(f"[{policy}] SchedulingEnv, B=1: {bench_single(est, a1):7.0f} steps/s")
         aB = actions(policy, args.vector_steps + 1, args.batch)
         print(f"[{policy}] CoopNavVectorEnv, B={args.batch}: "
-              f"{bench_vector(est, aB):7.0f} env steps/s")
+              f"{bench_vector(args.batch, estimator=est, steps=len(aB), actions=aB):7.0f} "
+              f"env steps/s")
 
 
 if __name__ == "__main__":

@@ -15,19 +15,19 @@ import cProfile
 import pstats
 import sys
 
-from speed_targets import bench_parallel, bench_table1, bench_vector
+from coopnav_env.bench import bench_env, bench_table1, bench_vector
 
 
 def main() -> None:
     what = sys.argv[1] if len(sys.argv) > 1 else "env"
     size = int(sys.argv[2]) if len(sys.argv) > 2 else None
     if what == "env":
-        bench_parallel(100)
-        run = lambda: bench_parallel(size or 1200)  # noqa: E731
+        bench_env(steps=100)
+        run = lambda: bench_env(steps=size or 1200)  # noqa: E731
     elif what == "vector":
         B = size or 1024
-        bench_vector(B, 3)
-        run = lambda: bench_vector(B, max(24, 24_000 // B))  # noqa: E731
+        bench_vector(B, steps=3)
+        run = lambda: bench_vector(B, steps=max(24, 24_000 // B))  # noqa: E731
     elif what == "table1":
         bench_table1(8)
         run = lambda: bench_table1(size or 400)  # noqa: E731

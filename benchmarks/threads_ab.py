@@ -18,8 +18,7 @@ from __future__ import annotations
 
 import sys
 
-from speed_targets import bench_vector
-
+from coopnav_env.bench import bench_vector
 from estimators import threads
 
 
@@ -35,13 +34,13 @@ def main() -> None:
             threads._TWINS.update(twins)
         threads.set_threads(1 if name == "serial" else None)
 
-    bench_vector(B, 3)  # warm-up: numba cache, pools
+    bench_vector(B, steps=3)  # warm-up: numba cache, pools
     res: dict[str, list[int]] = {"twins": [], "pool": [], "serial": []}
     try:
         for _ in range(rounds):
             for name in res:
                 mode(name)
-                res[name].append(round(bench_vector(B, steps)))
+                res[name].append(round(bench_vector(B, steps=steps)))
     finally:
         mode("twins")
         threads.set_threads(None)

@@ -27,7 +27,8 @@ from typing import Any
 import numpy as np
 
 __all__ = ["filterpy_table1_run", "bench_table1", "bench_filterpy", "bench_env", "bench_mpe",
-           "bench_vector", "bench_ppo", "bench_noise_floor", "run_all", "machine"]
+           "bench_vector", "bench_ppo", "bench_noise_floor", "run_all", "machine",
+           "random_actions"]
 
 
 def machine() -> dict[str, Any]:
@@ -153,39 +154,48 @@ def bench_table1(runs: int = 400, repeat: int = 1) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- envs
-def _random_central_actions(steps: int, B: int, n: int, seed: int = 0) -> np.ndarray:
+def random_actions(steps: int, B: int, n_fauvs: int, seed: int = 0) -> np.ndarray:
+    """(steps, B, 1 + n_fauvs) uniformly random central-scheduler actions: the CAUV's range
+    target (0 = silence) and each FAUV's surfacing command."""
     rng = np.random.default_rng(seed)
-    a = np.zeros((steps, B, 1 + n), np.int64)
-    a[..., 0] = rng.integers(0, n + 1, (steps, B))
-    a[..., 1:] = rng.integers(0, 2, (steps, B, n))
+    a = np.zeros((steps, B, 1 + n_fauvs), np.int64)
+    a[..., 0] = rng.integers(0, n_fauvs + 1, (steps, B))
+    a[..., 1:] = rng.integers(0, 2, (steps, B, n_fauvs))
     return a
 
 
-def bench_env(seconds: float = 3.0, estimator: str = "alg2") -> dict[str, Any]:
-    """One PettingZoo ParallelEnv copy, random actions (incl. surfacing): env steps/s."""
+def _rate(step, seconds: float, steps: int | None) -> float:
+    """Calls ``step(i)`` per wall second: for ``seconds``, or exactly ``steps`` calls."""
+    n, t0 = 0, time.perf_counter()
+    while n < steps if steps else time.perf_counter() - t0 < seconds:
+        step(n)
+        n += 1
+    return n / (time.perf_counter() - t0)
+
+
+def bench_env(seconds: float = 3.0, estimator: str = "alg2", steps: int | None = None,
+              actions: np.ndarray | None = None) -> dict[str, Any]:
+    """One PettingZoo ParallelEnv copy, random actions (incl. surfacing) or ``actions``
+    (steps, 1, 1 + n_fauvs): env steps/s, over ``seconds`` or exactly ``steps`` steps."""
     from . import parallel_env
 
     env = parallel_env(estimator=estimator)
     env.reset(seed=0)
     names = env.possible_agents
-    acts = _random_central_actions(4096, 1, len(names) - 1)[:, 0]
-    dicts = [dict(zip(names, a.tolist())) for a in acts]
-    for d in dicts[:50]:  # warm-up (first numba/cache touches, imports)
-        env.step(d)
+    acts = random_actions(4096, 1, len(names) - 1) if actions is None else actions
+    dicts = [dict(zip(names, a.tolist())) for a in acts[:, 0]]
+
+    def step(i: int) -> None:
+        env.step(dicts[i % len(dicts)])
         if not env.agents:
             env.reset()
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        env.step(dicts[n % len(dicts)])
-        n += 1
-        if not env.agents:
-            env.reset()
-    wall = time.perf_counter() - t0
+
+    for i in range(50):  # warm-up (first numba/cache touches, imports)
+        step(i)
+    rate = _rate(step, seconds, steps)
     scen = env.config.scenario
-    obs_time = scen.observation_time
-    sub = scen.slot_steps
-    return {"steps_per_s": n / wall, "sim_seconds_per_wall_second": n * obs_time / wall,
-            "substeps_per_step": sub, "estimator": estimator, "n_auvs": len(names)}
+    return {"steps_per_s": rate, "sim_seconds_per_wall_second": rate * scen.observation_time,
+            "substeps_per_step": scen.slot_steps, "estimator": estimator, "n_auvs": len(names)}
 
 
 def bench_mpe(seconds: float = 3.0) -> dict[str, Any] | None:
@@ -205,29 +215,27 @@ def bench_mpe(seconds: float = 3.0) -> dict[str, Any] | None:
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     acts = [{a: int(rng.integers(5)) for a in env.possible_agents} for _ in range(4096)]
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        env.step(acts[n % len(acts)])
-        n += 1
+
+    def step(i: int) -> None:
+        env.step(acts[i % len(acts)])
         if not env.agents:
             env.reset()
-    return {"steps_per_s": n / (time.perf_counter() - t0), "N": 3, "env": version}
+
+    return {"steps_per_s": _rate(step, seconds, None), "N": 3, "env": version}
 
 
-def bench_vector(B: int, seconds: float = 3.0, estimator: str = "alg2") -> float:
-    """Env steps/s (copies x steps / wall s) of the batched vector env at B copies."""
+def bench_vector(B: int, seconds: float = 3.0, estimator: str = "alg2",
+                 steps: int | None = None, actions: np.ndarray | None = None) -> float:
+    """Env steps/s (copies x steps / wall s) of the batched vector env at B copies, random
+    actions or ``actions`` (steps, B, 1 + n_fauvs), over ``seconds`` or ``steps`` steps."""
     from .vector_env import CoopNavVectorEnv
 
     venv = CoopNavVectorEnv(num_envs=B, estimator=estimator)
     venv.reset(seed=list(range(B)))
-    acts = _random_central_actions(64, B, venv.n_fauvs)
+    acts = random_actions(64, B, venv.n_fauvs) if actions is None else actions
     for a in acts[:3]:
         venv.step(a)
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        venv.step(acts[n % len(acts)])
-        n += 1
-    return B * n / (time.perf_counter() - t0)
+    return B * _rate(lambda i: venv.step(acts[i % len(acts)]), seconds, steps)
 
 
 def bench_ppo(timesteps: int = 61440, n_envs: int = 64, estimator: str = "alg2") -> dict:

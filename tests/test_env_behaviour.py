@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from coopnav_env import parallel_env
+from coopnav_env.bench import random_actions as bench_actions
 from coopnav_env.observation import POS_SCALE, RANGE_SCALE, TIME_SCALE
 from estimators import available
 
@@ -20,9 +21,7 @@ def acts(cauv=0, f1=0, f2=0, f3=0):
 
 
 def random_actions(seed, steps):
-    rng = np.random.default_rng(seed)
-    return [acts(int(rng.integers(4)), *(int(x) for x in rng.integers(0, 2, 3)))
-            for _ in range(steps)]
+    return [acts(*a) for a in bench_actions(steps, 1, 3, seed)[:, 0].tolist()]
 
 
 def rollout(env, actions, seed=None):

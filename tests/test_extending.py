@@ -42,9 +42,10 @@ def test_a_new_estimator_runs_everywhere(tmp_path, capsys):
     # the replay of a recording, by name on the command line
     import json
 
+    from test_replay import write_dataset
+
     from coopnav_env.cli import main
     from coopnav_env.reproduce import consistent_estimators
-    from test_replay import write_dataset
 
     ds = write_dataset(tmp_path / "Synthetic_Dataset", duration=30.0)
     assert main(["replay", "mrclam", str(ds), "--estimator", "alg2", "alg2_inflated_test",
