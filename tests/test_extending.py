@@ -95,3 +95,15 @@ def test_a_new_policy_is_one_registration(capsys):
     assert '"policy": "always_first_test"' in capsys.readouterr().out
     with pytest.raises(ValueError, match="already registered"):
         register_policy("greedy", AlwaysFirst)
+
+
+def test_every_mission_kind_has_one_builder():
+    from coopnav_env.config import MISSION_KINDS, MissionConfig
+    from coopnav_env.missions import MISSIONS, make_mission
+
+    assert sorted(MISSIONS.names()) == sorted(MISSION_KINDS)
+    for kind in MISSION_KINDS:
+        mission = make_mission(MissionConfig(kind=kind), 3)
+        assert mission.nominal_start().shape == (3, 3)
+    with pytest.raises(ValueError, match="mission.kind must be one of"):
+        MISSIONS.get("zigzag")
