@@ -11,7 +11,9 @@
   a trained model as a policy (torch is imported only there, inside functions),
 * :mod:`agents.decentralized`: the decentralized scheduler (a CAUV actor and one FAUV
   actor shared by every FAUV, each reading only its own observation),
-* :mod:`agents.evaluation`: batched evaluation with 95 % confidence intervals.
+* :mod:`agents.evaluation`: the policy registry and batched evaluation with 95 %
+  confidence intervals,
+* :mod:`agents.commands`: the ``coopnav evaluate`` and ``coopnav train`` sub-commands.
 
 Policies see observations only (estimator beliefs), never the truth.
 """

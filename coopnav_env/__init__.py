@@ -25,6 +25,7 @@ from __future__ import annotations
 from .config import PRESETS, ScenarioConfig, load_toml, preset
 from .env import CoopNavParallelEnv, parallel_env
 from .runner import estimator_from_config, run_monte_carlo
+from .tasks import available_tasks, register_ids
 from .world import Block, World
 
 __version__ = "0.1.0"
@@ -33,26 +34,5 @@ __all__ = ["ScenarioConfig", "PRESETS", "preset", "load_toml", "World", "Block",
            "estimator_from_config", "run_monte_carlo", "parallel_env", "CoopNavParallelEnv",
            "__version__"]
 
-
-def _register() -> None:
-    """Register the Gymnasium id and the PettingZoo ids (if the registry exists)."""
-    import gymnasium
-
-    if "coopnav/Scheduling-v0" not in gymnasium.registry:
-        gymnasium.register(id="coopnav/Scheduling-v0",
-                           entry_point="coopnav_env.wrappers:SchedulingEnv",
-                           vector_entry_point="coopnav_env.vector_env:CoopNavVectorEnv")
-    try:  # PettingZoo >= 1.26 has a registry
-        from pettingzoo import aec_registry, parallel_registry, register
-    except ImportError:  # pragma: no cover
-        return
-    if "coopnav/coopnav_v0" not in parallel_registry:
-        register("parallel", "coopnav/coopnav_v0", entry_point="coopnav_env.env:parallel_env")
-    if "coopnav/coopnav_v0" not in aec_registry:
-        register("aec", "coopnav/coopnav_v0", entry_point="coopnav_env.env:env")
-
-
-_register()
-from .tasks import available_tasks  # noqa: E402  (registers the suite's ids)
-
-available_tasks()
+register_ids("coopnav/Scheduling-v0", "coopnav/coopnav_v0")
+available_tasks()  # registers the suite's ids

@@ -129,12 +129,8 @@ def filterpy_table1_run(seed: int, algorithm: str = "alg1", duration: float = 30
 
 def bench_filterpy(runs_timed: int = 2, runs_total: int = 400) -> dict[str, Any]:
     """Time the filterpy loop (prediction and Alg1) on a few runs; extrapolate to 400."""
-    per = {}
-    for alg in ("prediction", "alg1"):
-        t0 = time.perf_counter()
-        for s in range(runs_timed):
-            filterpy_table1_run(s, alg)
-        per[alg] = (time.perf_counter() - t0) / runs_timed
+    per = {alg: 1.0 / _rate(lambda s, alg=alg: filterpy_table1_run(s, alg), 0.0, runs_timed)
+           for alg in ("prediction", "alg1")}
     total = sum(per.values()) * runs_total
     return {"seconds_per_run": per, "runs_timed": runs_timed,
             "extrapolated_to_runs": runs_total, "extrapolated_seconds": total}
@@ -299,24 +295,16 @@ def bench_noise_floor(B: int = 64, seconds: float = 1.0) -> dict[str, Any]:
     bank = world._odo_bank
     for _ in range(16):  # warm-up: both buffers allocated and mapped
         bank.take(T)
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        bank.take(T)
-        n += 1
-    draws_s = (time.perf_counter() - t0) / (n * B)
+    draws_s = 1.0 / (B * _rate(lambda i: bank.take(T), seconds, None))
     # the chain, as World.step_slot computes it (controls shared by every run: open loop)
     u = np.full((1, T, N, 3), 0.5)
     noise = bank.take(T)
 
-    def chain():
+    def chain(i: int = 0) -> None:
         measured_controls(u, noise, world._odo_sq, world.bias, dt)
 
     chain()
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds / 2:
-        chain()
-        n += 1
-    chain_s = (time.perf_counter() - t0) / (n * B)
+    chain_s = 1.0 / (B * _rate(chain, seconds / 2, None))
     draws = T * N * 3
     return {"B": B, "draws_per_copy_step": draws, "ns_per_draw": 1e9 * draws_s / draws,
             "draws_us_per_copy_step": 1e6 * draws_s, "chain_us_per_copy_step": 1e6 * chain_s,

@@ -35,11 +35,9 @@ def declared_commands() -> dict[str, str]:
     mods = {ep.name: ep.value for ep in entry_points(group="coopnav.commands")}
     pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
     if pyproject.is_file():
-        try:
-            import tomllib
-        except ImportError:  # Python 3.10
-            import tomli as tomllib
-        project = tomllib.loads(pyproject.read_text()).get("project", {})
+        from .config import read_toml
+
+        project = read_toml(pyproject, "pyproject").get("project", {})
         if project.get("name") == "coopnav":
             mods.update(project.get("entry-points", {}).get("coopnav.commands", {}))
     return mods

@@ -23,7 +23,7 @@ from .io import OutputDir
 from .metrics import ci95, summarize
 from .runner import run_monte_carlo
 
-__all__ = ["PAPER_TABLE1", "table1_estimators", "consistent_estimators", "table1",
+__all__ = ["PAPER_TABLE1", "table1_estimators", "table1",
            "obs_time_sweep", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig2", "EXPERIMENTS"]
 
 #: Table I of the paper: mean Euclidean CAUV error (m) and variance over 400 runs.
@@ -36,22 +36,16 @@ PAPER_TABLE1: dict[str, tuple[float | None, float | None]] = {
 }
 
 
-def table1_estimators() -> list[str]:
+def table1_estimators(variants: bool = False) -> list[str]:
     """Table I's rows: the paper's, then every other registered estimator that is not a
-    variant of another (the references: the centralized EKF, covariance intersection)."""
+    variant of another (the references: the centralized EKF, covariance intersection);
+    with ``variants``, then the other registered estimators (the consistency variants:
+    extra rows of Table I and curves of Fig. 3), each family after its row."""
     from estimators import available, family
 
-    return [*PAPER_TABLE1, *(n for n in available() if family(n) == n and n not in PAPER_TABLE1)]
-
-
-def consistent_estimators() -> list[str]:
-    """The registered variants not in the paper (the consistency variants: extra rows of
-    Table I and curves of Fig. 3), each family after its Table I row."""
-    from estimators import available, family
-
-    rows = table1_estimators()
-    return sorted((n for n in available() if n not in rows),
-                  key=lambda n: rows.index(family(n)))
+    rows = [*PAPER_TABLE1, *(n for n in available() if family(n) == n and n not in PAPER_TABLE1)]
+    extra = sorted((n for n in available() if n not in rows), key=lambda n: rows.index(family(n)))
+    return rows + extra if variants else rows
 
 
 LABELS = {"prediction": "Prediction", "cona": "CONA", "cona_modified": "CONA, modified",
@@ -99,13 +93,12 @@ def table1(runs: int = 400, seed: int = 0, out: str | Path | None = None,
 
     4 AUVs sharing one control sequence, random initial poses, 300 s,
     observation time 5 s, no GPS (preset ``paper_table1``). By default every registered
-    estimator: the rows of :func:`table1_estimators` first, then the consistency
-    variants (:func:`consistent_estimators`). Estimators never change the simulated
-    world, so adding rows leaves the others' numbers bit-identical.
+    estimator, in the order of :func:`table1_estimators` (the paper's rows first).
+    Estimators never change the simulated world, so adding rows leaves the others'
+    numbers bit-identical.
     """
     cfg = config or preset("paper_table1")
-    names = _available(table1_estimators() + consistent_estimators() if estimators is None
-                       else estimators)
+    names = _available(table1_estimators(variants=True) if estimators is None else estimators)
     t0 = time.perf_counter()
     res = run_monte_carlo(cfg, names, runs=runs, seed=seed, progress=progress)
     secs = time.perf_counter() - t0

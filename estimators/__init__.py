@@ -47,8 +47,8 @@ def family(name: str) -> str:
     """The most basic registered estimator whose class ``name``'s class derives from
     (``alg2`` for ``alg2_fej_so``), or ``name`` itself."""
     mro = estimator_class(name).__mro__
-    return min((n for n, c in REGISTRY.items() if c in mro), key=lambda n: -mro.index(
-        REGISTRY.get(n)))
+    return max((n for n in available() if estimator_class(n) in mro),
+               key=lambda n: mro.index(estimator_class(n)))
 
 
 def make_estimator(name: str, **kwargs) -> Estimator:

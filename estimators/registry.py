@@ -1,18 +1,11 @@
-"""One registry mechanism for every extension point: estimators, missions, tasks, policies
-and CLI commands.
-
-A :class:`Registry` maps names to objects. It is filled by :meth:`Registry.register`
-(also a decorator) and, when it has a ``package``, on first use by importing every
-public module of that package and registering what ``found(module)`` returns, so that
-adding one file to the package adds an entry. It lives in the bottom layer so that every
-layer above can use it.
-"""
+"""One registry mechanism for every extension point (estimators, missions, tasks, policies,
+CLI commands), in the bottom layer so that every layer can use it."""
 
 from __future__ import annotations
 
 import importlib
 import pkgutil
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from types import ModuleType
 from typing import Any
 
@@ -20,7 +13,10 @@ __all__ = ["Registry"]
 
 
 class Registry:
-    """Names -> objects of one ``kind`` (``"estimator"``, ``"mission.kind"``, ...).
+    """Names -> objects of one ``kind`` (``"estimator"``, ``"mission.kind"``, ...), filled by
+    :meth:`register` and, for a ``package``, on first use by importing every public module
+    of the package and registering what ``found(module)`` returns: adding a file to the
+    package adds an entry.
 
     Parameters
     ----------
@@ -33,8 +29,7 @@ class Registry:
     check : callable, optional
         ``check(name, obj)`` raises ``ValueError`` for an object of the wrong kind.
     added : callable, optional
-        ``added(name, obj)``, called after each registration (e.g. to register ids
-        elsewhere).
+        ``added(name, obj)``, called after each registration (to register ids elsewhere).
     """
 
     def __init__(self, kind: str, package: str | None = None,
@@ -96,9 +91,3 @@ class Registry:
         self._scan()
         return name in self._items
 
-    def __iter__(self) -> Iterator[str]:
-        return iter(self.names())
-
-    def items(self) -> list[tuple[str, Any]]:
-        self._scan()
-        return list(self._items.items())

@@ -258,12 +258,13 @@ def test_runs_are_batch_independent():
 
 # ----------------------------------------------------------------------- reproduce, CLI
 def test_table1_extra_rows_leave_the_papers_rows_bit_identical():
-    from coopnav_env.reproduce import consistent_estimators, table1, table1_estimators
+    from coopnav_env.reproduce import table1, table1_estimators
 
     rows = table1_estimators()
     alone = table1(runs=16, seed=0, estimators=rows, progress=False)
     both = table1(runs=16, seed=0, progress=False)
-    assert list(both["algorithms"]) == rows + consistent_estimators()
+    assert list(both["algorithms"]) == table1_estimators(variants=True)
+    assert both["algorithms"].keys() - rows >= {"alg2_fej", "cekf_fej_so"}
     for n in rows:
         for key in ("mean_error_m", "variance", "nees_cauv", "fauv_mean_error_m"):
             assert both["algorithms"][n][key] == alone["algorithms"][n][key], (n, key)

@@ -72,7 +72,9 @@ def test_registry_is_the_modules_estimators_dicts():
             assert name not in found and cls.name == name
             found[name] = cls
     assert {"prediction", "alg1", "alg2", "cekf", "ci", "cona"} <= set(found)
-    assert {n: estimator_class(n) for n in available()} == found
+    # the package's files (estimators other tests register come after them)
+    assert {n: estimator_class(n) for n in estimators.REGISTRY.scanned} == found
+    assert available()[:len(found)] == estimators.REGISTRY.scanned
     with pytest.raises(ValueError, match="estimator must be one of"):
         make_estimator("alg3", n_vehicles=2, dt=DT, q=(0, 0, 0), range_var=R)
 

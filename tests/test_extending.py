@@ -45,7 +45,7 @@ def test_a_new_estimator_runs_everywhere(tmp_path, capsys):
     from test_replay import write_dataset
 
     from coopnav_env.cli import main
-    from coopnav_env.reproduce import consistent_estimators
+    from coopnav_env.reproduce import table1_estimators
 
     ds = write_dataset(tmp_path / "Synthetic_Dataset", duration=30.0)
     assert main(["replay", "mrclam", str(ds), "--estimator", "alg2", "alg2_inflated_test",
@@ -53,7 +53,9 @@ def test_a_new_estimator_runs_everywhere(tmp_path, capsys):
     robot = json.loads(capsys.readouterr().out)["robots"]["1"]
     assert robot["alg2_inflated_test"]["mean_error_m"] != robot["alg2"]["mean_error_m"]
     # a variant of alg2: an extra row of Table I and of coopnav consistency by default
-    assert "alg2_inflated_test" in consistent_estimators()
+    every = table1_estimators(variants=True)
+    assert "alg2_inflated_test" not in table1_estimators()
+    assert every.index("alg2_inflated_test") == every.index("alg2_fej_so") + 1  # alg2's family
     with pytest.raises(ValueError, match="already registered"):
         register_estimator("alg2", InflatedAlg2)
     with pytest.raises(ValueError, match="must subclass"):

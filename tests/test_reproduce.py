@@ -14,7 +14,6 @@ from coopnav_env.cli import main
 from coopnav_env.io import MARKER
 from coopnav_env.reproduce import (
     PAPER_TABLE1,
-    consistent_estimators,
     crossing_claims,
     fig2,
     fig4,
@@ -44,10 +43,12 @@ def test_table1_command_writes_the_documented_json(tmp_path, capsys):
     data = json.loads((out / "table1.json").read_text())
     assert data["runs"] == 12
     # every registered estimator: the paper's rows, the references, then the variants
-    assert list(data["algorithms"]) == table1_estimators() + consistent_estimators()
+    assert list(data["algorithms"]) == table1_estimators(variants=True)
     assert sorted(data["algorithms"]) == sorted(available())
     assert table1_estimators()[:5] == list(PAPER_TABLE1)
-    assert {"cekf", "ci"} <= set(table1_estimators()) and "alg2_fej" in consistent_estimators()
+    assert table1_estimators() == ["prediction", "cona", "cona_modified", "alg1", "alg2", "cekf",
+                                   "ci"]
+    assert table1_estimators(variants=True).index("prediction_som") == 7
     for s in data["algorithms"].values():
         assert s["mean_error_m"] > 0 and s["variance"] >= 0
     meta = json.loads((out / "run.json").read_text())
@@ -70,7 +71,7 @@ def test_table1_claims_at_100_runs(t1):
     assert abs(a["alg2"] - a["cekf"]) < 0.03
     assert a["alg2"] < a["ci"] < a["prediction"]
     assert t1["algorithms"]["alg1"]["nees_cauv"] > 2 * t1["algorithms"]["alg2"]["nees_cauv"]
-    assert list(t1["algorithms"]) == table1_estimators() + consistent_estimators()
+    assert list(t1["algorithms"]) == table1_estimators(variants=True)
 
 
 def test_observation_time_sweep_and_claims():

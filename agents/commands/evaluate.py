@@ -24,7 +24,7 @@ import argparse
 import json
 import math
 
-from coopnav_env.commands.common import positive_int, show_progress
+from coopnav_env.commands.common import positive_int, require_extra, show_progress
 
 NAME = "evaluate"
 OUT_KIND = "file"
@@ -103,8 +103,6 @@ def run(args: argparse.Namespace) -> int:
     from ..training import training_seed_range
 
     if args.policy.endswith(".zip") or args.policy.startswith("pretrained"):
-        from coopnav_env.commands.common import require_extra
-
         require_extra("rl", "torch", "stable_baselines3", what="coopnav evaluate --policy MODEL")
     seed = EVAL_SEED if args.seed is None else args.seed
     if seed < 0:

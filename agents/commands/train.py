@@ -21,7 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from coopnav_env.commands.common import positive_int, show_progress
+from coopnav_env.commands.common import positive_int, require_extra, show_progress
 
 NAME = "train"
 OUT_KIND = "dir-add"
@@ -185,8 +185,6 @@ def config_from_args(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from coopnav_env.commands.common import require_extra
-
     require_extra("rl", "torch", "stable_baselines3", what="coopnav train")
     from ..training import train
 

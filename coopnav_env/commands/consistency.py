@@ -299,11 +299,11 @@ def run(args: argparse.Namespace) -> int:
     from estimators import available
 
     from ..io import atomic_write_json, to_jsonable
-    from ..reproduce import consistent_estimators, table1_estimators
+    from ..reproduce import table1_estimators
 
     cfg = scenario_from_args(args)
     reg = available()
-    names = list(args.estimators or table1_estimators() + consistent_estimators())
+    names = list(args.estimators or table1_estimators(variants=True))
     for n in names:
         if n not in reg:
             raise ValueError(f"--estimators: each name must be one of {', '.join(reg)}, "

@@ -89,7 +89,7 @@ from pathlib import Path
 
 import numpy as np
 
-from estimators import available, drive_block, family, make_estimator
+from estimators import available, drive_block, estimator_class, family, make_estimator
 from estimators.events import RangeEvent, TxEvent
 from estimators.models import OdometryBlock, wrap
 
@@ -538,10 +538,8 @@ def replay(inp: ReplayInput, estimators: Sequence[str] | dict[str, Callable] | N
         names = list(estimators)
         if not names:
             raise ValueError("estimators must name at least one estimator")
-        reg = available()
         for n in names:
-            if n not in reg:
-                raise ValueError(f"estimator must be one of {', '.join(reg)}, got {n!r}")
+            estimator_class(n)  # a ValueError naming the registered ones
         factories = {n: (lambda n=n, **kw: make_estimator(n, **kw)) for n in names}
     kw = dict(n_vehicles=inp.N, dt=s.dt, q=s.q, range_var=s.range_var, gate_prob=s.gate_prob,
               quantize=s.quantize, frame_bytes=s.frame_bytes)

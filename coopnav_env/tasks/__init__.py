@@ -136,13 +136,11 @@ def _check(name: str, task: Any) -> None:
         raise ValueError(f"register_task needs a Task, got {type(task).__name__}")
 
 
-def _found(module: Any) -> dict[str, Task]:
-    task = getattr(module, "TASK", None)
-    return {task.id: task} if isinstance(task, Task) else {}
-
-
 #: task id -> Task: the ``TASK`` of every file of this package, then registered ones
-TASKS = Registry("task", __name__, _found, _check, added=lambda name, task: register_ids(task))
+TASKS = Registry("task", __name__,
+                 lambda m: {m.TASK.id: m.TASK} if isinstance(getattr(m, "TASK", None), Task)
+                 else {}, _check,
+                 added=lambda _, t: register_ids(t.id, t.pettingzoo_id, task=t.id))
 
 
 def register_task(task: Task, replace: bool = False) -> Task:
@@ -152,28 +150,23 @@ def register_task(task: Task, replace: bool = False) -> Task:
     return TASKS.register(task.id, task, replace)
 
 
-def register_ids(task: Task) -> None:
-    """Register a task's Gymnasium id (single-agent, vector entry point) and PettingZoo ids."""
-    import functools
-
+def register_ids(gym_id: str, pettingzoo_id: str, **kwargs: Any) -> None:
+    """Register the env with ``kwargs`` under a Gymnasium id (the single-agent scheduler,
+    the vector env as its vector entry point) and a PettingZoo id (parallel and AEC)."""
     import gymnasium
 
-    if task.id not in gymnasium.registry:
-        gymnasium.register(id=task.id, entry_point="coopnav_env.wrappers:SchedulingEnv",
+    if gym_id not in gymnasium.registry:
+        gymnasium.register(id=gym_id, entry_point="coopnav_env.wrappers:SchedulingEnv",
                            vector_entry_point="coopnav_env.vector_env:CoopNavVectorEnv",
-                           kwargs={"task": task.id})
-    try:
+                           kwargs=kwargs)
+    try:  # PettingZoo >= 1.26 has a registry
         from pettingzoo import aec_registry, parallel_registry, register
     except ImportError:  # pragma: no cover
         return
-    from ..env import env as aec_env
-    from ..env import parallel_env as par_env
-
-    if task.pettingzoo_id not in parallel_registry:
-        register("parallel", task.pettingzoo_id,
-                 entry_point=functools.partial(par_env, task=task.id))
-    if task.pettingzoo_id not in aec_registry:
-        register("aec", task.pettingzoo_id, entry_point=functools.partial(aec_env, task=task.id))
+    for kind, registry, entry in (("parallel", parallel_registry, "parallel_env"),
+                                  ("aec", aec_registry, "env")):
+        if pettingzoo_id not in registry:
+            register(kind, pettingzoo_id, entry_point=f"coopnav_env.env:{entry}", kwargs=kwargs)
 
 
 def available_tasks() -> list[Task]:
