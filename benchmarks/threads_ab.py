@@ -18,9 +18,8 @@ from __future__ import annotations
 
 import argparse
 
-from speed_targets import bench_vector
-
 import coopnav_kernels as threads
+from coopnav_env.bench import bench_vector
 
 
 def main() -> None:
@@ -37,13 +36,13 @@ def main() -> None:
             threads._TWINS.update(twins)
         threads.set_threads(1 if name == "serial" else None)
 
-    bench_vector(B, 3)  # warm-up: numba cache, pools
+    bench_vector(B, steps=3)  # warm-up: numba cache, pools
     res: dict[str, list[int]] = {"twins": [], "pool": [], "serial": []}
     try:
         for _ in range(rounds):
             for name in res:
                 mode(name)
-                res[name].append(round(bench_vector(B, steps)))
+                res[name].append(round(bench_vector(B, steps=steps)))
     finally:
         mode("twins")
         threads.set_threads(None)

@@ -54,7 +54,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ._common import add_scenario_args, positive_int, scenario_from_args, show_progress
+from .common import add_scenario_args, positive_int, scenario_from_args, show_progress
 
 if TYPE_CHECKING:
     from ..config import ScenarioConfig
@@ -62,10 +62,6 @@ if TYPE_CHECKING:
 NAME = "consistency"
 OUT_KIND = "file"
 HELP = "average NEES of each estimator with 95% chi-square bounds (which are consistent)"
-
-DEFAULT_NAMES = ("prediction", "cona", "cona_modified", "alg1", "alg2", "cekf", "ci",
-                 "prediction_som", "alg2_fej", "alg2_fej_som", "alg2_fej_so", "cekf_fej",
-                 "cekf_fej_som", "cekf_fej_so")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -282,10 +278,11 @@ def run(args: argparse.Namespace) -> int:
     from estimators import available
 
     from ..io import atomic_write_json, to_jsonable
+    from ..reproduce import table1_estimators
 
     cfg = scenario_from_args(args)
     reg = available()
-    names = list(args.estimators) if args.estimators else [n for n in DEFAULT_NAMES if n in reg]
+    names = list(args.estimators or table1_estimators(variants=True))
     for n in names:
         if n not in reg:
             raise ValueError(f"--estimators: each name must be one of {', '.join(reg)}, "

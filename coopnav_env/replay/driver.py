@@ -89,7 +89,7 @@ from pathlib import Path
 
 import numpy as np
 
-from estimators import available, drive_block, make_estimator
+from estimators import available, drive_block, estimator_class, family, make_estimator
 from estimators.events import RangeEvent, TxEvent
 from estimators.models import OdometryBlock, wrap
 from estimators.validation import integer, number
@@ -98,15 +98,19 @@ from ..metrics import pose_nees
 from .mrclam import MrclamDataset
 
 __all__ = ["ReplaySettings", "ReplayInput", "EstimatorScore", "ReplayResult", "prepare",
-           "replay", "replay_dataset", "result_key", "DEFAULT_ESTIMATORS", "DIRECTIONS",
+           "replay", "replay_dataset", "result_key", "default_estimators", "DIRECTIONS",
            "SCHEDULES"]
 
 DIRECTIONS = ("both", "cauv", "fauv")
 SCHEDULES = ("first", "round_robin")
-#: estimators run by default (those available), in this order
-DEFAULT_ESTIMATORS = ("prediction", "alg1", "alg2", "cekf", "ci", "cona")
 #: JSON key of an estimator (the issue's schema calls prediction-only "dead_reckoning")
 _KEYS = {"prediction": "dead_reckoning"}
+
+
+def default_estimators() -> list[str]:
+    """What a replay runs by default: every registered estimator that is not a variant of
+    another (the consistency variants are asked for by name)."""
+    return [n for n in available() if family(n) == n]
 
 
 def result_key(name: str) -> str:
@@ -514,25 +518,23 @@ def replay(inp: ReplayInput, estimators: Sequence[str] | dict[str, Callable] | N
     Parameters
     ----------
     inp : from :func:`prepare`
-    estimators : registry names (default: :data:`DEFAULT_ESTIMATORS` that are
-        available), or ``{name: factory(n_vehicles, dt, q, range_var, gate_prob,
-        quantize, frame_bytes) -> Estimator}``
+    estimators : registry names (default: :func:`default_estimators`), or
+        ``{name: factory(n_vehicles, dt, q, range_var, gate_prob, quantize, frame_bytes)
+        -> Estimator}``
     progress : object with ``update(n)`` (e.g. :func:`coopnav_env.runner.progress_bar`)
     check_numerics : raise if an estimate turns NaN/inf or a covariance indefinite
     """
     s = inp.settings
     if estimators is None:
-        estimators = [n for n in DEFAULT_ESTIMATORS if n in available()]
+        estimators = default_estimators()
     if isinstance(estimators, dict):
         factories = dict(estimators)
     else:
         names = list(estimators)
         if not names:
             raise ValueError("estimators must name at least one estimator")
-        reg = available()
         for n in names:
-            if n not in reg:
-                raise ValueError(f"estimator must be one of {', '.join(reg)}, got {n!r}")
+            estimator_class(n)  # a ValueError naming the registered ones
         factories = {n: (lambda n=n, **kw: make_estimator(n, **kw)) for n in names}
     kw = dict(n_vehicles=inp.N, dt=s.dt, q=s.q, range_var=s.range_var, gate_prob=s.gate_prob,
               quantize=s.quantize, frame_bytes=s.frame_bytes)
@@ -593,7 +595,7 @@ def replay_dataset(ds: MrclamDataset, cauvs: Sequence[int], estimators=None,
     inputs = [prepare(ds, c, s) for c in cauvs]
     names = estimators
     if names is None:
-        names = [n for n in DEFAULT_ESTIMATORS if n in available()]
+        names = default_estimators()
     n_est = len(names)
     total = sum(-(-inp.K // s.block_steps) for inp in inputs) * n_est
     bar = progress_bar(total, f"replay {ds.name}", progress)
