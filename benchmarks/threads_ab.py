@@ -28,12 +28,8 @@ def main() -> None:
         p.add_argument(name, type=int, nargs="?", default=default, help=f"default {default}")
     args = p.parse_args()
     B, steps, rounds = args.B, args.steps, args.rounds
-    twins = dict(threads._TWINS)
-
     def mode(name: str) -> None:
-        threads._TWINS.clear()
-        if name != "pool":
-            threads._TWINS.update(twins)
+        threads.set_twin_mode("never" if name == "pool" else "always")
         threads.set_threads(1 if name == "serial" else None)
 
     bench_vector(B, steps=3)  # warm-up: numba cache, pools
@@ -44,9 +40,9 @@ def main() -> None:
                 mode(name)
                 res[name].append(round(bench_vector(B, steps=steps)))
     finally:
-        mode("twins")
+        threads.set_twin_mode(None)
         threads.set_threads(None)
-    if not threads._twins_ready():
+    if not threads.twins_ready():
         print("(numba's TBB layer is not available here: 'twins' splits through the pool)")
     med = {k: sorted(v)[len(v) // 2] for k, v in res.items()}
     for name, vals in res.items():

@@ -45,7 +45,7 @@ from concurrent.futures import ThreadPoolExecutor
 from numba import njit, prange, types
 from numba.extending import overload
 
-__all__ = ["get_threads", "set_threads", "run_split", "batch_kernel", "BatchKernel", "chunk",
+__all__ = ["get_threads", "set_threads", "twins_ready", "run_split", "batch_kernel", "BatchKernel", "chunk",
            "slice_runs", "MIN_WORK", "PAR_MIN_WORK", "TWIN_AFTER_SECONDS", "set_twin_mode",
            "kernels_cached"]
 
@@ -68,7 +68,7 @@ _threads: int | None = None  # set_threads(); None: the default below
 _default: int | None = None  # COOPNAV_THREADS or the CPUs, read once per process
 
 
-_twins_ok: bool | None = None  # None: not decided yet (_twins_ready)
+_twins_ok: bool | None = None  # None: not decided yet (twins_ready)
 
 
 def _after_fork() -> None:  # a child inherits neither the pool's threads nor its affinity
@@ -80,7 +80,7 @@ def _after_fork() -> None:  # a child inherits neither the pool's threads nor it
 os.register_at_fork(after_in_child=_after_fork)
 
 
-def _twins_ready() -> bool:
+def twins_ready() -> bool:
     """Whether parallel twins may run: numba's TBB layer is (or will be) the one in use."""
     global _twins_ok
     if _twins_ok is None:
@@ -326,7 +326,7 @@ class BatchKernel:
             return
         twin = _TWINS.get(kernel)
         cold = False
-        if twin is not None and _twins_ready():
+        if twin is not None and twins_ready():
             if _twin_warm(kernel, twin):
                 k = _slices(B, work, PAR_MIN_WORK)
                 if k > 1:

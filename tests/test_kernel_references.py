@@ -57,7 +57,7 @@ def test_joseph_kernel_matches_its_reference(split, B, m):
                 np.testing.assert_allclose(P1, ref[1], **TOL)
                 np.testing.assert_allclose(res.nis, ref[3], equal_nan=True, **TOL)
                 np.testing.assert_allclose(res.S, ref[4], equal_nan=True, **TOL)
-    if split == "twins" and B > 1 and threads._twins_ready():
+    if split == "twins" and B > 1 and threads.twins_ready():
         assert _joseph_kernel.twin.signatures  # the generated twin did the work
 
 

@@ -15,32 +15,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LAYER = {"estimators": 0, "coopnav_env": 1, "agents": 2, "examples": 3, "benchmarks": 3}
+LAYER = {"coopnav_kernels": -1, "estimators": 0, "coopnav_env": 1, "agents": 2, "examples": 3, "benchmarks": 3}
 
-# Private names still used across modules by code another branch reworks (the numba kernels
-# move to their own package). Empty this list when that branch is merged.
-KNOWN_PRIVATE = {
-    ("coopnav_env/world.py", "estimators.models._first_outside"),
-    ("coopnav_env/world.py", "estimators.models._integrate_vehicle"),
-    ("estimators/alg2_slam_ekf.py", "estimators.centralized_ekf._joint_propagate_run"),
-    ("estimators/alg2_fej.py", "estimators.centralized_ekf._joint_propagate_run"),
-    ("estimators/alg2_fej.py", "estimators.alg2_slam_ekf._rotate_cov_into"),
-    ("estimators/threads.py", "estimators.ekf._joseph_kernel"),
-    ("estimators/threads.py", "estimators.models._window_kernel"),
-    ("estimators/messages.py", "estimators.models._f64"),
-    ("estimators/base.py", "estimators.models._ALL"),
-    ("estimators/base.py", "estimators.models._f64"),
-    ("estimators/centralized_ekf.py", "estimators.models._f64"),
-    ("estimators/alg2_slam_ekf.py", "estimators.models._f64"),
-    ("estimators/alg2_slam_ekf.py", "estimators.models._wrap1"),
-    ("estimators/alg2_fej.py", "estimators.models._f64"),
-    ("estimators/alg2_fej.py", "estimators.models._wrap1"),
-    ("estimators/second_order.py", "estimators.models._f64"),
-    ("estimators/ekf.py", "estimators.models._batch"),
-    ("estimators/ekf.py", "estimators.models._f64"),
-    ("benchmarks/threads_ab.py", "estimators.threads._TWINS"),
-    ("benchmarks/threads_ab.py", "estimators.threads._twins_ready"),
-}
+# Private names knowingly used across modules (none today; an entry needs a reason).
+KNOWN_PRIVATE: set[tuple[str, str]] = set()
 
 
 def _private(name: str) -> bool:

@@ -64,7 +64,7 @@ def test_vector_env_is_bit_identical_for_any_thread_count(always_split):
 def test_every_declared_twin_runs(always_split):
     """The two scenarios above run every batch kernel through its generated twin (so the
     bit-identity they check covers each layout)."""
-    if always_split != "twins" or not threads._twins_ready():
+    if always_split != "twins" or not threads.twins_ready():
         pytest.skip("twins only (numba's TBB layer)")
     _episode(2), _table1(2)
     assert len(threads._TWINS) >= 11
@@ -135,7 +135,7 @@ try:
     layer = numba.threading_layer()
 except ValueError:  # no layer started
     layer = "none"
-print(threads._twins_ready(), layer, repr(float(obs.sum())))
+print(threads.twins_ready(), layer, repr(float(obs.sum())))
 """
 
 
@@ -215,7 +215,7 @@ threads.set_twin_mode("always")
 joseph_update(np.zeros((4, 3)), np.eye(3)[None].repeat(4, 0), np.eye(3), np.ones((4, 3)),
               np.eye(3))
 stats = _joseph_kernel.twin.stats
-print(threads._twins_ready(), sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))
+print(threads.twins_ready(), sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))
 """
 
 
