@@ -16,36 +16,33 @@ speed differs.
 
 from __future__ import annotations
 
-import sys
+import argparse
 
-from speed_targets import bench_vector
-
-from estimators import threads
+import coopnav_kernels as threads
+from coopnav_env.bench import bench_vector
 
 
 def main() -> None:
-    B = int(sys.argv[1]) if len(sys.argv) > 1 else 1024
-    steps = int(sys.argv[2]) if len(sys.argv) > 2 else 119
-    rounds = int(sys.argv[3]) if len(sys.argv) > 3 else 4
-    twins = dict(threads._TWINS)
-
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    for name, default in (("B", 1024), ("steps", 119), ("rounds", 4)):
+        p.add_argument(name, type=int, nargs="?", default=default, help=f"default {default}")
+    args = p.parse_args()
+    B, steps, rounds = args.B, args.steps, args.rounds
     def mode(name: str) -> None:
-        threads._TWINS.clear()
-        if name != "pool":
-            threads._TWINS.update(twins)
+        threads.set_twin_mode("never" if name == "pool" else "always")
         threads.set_threads(1 if name == "serial" else None)
 
-    bench_vector(B, 3)  # warm-up: numba cache, pools
+    bench_vector(B, steps=3)  # warm-up: numba cache, pools
     res: dict[str, list[int]] = {"twins": [], "pool": [], "serial": []}
     try:
         for _ in range(rounds):
             for name in res:
                 mode(name)
-                res[name].append(round(bench_vector(B, steps)))
+                res[name].append(round(bench_vector(B, steps=steps)))
     finally:
-        mode("twins")
+        threads.set_twin_mode(None)
         threads.set_threads(None)
-    if not threads._twins_ready():
+    if not threads.twins_ready():
         print("(numba's TBB layer is not available here: 'twins' splits through the pool)")
     med = {k: sorted(v)[len(v) // 2] for k, v in res.items()}
     for name, vals in res.items():

@@ -35,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from estimators.validation import integer, number
+
 try:
     import tomllib
 except ImportError:  # Python 3.10
@@ -62,17 +64,9 @@ DELIVERY_MODELS = ("none", "logistic")
 # --------------------------------------------------------------------------
 # validation helpers
 # --------------------------------------------------------------------------
-def _num(path: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{path} must be a number, got {value!r}")
-    if math.isnan(value):
-        raise ValueError(f"{path} must be a number, got nan")
-    return float(value)
-
-
 def _check(path: str, value: Any, lo: float, hi: float, lo_open=False, hi_open=False,
            allow_inf=False) -> None:
-    v = _num(path, value)
+    v = number(path, value, allow_inf=True)
     if math.isinf(v) and not allow_inf:
         raise ValueError(f"{path} must be finite, got {value!r}")
     bad = (v < lo) or (lo_open and v == lo) or (v > hi) or (hi_open and v == hi)
@@ -86,13 +80,6 @@ def _check(path: str, value: Any, lo: float, hi: float, lo_open=False, hi_open=F
 def _choice(path: str, value: Any, allowed: tuple[str, ...]) -> None:
     if value not in allowed:
         raise ValueError(f"{path} must be one of {', '.join(map(repr, allowed))}, got {value!r}")
-
-
-def _int(path: str, value: Any, lo: int, hi: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{path} must be an integer in [{lo}, {hi}], got {value!r}")
-    if not lo <= value <= hi:
-        raise ValueError(f"{path} must be an integer in [{lo}, {hi}], got {value!r}")
 
 
 # --------------------------------------------------------------------------
@@ -217,7 +204,7 @@ class AcousticConfig:
             raise ValueError(f"acoustic.outlier_prob={self.outlier_prob:g} needs "
                              "acoustic.outlier_max > 0 (outliers are too long by U(0, "
                              "outlier_max) m; with outlier_max = 0 there would be none)")
-        _int("acoustic.frame_bytes", self.frame_bytes, 8, 4096)
+        integer("acoustic.frame_bytes", self.frame_bytes, 8, 4096)
         _choice("acoustic.oversize", self.oversize, ("error", "drop"))
         if not isinstance(self.quantize, bool):
             raise ValueError(f"acoustic.quantize must be true or false, got {self.quantize!r}")
@@ -274,8 +261,9 @@ class GpsConfig:
 
     ``none``          nobody surfaces (Table I),
     ``always``        the vehicles in ``vehicles`` stay surfaced (Fig. 7),
-    ``random_every``  every ``interval`` s one FAUV drawn at random surfaces
-                      for one slot (Fig. 8),
+    ``random_every``  every ``interval`` s one FAUV drawn at random surfaces:
+                      held up for the ascent, the acquisition and one slot,
+                      then dives (Fig. 8; :class:`coopnav_env.schedules.EventSchedule`),
     ``external``      a policy decides (the PettingZoo env).
     """
 
@@ -478,7 +466,7 @@ class ScenarioConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str):
             raise ValueError(f"name must be a string, got {self.name!r}")
-        _int("n_auvs", self.n_auvs, 2, 64)
+        integer("n_auvs", self.n_auvs, 2, 64)
         _check("dt", self.dt, 0.0, 10.0, lo_open=True)
         _check("duration", self.duration, 0.0, 1e6, lo_open=True)
         _check("observation_time", self.observation_time, 0.0, 3600.0, lo_open=True)
@@ -581,12 +569,19 @@ class ScenarioConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], base: ScenarioConfig | None = None) -> ScenarioConfig:
-        """Build from a (possibly partial) dict over ``base`` (default: ``default`` preset)."""
-        base = base if base is not None else ScenarioConfig()
-        return _apply(base, data, "")
+        """Build from a (possibly partial) dict over ``base``, else the preset its ``preset``
+        key names, else ``default`` (as :func:`load_toml`): ``from_dict({})`` is
+        ``preset("default")``, not the dataclass defaults; :meth:`to_dict` round-trips."""
+        if not isinstance(data, dict):
+            raise ValueError(f"config must be a table, got {data!r}")
+        name, data = data.get("preset"), {k: v for k, v in data.items() if k != "preset"}
+        if base is not None and name is not None:
+            raise ValueError(f"give either base or a 'preset' key, not both (preset={name!r})")
+        return _apply(base if base is not None else preset(name or "default"), data, "")
 
 
 def _jsonable(x: Any) -> Any:
+    x = x.item() if isinstance(x, np.generic) else x  # numpy scalars pass the validators
     if isinstance(x, dict):
         return {k: _jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -721,7 +716,8 @@ def preset(name: str, **changes: Any) -> ScenarioConfig:
 
 
 def load_toml(path: str | Path) -> ScenarioConfig:
-    """Load a scenario from TOML. An optional top-level ``preset = "name"`` is the base.
+    """Load a scenario from TOML: :meth:`ScenarioConfig.from_dict` of its table (the base is
+    the preset named by an optional top-level ``preset = "name"``, else ``default``).
 
     Example::
 
@@ -733,7 +729,7 @@ def load_toml(path: str | Path) -> ScenarioConfig:
     path = Path(path)
     data = read_toml(path, "config")
     try:
-        return _apply(preset(data.pop("preset", "default")), data, "")
+        return ScenarioConfig.from_dict(data)
     except ValueError as e:
         raise ValueError(f"{path}: {e}") from None
 

@@ -40,7 +40,9 @@ from typing import Any
 
 import numpy as np
 
-from .config import load_toml, preset, read_toml
+from estimators.validation import integer
+
+from .config import ScenarioConfig, load_toml, preset, read_toml
 from .io import atomic_write_json, atomic_write_text
 from .metrics import ci95, summarize
 
@@ -106,8 +108,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
     runs = data.get("runs", 100)
     chunk = data.get("chunk_runs", min(runs, 100) if isinstance(runs, int) else 100)
     for name, v in (("runs", runs), ("chunk_runs", chunk)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{path}: {name} must be a positive integer, got {v!r}")
+        integer(f"{path}: {name}", v, 1)
     seeds = data.get("seeds", [0])
     if isinstance(seeds, int) and not isinstance(seeds, bool):
         seeds = [seeds]
@@ -140,11 +141,9 @@ def _points(spec: SweepSpec) -> list[dict[str, Any]]:
 
 
 def _scenario(spec: SweepSpec, point: dict[str, Any]):
-    from .config import _apply
-
     base = load_toml(spec.base["config"]) if "config" in spec.base else preset(
         spec.base["preset"])
-    cfg = _apply(base, _flat_to_nested(spec.scenario), "")
+    cfg = ScenarioConfig.from_dict(_flat_to_nested(spec.scenario), base=base)
     point = dict(point)
     obs = point.get("observation_time")
     # the guard time follows a short slot; a slot that is not a positive number is left to
@@ -158,7 +157,7 @@ def _scenario(spec: SweepSpec, point: dict[str, Any]):
                              f"{2 * cfg.dt:g} s (the guard time, half the slot at most, is a "
                              f"multiple of dt > 0); or set acoustic.sound_speed = inf")
         point["acoustic.guard_time"] = guard
-    return _apply(cfg, _flat_to_nested(point), "")
+    return ScenarioConfig.from_dict(_flat_to_nested(point), base=cfg)
 
 
 def plan_tasks(spec: SweepSpec) -> list[dict[str, Any]]:
@@ -214,7 +213,7 @@ def _merge(spec: SweepSpec, chunks: list[dict]) -> list[dict[str, Any]]:
 
 def _worker_init() -> None:  # keep each worker single-threaded (2 cores, many processes)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from estimators.threads import set_threads
+    from coopnav_kernels import set_threads
 
     set_threads(1)  # the processes already use the cores (results do not depend on it)
 

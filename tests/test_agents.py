@@ -21,9 +21,9 @@ from agents import (
     shield_surfacing,
     spec_of,
 )
-from agents.base import cyclic_target
 from agents.evaluation import evaluate_policy, make_policy
 from coopnav_env import parallel_env
+from coopnav_env.schedules import round_robin
 from coopnav_env.vector_env import CoopNavVectorEnv
 from coopnav_env.wrappers import SchedulingEnv
 
@@ -85,7 +85,7 @@ def test_bad_observations_raise():
         pol.act(np.zeros((2, 2, 41)))
     with pytest.raises(ValueError, match="PolicySpec, an EnvConfig"):
         RoundRobin(42)
-    with pytest.raises(ValueError, match="surfaced must be a FAUV index in \\[1, 3\\]"):
+    with pytest.raises(ValueError, match=r"surfaced \(a FAUV index\) must be an integer in \[1, 3"):
         Fig7Schedule(dict(estimator="prediction"), surfaced=4)
     with pytest.raises(ValueError, match="interval must be a positive multiple"):
         Fig8Schedule(dict(estimator="prediction"), interval=12.0)
@@ -104,11 +104,12 @@ def test_slot_index_from_observation_across_autoreset():
     assert seen == [0, 1, 2, 3, 4, 5] * 2 + [0]
 
 
-def test_cyclic_target_skips_disallowed():
+def test_round_robin_skips_disallowed():
     allowed = np.array([[True, True, True], [False, True, True], [False, False, True],
                         [False, False, False]])
-    np.testing.assert_array_equal(cyclic_target(np.array([1, 1, 1, 1]), allowed), [1, 2, 3, 0])
-    np.testing.assert_array_equal(cyclic_target(np.array([3, 3, 3, 3]), allowed), [3, 3, 3, 0])
+    np.testing.assert_array_equal(round_robin(np.zeros(4), 3, allowed), [1, 2, 3, 0])
+    np.testing.assert_array_equal(round_robin(np.full(4, 5), 3, allowed), [3, 3, 3, 0])
+    np.testing.assert_array_equal(round_robin(np.arange(5), 3), [1, 2, 3, 1, 2])
 
 
 # --------------------------------------------------------------------------- schedules
@@ -193,7 +194,7 @@ def test_periodic_round_robin_surfacing_at_a_budget():
     # five events of 24.9 s (the first at 100 s): 900 s per hour of events after the first
     np.testing.assert_allclose(sum(i["surface_seconds"] for i in infos), 124.5)
     assert PeriodicSurfacing(kw, every=10, dwell=2).hold == 4
-    with pytest.raises(ValueError, match="every must be a positive number"):
+    with pytest.raises(ValueError, match="every must be an integer >= 1"):
         PeriodicSurfacing(kw, every=0)
 
 
@@ -394,5 +395,5 @@ def test_surfacing_events_start_only_if_the_whole_event_fits():
     np.testing.assert_allclose(total, 2 * 24.9)
     up = acts[:, 0, 3]
     np.testing.assert_array_equal(np.nonzero(np.diff(np.r_[0, up]) == 1)[0], [0, 5])
-    with pytest.raises(ValueError, match="dwell must be a positive integer"):
+    with pytest.raises(ValueError, match="dwell must be an integer >= 1"):
         SurfacingEvents(spec_of(kw), dwell=0)

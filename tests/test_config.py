@@ -38,7 +38,8 @@ BAD = [
     (lambda: AcousticConfig(packet_loss=1.5), r"acoustic.packet_loss must be in \[0, 1\), got 1.5"),
     (lambda: AcousticConfig(packet_loss=1.0), r"acoustic.packet_loss must be in \[0, 1\), got 1.0"),
     (lambda: AcousticConfig(range_var=0.0), r"acoustic.range_var must be in \(0, 10000\], got 0.0"),
-    (lambda: AcousticConfig(range_var="big"), r"acoustic.range_var must be a number, got 'big'"),
+    (lambda: AcousticConfig(range_var="big"),
+     r"acoustic.range_var must be a real number, got 'big'"),
     (lambda: AcousticConfig(sound_speed=-1), r"acoustic.sound_speed must be in \(0, inf\]"),
     (lambda: AcousticConfig(schedule="random"),
      r"acoustic.schedule must be one of 'round_robin', 'external', got 'random'"),
@@ -99,6 +100,26 @@ def test_with_and_dict_roundtrip():
     assert again == cfg
 
 
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_from_dict_and_load_toml_share_one_base_rule(tmp_path, name):
+    # no preset key: both start from the "default" preset, not the dataclass defaults
+    default = preset("default")
+    assert ScenarioConfig.from_dict({}) == default != ScenarioConfig()
+    (tmp_path / "empty.toml").write_text("")
+    assert load_toml(tmp_path / "empty.toml") == default
+    # a preset key names the base, in a dict and in a file alike
+    changes = {"duration": 150.0, "acoustic": {"packet_loss": 0.2}}
+    want = preset(name, duration=150.0, acoustic__packet_loss=0.2)
+    assert ScenarioConfig.from_dict({"preset": name, **changes}) == want
+    (tmp_path / "p.toml").write_text(f'preset = "{name}"\nduration = 150.0\n'
+                                     f'[acoustic]\npacket_loss = 0.2\n')
+    assert load_toml(tmp_path / "p.toml") == want
+    assert ScenarioConfig.from_dict({"preset": name}) == preset(name) == PRESETS[name]
+    assert ScenarioConfig.from_dict(preset(name).to_dict()) == preset(name)
+    with pytest.raises(ValueError, match="either base or a 'preset' key"):
+        ScenarioConfig.from_dict({"preset": name}, base=default)
+
+
 def test_toml_loading(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text('preset = "paper_table1"\nn_auvs = 5\n[acoustic]\npacket_loss = 0.25\n'
@@ -119,3 +140,16 @@ def test_toml_loading(tmp_path):
     unknown.write_text("[gps]\nrate = 2\n")
     with pytest.raises(ValueError, match="unknown config field 'gps.rate'"):
         load_toml(unknown)
+
+
+def test_numpy_scalars_pass_the_shared_validators_and_serialize():
+    import json
+
+    import numpy as np
+
+    cfg = preset("paper_table1", n_auvs=np.int64(3), duration=np.float32(100.0))
+    assert cfg.n_auvs == 3 and cfg.duration == 100.0
+    assert json.loads(json.dumps(cfg.to_dict()))["n_auvs"] == 3
+    assert ScenarioConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ValueError, match=r"n_auvs must be an integer in \[2, 64\], got True"):
+        preset("paper_table1", n_auvs=True)

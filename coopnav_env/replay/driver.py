@@ -89,23 +89,28 @@ from pathlib import Path
 
 import numpy as np
 
-from estimators import available, drive_block, make_estimator
+from estimators import available, drive_block, estimator_class, family, make_estimator
 from estimators.events import RangeEvent, TxEvent
 from estimators.models import OdometryBlock, wrap
+from estimators.validation import integer, number
 
 from ..metrics import pose_nees
 from .mrclam import MrclamDataset
 
 __all__ = ["ReplaySettings", "ReplayInput", "EstimatorScore", "ReplayResult", "prepare",
-           "replay", "replay_dataset", "result_key", "DEFAULT_ESTIMATORS", "DIRECTIONS",
+           "replay", "replay_dataset", "result_key", "default_estimators", "DIRECTIONS",
            "SCHEDULES"]
 
 DIRECTIONS = ("both", "cauv", "fauv")
 SCHEDULES = ("first", "round_robin")
-#: estimators run by default (those available), in this order
-DEFAULT_ESTIMATORS = ("prediction", "alg1", "alg2", "cekf", "ci", "cona")
 #: JSON key of an estimator (the issue's schema calls prediction-only "dead_reckoning")
 _KEYS = {"prediction": "dead_reckoning"}
+
+
+def default_estimators() -> list[str]:
+    """What a replay runs by default: every registered estimator that is not a variant of
+    another (the consistency variants are asked for by name)."""
+    return [n for n in available() if family(n) == n]
 
 
 def result_key(name: str) -> str:
@@ -114,15 +119,7 @@ def result_key(name: str) -> str:
 
 
 def _positive(name: str, v, hi: float = math.inf, allow_zero: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {v!r}")
-    v = float(v)
-    ok = math.isfinite(v) and (v >= 0 if allow_zero else v > 0) and v <= hi
-    if not ok:
-        lo = "[0" if allow_zero else "(0"
-        his = "inf)" if math.isinf(hi) else f"{hi:g}]"
-        raise ValueError(f"{name} must be in {lo}, {his}, got {v!r}")
-    return v
+    return number(name, v, 0.0, hi, lo_open=not allow_zero)
 
 
 @dataclass(frozen=True)
@@ -181,8 +178,7 @@ class ReplaySettings:
     def __post_init__(self) -> None:
         _positive("dt", self.dt, 1.0)
         bs = self.block_steps
-        if isinstance(bs, bool) or not isinstance(bs, (int, np.integer)) or bs < 1:
-            raise ValueError(f"block_steps must be a positive integer, got {bs!r}")
+        integer("block_steps", bs, 1)
         q = tuple(self.q_density)
         if len(q) != 3:
             raise ValueError(f"q_density must be 3 numbers (vx, vy, turn), got {self.q_density!r}")
@@ -416,11 +412,14 @@ def prepare(ds: MrclamDataset, cauv: int, settings: ReplaySettings | None = None
         If ``cauv`` is not a replayable robot of ``ds`` or the window is empty.
     """
     s = settings if settings is not None else ReplaySettings()
-    if isinstance(cauv, bool) or not isinstance(cauv, (int, np.integer)) \
-            or int(cauv) not in ds.robots:
-        extra = f" (skipped: {', '.join(map(str, ds.skipped))})" if ds.skipped else ""
-        raise ValueError(f"cauv must be one of the robots {ds.subjects}{extra}, got {cauv!r}")
-    cauv = int(cauv)
+    extra = f" (skipped: {', '.join(map(str, ds.skipped))})" if ds.skipped else ""
+    try:
+        cauv = integer("cauv", cauv, 0)
+        if cauv not in ds.robots:
+            raise ValueError
+    except ValueError:
+        raise ValueError(f"cauv must be one of the robots {ds.subjects}{extra}, got {cauv!r}"
+                         ) from None
     subjects = [cauv] + [r for r in ds.subjects if r != cauv]
     t_first, t_last = ds.first_common_time, ds.last_common_time
     t0 = t_first + s.start
@@ -519,25 +518,23 @@ def replay(inp: ReplayInput, estimators: Sequence[str] | dict[str, Callable] | N
     Parameters
     ----------
     inp : from :func:`prepare`
-    estimators : registry names (default: :data:`DEFAULT_ESTIMATORS` that are
-        available), or ``{name: factory(n_vehicles, dt, q, range_var, gate_prob,
-        quantize, frame_bytes) -> Estimator}``
+    estimators : registry names (default: :func:`default_estimators`), or
+        ``{name: factory(n_vehicles, dt, q, range_var, gate_prob, quantize, frame_bytes)
+        -> Estimator}``
     progress : object with ``update(n)`` (e.g. :func:`coopnav_env.runner.progress_bar`)
     check_numerics : raise if an estimate turns NaN/inf or a covariance indefinite
     """
     s = inp.settings
     if estimators is None:
-        estimators = [n for n in DEFAULT_ESTIMATORS if n in available()]
+        estimators = default_estimators()
     if isinstance(estimators, dict):
         factories = dict(estimators)
     else:
         names = list(estimators)
         if not names:
             raise ValueError("estimators must name at least one estimator")
-        reg = available()
         for n in names:
-            if n not in reg:
-                raise ValueError(f"estimator must be one of {', '.join(reg)}, got {n!r}")
+            estimator_class(n)  # a ValueError naming the registered ones
         factories = {n: (lambda n=n, **kw: make_estimator(n, **kw)) for n in names}
     kw = dict(n_vehicles=inp.N, dt=s.dt, q=s.q, range_var=s.range_var, gate_prob=s.gate_prob,
               quantize=s.quantize, frame_bytes=s.frame_bytes)
@@ -598,7 +595,7 @@ def replay_dataset(ds: MrclamDataset, cauvs: Sequence[int], estimators=None,
     inputs = [prepare(ds, c, s) for c in cauvs]
     names = estimators
     if names is None:
-        names = [n for n in DEFAULT_ESTIMATORS if n in available()]
+        names = default_estimators()
     n_est = len(names)
     total = sum(-(-inp.K // s.block_steps) for inp in inputs) * n_est
     bar = progress_bar(total, f"replay {ds.name}", progress)

@@ -17,15 +17,17 @@ Adding a task means adding one file to this package that defines ``TASK = Task(.
 
 from __future__ import annotations
 
-import importlib
 import math
-import pkgutil
 from dataclasses import dataclass, field
 from typing import Any
 
+from estimators.registry import Registry
+from estimators.validation import integer
+
 from ..config import ScenarioConfig
 
-__all__ = ["Task", "register_task", "get_task", "available_tasks", "suite_tasks", "task_ids"]
+__all__ = ["Task", "register_task", "get_task", "available_tasks", "suite_tasks", "task_ids",
+           "register_ids", "TASKS"]
 
 
 @dataclass(frozen=True)
@@ -74,10 +76,7 @@ class Task:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.isidentifier():
             raise ValueError(f"task name must be an identifier, got {self.name!r}")
-        if isinstance(self.version, bool) or not isinstance(self.version, int) \
-                or self.version < 0:
-            raise ValueError(f"task version must be a non-negative integer, got "
-                             f"{self.version!r}")
+        integer("task version", self.version, 0)
         if not isinstance(self.scenario, ScenarioConfig):
             raise ValueError(f"task scenario must be a ScenarioConfig, got "
                              f"{type(self.scenario).__name__}")
@@ -130,52 +129,53 @@ class Task:
                 "observation": self.observation, "description": self.description}
 
 
-_TASKS: dict[str, Task] = {}
-_SUITE: list[str] = []  # the ids of this package's task files
-_SCANNED = False
+def _check(name: str, task: Any) -> None:
+    if not isinstance(task, Task):
+        raise ValueError(f"register_task needs a Task, got {type(task).__name__}")
+
+
+#: task id -> Task: the ``TASK`` of every file of this package, then registered ones
+TASKS = Registry("task", __name__,
+                 lambda m: {m.TASK.id: m.TASK} if isinstance(getattr(m, "TASK", None), Task)
+                 else {}, _check,
+                 added=lambda _, t: register_ids(t.id, t.pettingzoo_id, task=t.id))
 
 
 def register_task(task: Task, replace: bool = False) -> Task:
-    """Add ``task`` to the registry (and Gymnasium's / PettingZoo's, once coopnav_env is
-    imported). A different task under an existing id is an error unless ``replace``."""
-    if not isinstance(task, Task):
-        raise ValueError(f"register_task needs a Task, got {type(task).__name__}")
-    old = _TASKS.get(task.id)
-    if old is not None and old != task and not replace:
-        raise ValueError(f"task id {task.id!r} is already registered with other settings; "
-                         f"bump the version or pass replace=True")
-    _TASKS[task.id] = task
-    from .. import _register_task_ids
-
-    _register_task_ids(task)
-    return task
+    """Add ``task`` to the registry and its ids to Gymnasium's and PettingZoo's. A
+    different task under an existing id is an error unless ``replace`` (bump the version)."""
+    _check("", task)
+    return TASKS.register(task.id, task, replace)
 
 
-def _scan() -> None:
-    global _SCANNED
-    if _SCANNED:
+def register_ids(gym_id: str, pettingzoo_id: str, **kwargs: Any) -> None:
+    """Register the env with ``kwargs`` under a Gymnasium id (the single-agent scheduler,
+    the vector env as its vector entry point) and a PettingZoo id (parallel and AEC)."""
+    import gymnasium
+
+    if gym_id not in gymnasium.registry:
+        gymnasium.register(id=gym_id, entry_point="coopnav_env.wrappers:SchedulingEnv",
+                           vector_entry_point="coopnav_env.vector_env:CoopNavVectorEnv",
+                           kwargs=kwargs)
+    try:  # PettingZoo >= 1.26 has a registry
+        from pettingzoo import aec_registry, parallel_registry, register
+    except ImportError:  # pragma: no cover
         return
-    _SCANNED = True
-    for m in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if m.name.startswith("_"):
-            continue
-        mod = importlib.import_module(f"{__name__}.{m.name}")
-        task = getattr(mod, "TASK", None)
-        if isinstance(task, Task):
-            register_task(task)
-            _SUITE.append(task.id)
+    for kind, registry, entry in (("parallel", parallel_registry, "parallel_env"),
+                                  ("aec", aec_registry, "env")):
+        if pettingzoo_id not in registry:
+            register(kind, pettingzoo_id, entry_point=f"coopnav_env.env:{entry}", kwargs=kwargs)
 
 
 def available_tasks() -> list[Task]:
     """Every registered task, in id order."""
-    _scan()
-    return [_TASKS[k] for k in sorted(_TASKS)]
+    return [TASKS.get(k) for k in sorted(TASKS.names())]
 
 
 def suite_tasks() -> list[Task]:
     """The suite: the tasks of this package's files (not those registered by user code)."""
-    _scan()
-    return [_TASKS[k] for k in sorted(_SUITE)]
+    TASKS.names()
+    return [TASKS.get(k) for k in sorted(TASKS.scanned)]
 
 
 def task_ids() -> list[str]:
@@ -187,13 +187,10 @@ def get_task(task: str | Task) -> Task:
     ``coopnav/spread_v1``), or the Task itself."""
     if isinstance(task, Task):
         return task
-    _scan()
     if not isinstance(task, str):
         raise ValueError(f"task must be a task id or a Task, got {type(task).__name__}")
     key = task if task.startswith("coopnav/") else f"coopnav/{task}"
-    if key in _TASKS:
-        return _TASKS[key]
-    for t in _TASKS.values():
-        if t.pettingzoo_id == key:
+    for t in available_tasks():
+        if key in (t.id, t.pettingzoo_id):
             return t
-    raise ValueError(f"task must be one of {', '.join(sorted(_TASKS))}, got {task!r}")
+    raise ValueError(f"task must be one of {', '.join(task_ids())}, got {task!r}")
