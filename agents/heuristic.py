@@ -41,12 +41,11 @@ configuration (timing, Q, R, budget); nothing from the truth.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
-from coopnav_env.schedules import BUDGET_EPS, budget_committed, budget_used, shield_surfacing
+from coopnav_env.schedules import event_fits, shield_surfacing
 
 from .base import Policy, check_surfacing_rule
 
@@ -151,16 +150,9 @@ class InformationGreedy(Policy):
         away = lay.in_transit(obs) | lay.surfaced(obs)
         holding = self._hold_left > 0
         busy = (holding | away).sum(axis=1)
-        k = lay.slot_index(obs)
-        budget_ok = lay.budget_fraction(obs) > 0.0
-        if math.isfinite(s.surfacing_budget):
-            # a whole event (ascent, dwell, dive) must fit beside what is spent and owed
-            committed = budget_committed(s, obs, away | holding)
-            budget_ok &= committed + self.event_cost <= s.surfacing_budget + BUDGET_EPS
-            if self.pace:
-                line = s.surfacing_budget * (k + 1) / s.max_steps
-                budget_ok &= budget_used(s, obs) + self.event_cost <= \
-                    line + self.pace_events * self.event_cost
+        # a whole event (ascent, dwell, dive) must fit beside what is spent and owed
+        budget_ok = (lay.budget_fraction(obs) > 0.0) & event_fits(
+            s, obs, away | holding, self.event_cost, self.pace_events if self.pace else None)
         cand = (~away) & (~holding) & (std > self.threshold_m) & budget_ok[:, None]
         # serve the largest std first, up to max_away FAUVs away at once
         order = np.argsort(-np.where(cand, std, -np.inf), axis=1, kind="stable")

@@ -48,6 +48,9 @@ from typing import Any
 
 import numpy as np
 
+from coopnav_env.schedules import event_fits
+from estimators.validation import integer, number
+
 from .base import Policy, check_surfacing_rule, shield_surfacing
 
 __all__ = ["GeometricGreedy", "LookaheadPlanner", "PrivilegedReference"]
@@ -82,9 +85,7 @@ class GeometricGreedy(Policy):
     def __init__(self, env: Any, threshold_m: float = 1.0, dwell: int = 1, max_away: int = 1,
                  pace_events: float = 1.0, los_weight: float = 0.5) -> None:
         super().__init__(env)
-        if not (isinstance(los_weight, (int, float)) and 0.0 <= los_weight <= 1.0):
-            raise ValueError(f"los_weight must be a number in [0, 1], got {los_weight!r}")
-        self.los_weight = float(los_weight)
+        self.los_weight = number("los_weight", los_weight, 0.0, 1.0)
         lay = self.layout
         if not lay.has("cauv.fauv_1.rel_x"):
             raise ValueError(f"GeometricGreedy needs observations with geometry (v1), got "
@@ -163,15 +164,7 @@ class GeometricGreedy(Policy):
         away = lay.in_transit(obs) | lay.surfaced(obs)
         holding = holds > 0
         busy = (holding | away).sum(axis=1)
-        ok = np.ones(obs.shape[0], bool)
-        if math.isfinite(s.surfacing_budget):
-            frac = np.clip(lay.budget_fraction(obs), 0.0, 1.0)
-            used = s.surfacing_budget * (1.0 - frac)
-            owed = s.dive_time * (away | holding).sum(axis=1)
-            ok &= used + owed + self.event_cost <= s.surfacing_budget + 1e-6
-            k = lay.slot_index(obs)
-            line = s.surfacing_budget * (k + 1) / s.max_steps
-            ok &= used + self.event_cost <= line + self.pace_events * self.event_cost
+        ok = event_fits(s, obs, away | holding, self.event_cost, self.pace_events)
         ok &= busy < self.max_away
         cand = (~away) & (~holding) & (std > self.threshold_m) & ok[:, None]
         prio = lay.table(obs, "p_deliver") * std
@@ -258,22 +251,17 @@ class LookaheadPlanner(GeometricGreedy):
                  cost: str | None = None, seed: int = 0, **greedy: Any) -> None:
         self.seed = int(seed)
         super().__init__(env, **greedy)
-        for name, v, lo in (("samples", samples, 1), ("targets", targets, 1),
-                            ("surface_options", surface_options, 0)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+        samples, targets = integer("samples", samples, 1), integer("targets", targets, 1)
+        surface_options = integer("surface_options", surface_options, 0)
         if horizon is None:
             horizon = max(6, self.hold + int(math.ceil(self.spec.dive_time /
                                                        self.spec.observation_time)) + 4)
-        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-            raise ValueError(f"horizon must be a positive integer (slots), got {horizon!r}")
-        if not (isinstance(terminal_weight, (int, float)) and terminal_weight >= 0):
-            raise ValueError(f"terminal_weight must be a number >= 0, got {terminal_weight!r}")
+        horizon = integer("horizon (slots)", horizon, 1)
+        terminal_weight = number("terminal_weight", terminal_weight, 0.0)
         if surface_stride is None:
             surface_stride = max(1, self.hold // 3)
-        for name, v in (("range_horizon", range_horizon), ("surface_stride", surface_stride)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be a positive integer (slots), got {v!r}")
+        range_horizon = integer("range_horizon (slots)", range_horizon, 1)
+        surface_stride = integer("surface_stride (slots)", surface_stride, 1)
         cost = self.default_cost if cost is None else cost
         if cost not in ("belief", "error"):
             raise ValueError(f"cost must be 'belief' or 'error', got {cost!r}")

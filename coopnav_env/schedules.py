@@ -117,6 +117,21 @@ def budget_committed(spec: Any, obs: np.ndarray, busy: np.ndarray) -> np.ndarray
     return budget_used(spec, obs) + spec.dive_time * busy.sum(axis=1)
 
 
+def event_fits(spec: Any, obs: np.ndarray, busy: np.ndarray, event_cost: float,
+               pace_events: float | None = None) -> np.ndarray:
+    """(B,) whether a whole surfacing event of ``event_cost`` vehicle-seconds fits the
+    budget beside what is spent and owed (:func:`budget_committed` of the ``busy`` (B, n)
+    FAUVs); with ``pace_events``, also whether the spending stays within that many events
+    of a linear schedule over the episode. All True for an unlimited budget."""
+    if not math.isfinite(spec.surfacing_budget):
+        return np.ones(obs.shape[0], bool)
+    ok = budget_committed(spec, obs, busy) + event_cost <= spec.surfacing_budget + BUDGET_EPS
+    if pace_events is not None:
+        line = spec.surfacing_budget * (spec.layout.slot_index(obs) + 1) / spec.max_steps
+        ok &= budget_used(spec, obs) + event_cost <= line + pace_events * event_cost
+    return ok
+
+
 def shield_surfacing(obs: np.ndarray, actions: np.ndarray, spec: Any,
                      priority: np.ndarray | None = None) -> np.ndarray:
     """Drop surfacing commands that could overrun the team budget (returns a copy).

@@ -81,6 +81,8 @@ from typing import Any
 
 import numpy as np
 
+from .validation import integer
+
 __all__ = [
     "GPS_CASES",
     "MODES",
@@ -160,21 +162,14 @@ class TeamModel:
 
 def _check_args(n_auvs: int, gps: str, gps_vehicle: int, mode: str,
                 stationary: tuple[int, ...]) -> None:
-    if isinstance(n_auvs, bool) or not isinstance(n_auvs, (int, np.integer)) \
-            or not 2 <= n_auvs <= MAX_AUVS:
-        raise ValueError(f"n_auvs must be an integer in [2, {MAX_AUVS}], got {n_auvs!r}")
+    integer("n_auvs", n_auvs, 2, MAX_AUVS)
     if gps not in GPS_CASES:
         raise ValueError(f"gps must be one of {', '.join(GPS_CASES)}, got {gps!r}")
     if mode not in MODES:
         raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
-    if isinstance(gps_vehicle, bool) or not isinstance(gps_vehicle, (int, np.integer)) \
-            or not 1 <= gps_vehicle < n_auvs:
-        raise ValueError(f"gps_vehicle must be a FAUV index in [1, {n_auvs - 1}], "
-                         f"got {gps_vehicle!r}")
+    integer("gps_vehicle (a FAUV index)", gps_vehicle, 1, n_auvs - 1)
     for v in stationary:
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 <= v < n_auvs:
-            raise ValueError(f"stationary must hold vehicle indices in [0, {n_auvs - 1}], "
-                             f"got {stationary!r}")
+        integer(f"stationary {tuple(stationary)!r}: each vehicle index", v, 0, n_auvs - 1)
 
 
 def team_model(n_auvs: int, gps: str = "none", *, gps_vehicle: int = 1, mode: str = "fields",
@@ -267,9 +262,7 @@ def lie_tower(model: TeamModel, max_order: int) -> list[list]:
     :math:`f_j` (zeros, constants and duplicates up to sign removed).
     Cached per model, so asking for a higher order reuses the lower ones.
     """
-    if isinstance(max_order, bool) or not isinstance(max_order, (int, np.integer)) \
-            or max_order < 0:
-        raise ValueError(f"max_order must be a non-negative integer, got {max_order!r}")
+    integer("max_order", max_order, 0)
     cache = _tower_cache(model)
     while len(cache) <= max_order:
         seen = cache[-1][1]
@@ -519,11 +512,8 @@ def analyze(n_auvs: int, gps: str, *, gps_vehicle: int = 1, mode: str = "fields"
     seed : seed of the evaluation points.
     rtol : relative singular-value tolerance of :func:`numeric_rank`.
     """
-    if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 1:
-        raise ValueError(f"points must be a positive integer, got {points!r}")
-    if isinstance(max_order, bool) or not isinstance(max_order, (int, np.integer)) \
-            or max_order < 1:
-        raise ValueError(f"max_order must be an integer >= 1, got {max_order!r}")
+    integer("points", points, 1)
+    integer("max_order", max_order, 1)
     model = team_model(n_auvs, gps, gps_vehicle=gps_vehicle, mode=mode,
                        squared_ranges=squared_ranges, stationary=stationary)
     rng = np.random.default_rng(seed)
