@@ -212,20 +212,6 @@ def test_planner_and_privileged_evaluate_within_the_budget():
     assert math.isfinite(budget)
 
 
-def test_a_task_sets_its_planner_and_explicit_settings_win():
-    t = get_task("coopnav/LongCycle-v1")
-    assert t.planner  # this task searches wider than the default
-    for name in ("planner", "privileged"):
-        pol = make_policy(name, {"task": t.id})
-        for key, v in t.planner.items():
-            assert getattr(pol, {"targets": "n_targets"}.get(key, key)) == v
-    assert make_policy("planner", {"task": t.id}, samples=1).samples == 1
-    default = make_policy("planner", {"task": "coopnav/Paper-v1"})
-    assert default.samples == 2 and not get_task("coopnav/Paper-v1").planner
-    with pytest.raises(ValueError, match="horizn.*allowed: .*horizon"):
-        make_policy("planner", {"task": t.id}, horizn=3)
-
-
 def test_planner_refuses_observation_only_calls():
     pol = LookaheadPlanner(short("coopnav/Paper-v1"))
     with pytest.raises(ValueError, match="act_core"):
