@@ -99,19 +99,9 @@ def _greedy(env: Any, seed: int | None, **kwargs: Any) -> Policy:
 
 def _lookahead(privileged: bool) -> Callable[..., Policy]:
     def make(env: Any, seed: int | None, **kwargs: Any) -> Policy:
-        import inspect
-
-        from .planner import GeometricGreedy, LookaheadPlanner, PrivilegedReference
+        from .planner import LookaheadPlanner, PrivilegedReference
 
         cls = PrivilegedReference if privileged else LookaheadPlanner
-        task = task_of(env)
-        kwargs = {**(task.planner if task is not None else {}), **kwargs}
-        known = set(inspect.signature(LookaheadPlanner).parameters) | set(
-            inspect.signature(GeometricGreedy).parameters)
-        unknown = sorted(set(kwargs) - known - {"env", "greedy", "seed"})
-        if unknown:
-            raise ValueError(f"{cls.name} settings {unknown} are not parameters; allowed: "
-                             f"{', '.join(sorted(known - {'env', 'greedy', 'seed'}))}")
         return cls(env, seed=0 if seed is None else int(seed) % 2**32, **kwargs)
     return make
 

@@ -56,10 +56,6 @@ class Task:
         As the env arguments of the same names.
     sources : tuple of str
         Where the parameters come from (published figures).
-    planner : mapping
-        Settings of the look-ahead planner (and of the privileged reference, the same
-        search) on this task, over its defaults; picked on training seeds, never on the
-        evaluation seeds.
     """
 
     name: str
@@ -76,7 +72,6 @@ class Task:
     team_reward: bool = False
     surfacing_cost: float = 0.0
     sources: tuple[str, ...] = field(default=())
-    planner: dict[str, Any] = field(default_factory=dict, hash=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.isidentifier():

@@ -8,11 +8,6 @@ field one-way-travel-time networks cycle every 10-30 s; a 20 s slot per
 vehicle is at the fast end of what four vehicles sharing one channel get
 (guard time 4 s: replies from up to 6 km). Surfacing: 10 s up, 10 s down.
 Budget: Fig. 8's rate (one FAUV surfacing event every 100 s).
-
-Planner: a wider search than the default (4 imagined futures, a 12-slot horizon,
-6 slots when only ranges are compared, every FAUV as a surfacing option). With
-20 s slots a decision weighs minutes ahead; on training seeds 0..39 this search
-was 6.4 ± 7.0 % below the default one (paired), at ~6x its cost.
 """
 
 from ..config import preset
@@ -28,5 +23,4 @@ TASK = Task(
     description="20 s TDMA slots over a 30 min mission (4 AUVs, the paper's layout)",
     scenario=_SCENARIO, surfacing_budget=fig8_budget(_SCENARIO), time_scale=300.0,
     sources=(MICRO_MODEM, OWTT_CYCLES),
-    planner={"samples": 4, "surface_options": 3, "horizon": 12, "range_horizon": 6},
 )
