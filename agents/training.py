@@ -115,6 +115,8 @@ REFERENCES = ("round_robin", "periodic", "greedy")
 TEACHERS = ("greedy", "planner")
 #: scheduler structures (``TrainConfig.scheduler``)
 SCHEDULERS = ("central", "decentralized")
+#: training methods (``TrainConfig.method``): PPO, or DAgger distillation of a teacher
+METHODS = ("ppo", "distill")
 
 
 def reference_policy(name: str, config: Any) -> Policy:
@@ -438,6 +440,23 @@ class TrainConfig:
     teacher_search_refine_episodes: int = 0
     #: the command line that started the run (recorded in model.json)
     command: str | None = None
+    #: "ppo" or "distill" (:func:`distill`: DAgger imitation of ``distill_teacher``; no PPO
+    #: phase, ``timesteps`` must be 0; ``warm_start``, ``reference`` and ``teacher_search``
+    #: are PPO's and not used; the advice is the default greedy, the planner's rollout policy)
+    method: str = "ppo"
+    distill_teacher: str = "planner"
+    #: DAgger iterations after the teacher's own episodes (iteration 0)
+    distill_iterations: int = 4
+    #: episode batches (of ``n_envs`` episodes) of iteration 0 and of each later iteration
+    distill_first_episodes: int = 2
+    distill_episodes: int = 2
+    #: the teacher acts in iteration k with probability distill_beta ** k (else the student)
+    distill_beta: float = 0.5
+    distill_epochs: int = 10
+    distill_lr: float = 1e-3
+    distill_batch: int = 1024
+    #: cap of the class-balancing weight of a surfacing start
+    distill_weight_cap: float = 20.0
 
     def validate(self) -> None:
         """Raise ValueError naming a bad field (fills in the automatic batch size)."""
@@ -451,8 +470,30 @@ class TrainConfig:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
 
-        for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs",
-                     "torch_threads"):
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got "
+                             f"{self.method!r}")
+        if self.method == "distill":
+            if self.timesteps != 0:
+                raise ValueError(f"timesteps must be 0 with method 'distill' (no PPO phase; "
+                                 f"distill_iterations and distill_episodes set its length), "
+                                 f"got {self.timesteps!r}")
+            if self.distill_teacher not in TEACHERS:
+                raise ValueError(f"distill_teacher must be one of {', '.join(TEACHERS)}, got "
+                                 f"{self.distill_teacher!r}")
+            for name in ("distill_first_episodes", "distill_episodes", "distill_epochs",
+                         "distill_batch"):
+                pos_int(name)
+            v = self.distill_iterations
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"distill_iterations must be an integer >= 0, got {v!r}")
+            if not 0 <= self.distill_beta <= 1:
+                raise ValueError(f"distill_beta must be in [0, 1], got {self.distill_beta!r}")
+            for name in ("distill_lr", "distill_weight_cap"):
+                if not getattr(self, name) > 0:
+                    raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        for name in (("n_envs", "n_steps", "batch_size", "n_epochs", "torch_threads")
+                     + (("timesteps",) if self.method == "ppo" else ())):
             pos_int(name)
         if self.algo != "ppo":
             raise ValueError(f"algo must be 'ppo' (the only algorithm implemented), got "
@@ -544,7 +585,7 @@ _RESUME_KEYS = ("timesteps", "algo", "task", "scheduler", "warm_start_epochs", "
                 "events", "reference", "warm_start", "warm_start_episodes",
                 "env_kwargs", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma",
                 "gae_lambda", "ent_coef", "clip_range", "net_arch", "surface_prior",
-                "silence_prior")
+                "silence_prior", "method")
 
 
 def latest_checkpoint(out: str | Path) -> Path | None:
@@ -720,6 +761,162 @@ def warm_start(model: Any, venv: TrainingVectorEnv, teacher: Policy, episodes: i
             "agreement": agreement(), "agreement_before": before, "samples": int(n)}
 
 
+# --------------------------------------------------------------------------
+# distillation of the planner (DAgger)
+# --------------------------------------------------------------------------
+def student_actions(model: Any, venv: TrainingVectorEnv, obs: np.ndarray) -> np.ndarray:
+    """The deterministic actions of ``model`` for the policy inputs ``obs`` (B, D) of
+    ``venv``, as :class:`ModelPolicy` takes them (each component's mode, the CAUV's
+    among the range targets its mask allows), before the env's events and shield."""
+    import torch
+
+    raw = venv.raw_obs if venv.advisor is not None else obs
+    with torch.no_grad():
+        dist = model.policy.get_distribution(torch.as_tensor(obs, dtype=torch.float32))
+        logits = [d.logits.numpy() for d in dist.distribution]
+    cauv = logits[0].copy()
+    cauv[:, 1:][venv.spec.layout.in_transit(raw)] = -np.inf
+    return np.stack([cauv.argmax(axis=1)] + [lg.argmax(axis=1) for lg in logits[1:]],
+                    axis=1).astype(np.int64)
+
+
+def _relevant(venv: TrainingVectorEnv, raw: np.ndarray) -> np.ndarray:
+    """(B, 1 + n) which action components decide anything in this slot: the CAUV's range
+    target always; FAUV i's command only while it is at depth and not in an event (the
+    events adapter holds the command during an event and ignores it in transit)."""
+    lay = venv.spec.layout
+    m = np.ones((raw.shape[0], 1 + venv.n_fauvs), bool)
+    away = lay.in_transit(raw) | lay.surfaced(raw)
+    if venv.events is not None and venv.events._left.shape == away.shape:
+        # the adapter's holds (stale at slot 0 of a new episode: it clears them there)
+        away = away | ((venv.events._left > 0) & (lay.slot_index(raw) > 0)[:, None])
+    m[:, 1:] = ~away
+    return m
+
+
+def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations: int,
+            first_episodes: int, episodes: int, beta: float, epochs: int, lr: float,
+            batch: int, weight_cap: float, progress: bool = False,
+            on_iteration: Any = None) -> dict[str, Any]:
+    """DAgger distillation of ``teacher`` (the look-ahead planner) into ``model``'s actor.
+
+    Iteration 0 plays ``first_episodes`` episode batches of ``venv`` with the teacher;
+    iteration ``k >= 1`` plays ``episodes`` batches with a per-slot mixture: each copy
+    takes the teacher's action with probability ``beta ** k``, else the student's
+    deterministic action (:func:`student_actions`). Every visited slot is labelled with
+    the teacher's action (the teacher decides from the env's beliefs, never the truth;
+    its event holds are set to the events the env actually runs, so that its label is
+    the decision it would take in the state the student brought about). After each
+    iteration the actor fits the aggregated data (``epochs`` passes of Adam at ``lr``,
+    minibatches of ``batch``) by maximizing the log-likelihood of the teacher's actions,
+    the CAUV's logits masked as at execution, each FAUV's command only where it decides
+    anything (:func:`_relevant`), surfacing starts weighted up to balance the classes
+    (at most ``weight_cap``). ``on_iteration(k, env_steps, info)`` is called after each
+    fit (checkpoints). The critic is not trained.
+
+    Returns the per-iteration record (samples, agreement with the teacher on the new
+    data before the fit, teacher/env/fit seconds) and the totals.
+    """
+    import torch
+
+    from coopnav_env.runner import progress_bar
+
+    pol = model.policy
+    opt = torch.optim.Adam(pol.parameters(), lr=lr)
+    rng = np.random.default_rng(venv.train_seed)
+    g = torch.Generator().manual_seed(int(venv.train_seed))
+    steps = venv.config.max_steps
+    B, n = venv.num_envs, venv.n_fauvs
+    total = (first_episodes + iterations * episodes) * steps * B
+    bar = progress_bar(total, f"distill ({teacher.name})", progress)
+    X_l: list[np.ndarray] = []
+    A_l: list[np.ndarray] = []
+    M_l: list[np.ndarray] = []
+    T_l: list[np.ndarray] = []  # CAUV targets the mask forbids (in transit)
+    history = []
+    env_steps = 0
+    teacher.reset()
+    obs, _ = venv.reset()  # later episodes: the env's automatic resets
+    for k in range(iterations + 1):
+        p_teacher = 1.0 if k == 0 else float(beta) ** k
+        t_teacher = t_env = t_student = 0.0
+        agree = []
+        for _ in range(first_episodes if k == 0 else episodes):
+            for _ in range(steps):
+                raw = venv.raw_obs if venv.advisor is not None else obs
+                t0 = time.perf_counter()
+                if getattr(teacher, "uses_core", False):
+                    a_t = teacher.act_core(venv._core)
+                else:
+                    a_t = teacher.act(raw)
+                t1 = time.perf_counter()
+                rel = _relevant(venv, raw)
+                X_l.append(obs.copy())
+                A_l.append(a_t)
+                M_l.append(rel)
+                T_l.append(venv.spec.layout.in_transit(raw))
+                if p_teacher < 1.0:
+                    a_s = student_actions(model, venv, obs)
+                    agree.append(((a_s == a_t) | ~rel).all(axis=1))
+                    use_t = rng.random(B) < p_teacher
+                    a = np.where(use_t[:, None], a_t, a_s)
+                else:
+                    a = a_t
+                t2 = time.perf_counter()
+                obs, _, _, _, _ = venv.step(a)
+                t3 = time.perf_counter()
+                if venv.events is not None and hasattr(teacher, "holds"):
+                    # the events the env runs (the student's or the teacher's)
+                    teacher.holds = venv.events._left.copy()
+                t_teacher += t1 - t0
+                t_student += t2 - t1
+                t_env += t3 - t2
+                env_steps += B
+                bar.update(B)
+        # fit the aggregated data
+        t_fit = time.perf_counter()
+        X = torch.as_tensor(np.concatenate(X_l), dtype=torch.float32)
+        A = torch.as_tensor(np.concatenate(A_l), dtype=torch.long)
+        M = torch.as_tensor(np.concatenate(M_l), dtype=torch.float32)
+        T = torch.as_tensor(np.concatenate(T_l))
+        W = M.clone()
+        for d in range(1, 1 + n):
+            pos = ((A[:, d] == 1) & (M[:, d] > 0)).float()
+            kpos, krel = pos.sum().item(), M[:, d].sum().item()
+            if 0 < kpos < krel:
+                W[:, d] = M[:, d] * torch.where(pos > 0, min((krel - kpos) / kpos,
+                                                             float(weight_cap)), 1.0)
+        S = X.shape[0]
+        bs = max(32, min(batch, S // 16))
+        for _ in range(epochs):
+            perm = torch.randperm(S, generator=g)
+            for i in range(0, S, bs):
+                idx = perm[i:i + bs]
+                dist = pol.get_distribution(X[idx])
+                comps = dist.distribution
+                cl = comps[0].logits.clone()
+                cl[:, 1:] = cl[:, 1:].masked_fill(T[idx], -1e9)
+                logp = [torch.log_softmax(cl, dim=1).gather(1, A[idx, :1]).squeeze(1)]
+                logp += [c.log_prob(A[idx, d]) for d, c in enumerate(comps) if d > 0]
+                loss = -(W[idx] * torch.stack(logp, dim=1)).sum(dim=1).mean()
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+        rec = {"iteration": k, "teacher_probability": p_teacher,
+               "samples": int(S), "env_steps": int(env_steps),
+               "agreement_before_fit": float(np.concatenate(agree).mean()) if agree else None,
+               "teacher_seconds": t_teacher, "env_seconds": t_env,
+               "student_seconds": t_student, "fit_seconds": time.perf_counter() - t_fit,
+               "final_loss": float(loss.item())}
+        history.append(rec)
+        if on_iteration is not None:
+            on_iteration(k, env_steps, rec)
+    bar.close()
+    tot = {key: float(sum(h[key] for h in history))
+           for key in ("teacher_seconds", "env_seconds", "student_seconds", "fit_seconds")}
+    return {"iterations": history, "env_steps": int(env_steps), "samples": int(S), **tot}
+
+
 def _callbacks(cfg: TrainConfig, out: Path, venv: TrainingVectorEnv, progress: bool,
                t_start: float, wall_before: float):
     from stable_baselines3.common.callbacks import BaseCallback
@@ -824,6 +1021,11 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     elif ckpt is not None or (out / "model.zip").exists():
         raise ValueError(f"--out {out} already holds a training run; pass --resume to continue "
                          f"it or choose a new folder")
+    if cfg.method == "distill":
+        if resume:
+            raise ValueError("--resume is not supported with method 'distill' (start a new "
+                             "run; its checkpoints are per iteration)")
+        return _train_distill(cfg, out, cfg_path, progress)
 
     import torch
     from stable_baselines3 import PPO
@@ -957,6 +1159,95 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     atomic_write_json(out / "model.json", meta)
     sb3env.close()
     return TrainResult(out / "model.zip", int(model.num_timesteps), wall, resumed_from)
+
+
+def _new_model(cfg: TrainConfig, sb3env: Any, venv: TrainingVectorEnv) -> Any:
+    """A fresh PPO model of ``cfg``'s scheduler (central MLP or factorized actor)."""
+    from stable_baselines3 import PPO
+
+    if cfg.scheduler == "decentralized":
+        from .decentralized import FactorizedActorCritic, agent_columns
+
+        cauv_cols, fauv_cols = agent_columns(venv.spec.layout)
+        policy_cls: Any = FactorizedActorCritic
+        policy_kwargs = {"cauv_cols": cauv_cols, "fauv_cols": fauv_cols,
+                         "hidden": list(cfg.net_arch)}
+    else:
+        policy_cls, policy_kwargs = "MlpPolicy", {"net_arch": list(cfg.net_arch)}
+    model = PPO(policy_cls, sb3env, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
+                n_epochs=cfg.n_epochs, learning_rate=cfg.learning_rate, gamma=cfg.gamma,
+                gae_lambda=cfg.gae_lambda, ent_coef=cfg.ent_coef,
+                clip_range=cfg.clip_range, device="cpu", seed=None, verbose=0,
+                policy_kwargs=policy_kwargs)
+    model.action_space.seed(cfg.seed)
+    apply_action_prior(model, venv.n_fauvs, cfg.surface_prior, cfg.silence_prior)
+    return model
+
+
+def _train_distill(cfg: TrainConfig, out: Path, cfg_path: Path, progress: bool) -> TrainResult:
+    """``method="distill"``: :func:`distill` of the teacher into a fresh PPO model, one
+    checkpoint per iteration (``num_timesteps``: env steps played so far; the wall time
+    counts the teacher's labelling), then ``model.zip``/``model.json`` as :func:`train`."""
+    import torch
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from coopnav_env.vector_env import SB3VecEnv
+
+    t_start, c_start = time.perf_counter(), time.process_time()
+    torch.set_num_threads(cfg.torch_threads)
+    env_kw = cfg.env_arguments()
+    out.mkdir(parents=True, exist_ok=True)
+    venv = TrainingVectorEnv(num_envs=cfg.n_envs, train_seed=cfg.seed, shield=cfg.shield,
+                             events=cfg.events, reference=None, advice=cfg.advice,
+                             advice_kwargs=dict(cfg.teacher_kwargs), **env_kw)
+    sb3env = VecMonitor(SB3VecEnv(vector_env=venv))
+    atomic_write_json(cfg_path, {**cfg.to_dict(), "env_arguments": env_kw,
+                                 "advice_kwargs": dict(cfg.teacher_kwargs)})
+    set_random_seed(cfg.seed)
+    model = _new_model(cfg, sb3env, venv)
+    teacher = teacher_policy(cfg.distill_teacher, venv.config,
+                             **(cfg.teacher_kwargs if cfg.distill_teacher == "greedy" else {}))
+
+    def checkpoint(k: int, env_steps: int, rec: dict[str, Any]) -> None:
+        model.num_timesteps = env_steps
+        p = out / "checkpoints" / f"step_{env_steps:010d}.zip"
+        _atomic_save(model, p)
+        atomic_write_json(p.with_suffix(".json"), {
+            "num_timesteps": env_steps, "episode_batches": venv.episode_batches,
+            "wall_seconds": time.perf_counter() - t_start,
+            "cpu_seconds": time.process_time() - c_start, "iteration": rec})
+
+    info = distill(model, venv, teacher, iterations=cfg.distill_iterations,
+                   first_episodes=cfg.distill_first_episodes, episodes=cfg.distill_episodes,
+                   beta=cfg.distill_beta, epochs=cfg.distill_epochs, lr=cfg.distill_lr,
+                   batch=cfg.distill_batch, weight_cap=cfg.distill_weight_cap,
+                   progress=progress, on_iteration=checkpoint)
+    wall, cpu = time.perf_counter() - t_start, time.process_time() - c_start
+    lo, hi = venv.seed_range()
+    steps = info["env_steps"]
+    loop = info["teacher_seconds"] + info["env_seconds"] + info["student_seconds"]
+    meta = {"algo": cfg.algo, "method": "distill", "task": cfg.task,
+            "scheduler": cfg.scheduler, "command": cfg.command,
+            "policy_spec": venv.spec.to_dict(), "env_arguments": env_kw,
+            "shield": cfg.shield, "events": cfg.events, "reference": None,
+            "advice": cfg.advice, "advice_kwargs": dict(cfg.teacher_kwargs),
+            "teacher_search": None, "train_seed": cfg.seed, "warm_start": None,
+            "distill": info, "training_seeds": [lo, lo + venv.episode_batches * venv.num_envs],
+            "training_seed_range": [lo, hi], "timesteps": int(steps),
+            "wall_seconds": wall, "cpu_seconds": cpu, "resumed_from": None,
+            "config": cfg.to_dict(), "cpu_count": os.cpu_count(),
+            "load_average": list(os.getloadavg()), "torch_threads": cfg.torch_threads,
+            # the whole loop (teacher labelling, env, student, fits) and the env's part
+            "steps_per_second": steps / max(wall, 1e-9),
+            "env_steps_per_second": steps / max(info["env_seconds"], 1e-9),
+            "env_share": info["env_seconds"] / max(wall, 1e-9),
+            "teacher_share": info["teacher_seconds"] / max(wall, 1e-9),
+            "collection_seconds": loop, "warm_start_seconds": None}
+    _atomic_save(model, out / "model.zip")
+    atomic_write_json(out / "model.json", meta)
+    sb3env.close()
+    return TrainResult(out / "model.zip", int(steps), wall, None)
 
 
 # --------------------------------------------------------------------------
@@ -1104,9 +1395,14 @@ def train_config_path(task: Any) -> Path:
     return CONFIG_DIR / f"{_task_file_stem(task)}.toml"
 
 
-def task_train_config(task: Any, scheduler: str = "central") -> dict[str, Any]:
+def task_train_config(task: Any, scheduler: str = "central",
+                      method: str | None = None) -> dict[str, Any]:
     """The :class:`TrainConfig` fields of ``task``'s config file for ``scheduler`` (the
     ``[scheduler]`` table; ``{}`` when the file or the table does not exist).
+
+    ``method`` (default: the table's ``method``, else ``"ppo"``): with ``"distill"`` the
+    table's ``[scheduler.distill]`` sub-table overrides its keys; with ``"ppo"`` the
+    sub-table is left out.
 
     Raises
     ------
@@ -1124,17 +1420,28 @@ def task_train_config(task: Any, scheduler: str = "central") -> dict[str, Any]:
     if scheduler not in SCHEDULERS:
         raise ValueError(f"scheduler must be one of {', '.join(SCHEDULERS)}, got "
                          f"{scheduler!r}")
+    if method is not None and method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     p = train_config_path(task)
     if not p.is_file():
-        return {}
+        return {} if method is None else {"method": method}
     doc = tomllib.loads(p.read_text())
-    table = doc.get(scheduler, {})
+    table = dict(doc.get(scheduler, {}))
+    sub = table.pop("distill", {})
     allowed = {f.name for f in fields(TrainConfig)} - {"out", "task", "scheduler", "command"}
-    bad = sorted(set(table) - allowed)
-    if bad:
-        raise ValueError(f"{p}: [{scheduler}] {', '.join(bad)} not allowed; allowed keys: "
-                         f"{', '.join(sorted(allowed))}")
-    return dict(table)
+    for name, t in ((f"[{scheduler}]", table), (f"[{scheduler}.distill]", sub)):
+        bad = sorted(set(t) - allowed)
+        if bad:
+            raise ValueError(f"{p}: {name} {', '.join(bad)} not allowed; allowed keys: "
+                             f"{', '.join(sorted(allowed))}")
+    method = method or table.get("method", "ppo")
+    if method not in METHODS:
+        raise ValueError(f"{p}: [{scheduler}] method must be one of {', '.join(METHODS)}, "
+                         f"got {method!r}")
+    if method == "distill":
+        table.update(sub)
+    table["method"] = method
+    return table
 
 
 def pretrained_path(task: Any, scheduler: str = "central") -> Path:

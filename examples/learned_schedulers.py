@@ -167,7 +167,8 @@ def curve(args: argparse.Namespace) -> None:
 
 def plot(rows: list[dict], task: str, episodes: int, seed: int, png: Path) -> None:
     """Two panels: the paired CAUV error change against greedy (validation seeds, 95 % CI)
-    against env steps and against training wall time (the first point is the warm start)."""
+    against env steps and against training wall time (the first point is the warm start,
+    or a distillation's first iteration)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -177,7 +178,7 @@ def plot(rows: list[dict], task: str, episodes: int, seed: int, png: Path) -> No
     y = np.array([float(r["vs_greedy_pct"]) for r in rows])
     e = np.array([float(r["ci95_vs_greedy_pct"]) for r in rows])
     g = float(rows[0]["greedy_cauv_error_m"])
-    for ax, key, label in ((axes[0], "timesteps", "PPO env steps (slots)"),
+    for ax, key, label in ((axes[0], "timesteps", "training env steps (slots)"),
                            (axes[1], "wall_seconds", "training wall time (s)")):
         x = np.array([float(r[key]) for r in rows])
         ax.plot(x, y, "o-", label="checkpoint")

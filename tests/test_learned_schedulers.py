@@ -221,3 +221,96 @@ def test_the_supersuit_route_needs_padding():
     with pytest.raises(AttributeError, match="'ConcatVecEnv' object has no attribute 'seed'"):
         vec.seed(0)
     vec.close()
+
+
+def _check_loads_acts_masks_budget(path, task, short):
+    """A trained model loads, acts in the PettingZoo env within the action masks, and keeps
+    to the task's surfacing budget."""
+    pol = load_policy(path)
+    budget = pol.spec.surfacing_budget
+    kw = {"task": task, **short}
+    env = parallel_env(**kw)
+    obs, infos = env.reset(seed=EVAL_SEED)
+    while env.agents:
+        a = pol.act(obs)
+        for agent, v in a.items():
+            assert env.action_space(agent).contains(v)
+            assert infos[agent]["action_mask"][v] == 1, (agent, v)
+        obs, _, _, _, infos = env.step(a)
+    res = evaluate_policy(pol, episodes=8, seed=EVAL_SEED, env_kwargs=kw, n_envs=8)
+    assert res.per_episode["surfacing_seconds"].max() <= budget + 1e-9
+    assert np.isfinite(res.per_episode["cauv_error_m"]).all()
+    return res
+
+
+@pytest.mark.parametrize("scheduler", ["central", "decentralized"])
+def test_tiny_distillation_of_the_planner(tmp_path, scheduler):
+    """coopnav train --method distill: the planner labels every slot, the student plays
+    more and more of them (DAgger), one checkpoint per iteration; the model loads, acts,
+    keeps the masks and the budget."""
+    out = tmp_path / "distill"
+    code = main(["train", "--task", TASK, "--scheduler", scheduler, "--method", "distill",
+                 "--out", str(out), "--seed", "5", "--n-envs", "4", "--mission-time", "100",
+                 "--distill-first-episodes", "1", "--distill-iterations", "2",
+                 "--distill-episodes", "1", "--distill-epochs", "2", "--quiet"])
+    assert code == 0
+    meta = json.loads((out / "model.json").read_text())
+    assert meta["method"] == "distill" and meta["scheduler"] == scheduler
+    its = meta["distill"]["iterations"]
+    assert [it["teacher_probability"] for it in its] == [1.0, 0.5, 0.25]
+    assert [it["samples"] for it in its] == [40, 80, 120]  # aggregated: 4 copies x 10 slots
+    assert its[0]["agreement_before_fit"] is None  # the teacher played alone
+    assert all(0 <= it["agreement_before_fit"] <= 1 for it in its[1:])
+    assert meta["timesteps"] == 120 and meta["teacher_share"] > 0
+    assert 0 < meta["env_share"] < 1 and meta["steps_per_second"] > 0
+    assert meta["wall_seconds"] >= meta["collection_seconds"] > 0
+    lo, hi = meta["training_seeds"]
+    assert lo == 5 * 10**7 and lo + 3 * 4 <= hi <= 6 * 10**7  # 3 batches (+ the next reset)
+    assert "--method distill" in meta["command"]
+    ckpts = sorted(p.name for p in (out / "checkpoints").glob("step_*.zip"))
+    assert ckpts == ["step_0000000040.zip", "step_0000000080.zip", "step_0000000120.zip"]
+    state = json.loads((out / "checkpoints" / "step_0000000120.json").read_text())
+    assert state["num_timesteps"] == 120 and state["wall_seconds"] > 0
+    _check_loads_acts_masks_budget(out / "model.zip", TASK, SHORT)
+
+
+def test_distillation_learns_a_deterministic_teacher():
+    """With greedy as the teacher (a function of the observation) the student's deterministic
+    actions come to agree with the teacher's on the slots the student itself plays."""
+    from agents.training import TrainingVectorEnv, _new_model, distill, teacher_policy
+
+    cfg = TrainConfig(timesteps=0, out="x", method="distill", task=TASK, n_envs=16,
+                      n_steps=10, advice=True)
+    cfg.validate()
+    venv = TrainingVectorEnv(num_envs=16, train_seed=3, advice=True,
+                             **{**cfg.env_arguments(), "mission_time": 100.0})
+    from coopnav_env.vector_env import SB3VecEnv
+
+    model = _new_model(cfg, SB3VecEnv(vector_env=venv), venv)
+    info = distill(model, venv, teacher_policy("greedy", venv.config), iterations=3,
+                   first_episodes=2, episodes=2, beta=0.5, epochs=30, lr=3e-3, batch=64,
+                   weight_cap=20.0)
+    agree = [it["agreement_before_fit"] for it in info["iterations"][1:]]
+    assert agree[-1] > 0.9, agree  # slots where any component decides something
+
+
+def test_distill_config_and_its_errors(tmp_path):
+    deep = "coopnav/DeepSurfacing-v1"
+    d = task_train_config(deep)
+    assert d["method"] == "distill" and d["timesteps"] == 0 and d["distill_iterations"] >= 1
+    p = task_train_config(deep, method="ppo")
+    assert p["method"] == "ppo" and p["timesteps"] > 0
+    assert not any(k.startswith("distill_") for k in p)  # the sub-table is distill's only
+    assert task_train_config(TASK)["method"] == "ppo"
+    with pytest.raises(ValueError, match="method must be one of ppo, distill"):
+        task_train_config(deep, method="dagger")
+    with pytest.raises(ValueError, match="method must be one of ppo, distill"):
+        TrainConfig(timesteps=10, out=str(tmp_path), method="bc").validate()
+    with pytest.raises(ValueError, match="timesteps must be 0 with method 'distill'"):
+        TrainConfig(timesteps=10, out=str(tmp_path), task=TASK, method="distill").validate()
+    with pytest.raises(ValueError, match="distill_beta must be in"):
+        TrainConfig(timesteps=0, out=str(tmp_path), task=TASK, method="distill",
+                    distill_beta=1.5).validate()
+    with pytest.raises(ValueError, match="distill_teacher must be one of greedy, planner"):
+        TrainConfig(timesteps=0, out=str(tmp_path), task=TASK, method="distill",
+                    distill_teacher="oracle").validate()

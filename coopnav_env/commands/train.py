@@ -57,6 +57,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="central (one MultiDiscrete actor) or decentralized (a CAUV actor and "
                         "one FAUV actor shared by the FAUVs; default central)")
     p.add_argument("--algo", choices=("ppo",), default=None, help="RL algorithm (ppo)")
+    p.add_argument("--method", choices=("ppo", "distill"), default=None,
+                   help="ppo, or distill: DAgger imitation of the look-ahead planner into the "
+                        "PPO policy network (the task config's [central.distill] keys; "
+                        "default: the config's method, else ppo)")
     p.add_argument("--estimator", default=None, help="estimator of the env (default alg2)")
     p.add_argument("--timesteps", type=positive_int, default=None,
                    help="total env steps (slots) to train on (required without a task "
@@ -117,6 +121,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    metavar="UNITS", help="hidden layers of the actor and critic (default 64 64)")
     p.add_argument("--torch-threads", type=positive_int, default=None,
                    help="torch intra-op threads (default 1: the env uses the other core)")
+    p.add_argument("--distill-iterations", type=int, default=None, metavar="K",
+                   help="distill: DAgger iterations after the teacher's own episodes")
+    p.add_argument("--distill-first-episodes", type=positive_int, default=None,
+                   help="distill: episode batches played by the teacher first")
+    p.add_argument("--distill-episodes", type=positive_int, default=None,
+                   help="distill: episode batches per DAgger iteration")
+    p.add_argument("--distill-epochs", type=positive_int, default=None,
+                   help="distill: passes over the aggregated data per iteration")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -125,7 +137,8 @@ _FIELDS = ("algo", "estimator", "timesteps", "seed", "n_envs", "surfacing_budget
            "teacher_search_episodes",
            "checkpoint_every",
            "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "ent_coef",
-           "clip_range", "net_arch", "torch_threads")
+           "clip_range", "net_arch", "torch_threads", "distill_iterations",
+           "distill_first_episodes", "distill_episodes", "distill_epochs")
 
 
 def config_from_args(args: argparse.Namespace):
@@ -138,7 +151,7 @@ def config_from_args(args: argparse.Namespace):
         from ..tasks import get_task
 
         task = get_task(args.task).id
-        fields.update(task_train_config(task, args.scheduler))
+        fields.update(task_train_config(task, args.scheduler, args.method))
         fields.setdefault("surfacing_budget", "task")
     else:
         task = None
@@ -146,6 +159,9 @@ def config_from_args(args: argparse.Namespace):
                        for k, v in V0_DEFAULTS.items()})
     env_kwargs = dict(fields.pop("env_kwargs", {}))
     explicit: list[str] = []
+    if args.method is not None:
+        fields["method"] = args.method
+        explicit += ["--method", args.method]
     for name in _FIELDS:
         v = getattr(args, name)
         if v is None:
@@ -174,6 +190,8 @@ def config_from_args(args: argparse.Namespace):
     elif args.no_events:
         fields["events"] = False
         explicit.append("--no-events")
+    if fields.get("method") == "distill" and args.timesteps is None:
+        fields["timesteps"] = 0  # no PPO phase (the table's timesteps are PPO's)
     if "timesteps" not in fields:
         raise ValueError("--timesteps is required (no task config gives it)")
     head = ["coopnav", "train"] + (["--task", task] if task else []) + \
@@ -194,7 +212,8 @@ def run(args: argparse.Namespace) -> int:
     res = train(cfg, resume=args.resume, progress=show_progress(args))
     meta = json.loads((res.model_path.parent / "model.json").read_text())
     print(f"trained {res.timesteps} steps in {res.wall_seconds:.1f} s "
-          f"({meta['steps_per_second']:.0f} steps/s in PPO, env "
+          f"({meta['steps_per_second']:.0f} steps/s in "
+          f"{'the distillation' if meta.get('method') == 'distill' else 'PPO'}, env "
           f"{100 * meta['env_share']:.0f} %; load average "
           f"{meta['load_average'][0]:.2f} on {meta['cpu_count']} cores)"
           + (f", resumed from {res.resumed_from}" if res.resumed_from else ""))
