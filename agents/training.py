@@ -29,6 +29,16 @@ rare silence (``surface_prior``, ``silence_prior``); with
 ``warm_start_episodes`` training episode batches (:func:`warm_start`; ``"planner"``
 clones the look-ahead planner), and PPO improves from there.
 
+Distillation (``method="distill"``, :func:`distill`): instead of PPO, the
+look-ahead planner (:class:`agents.planner.LookaheadPlanner`, which decides
+from the env's beliefs, never the truth) is imitated DAgger-style: the planner
+plays the first episode batches, then the student plays more and more of the
+slots while the planner labels every slot visited, and the SB3 policy network
+maximizes the log-likelihood of the planner's actions on the aggregated data
+(the CAUV's logits masked as at execution). The result is the same SB3 PPO zip
+(``--policy pretrained``) at a forward pass per decision; the wall time counts
+the planner's labelling.
+
 Tasks (``task``): the task gives the scenario, budget, reward and v1
 observations; ``agents/train_configs/<Task>.toml`` holds each task's
 configuration (:func:`task_train_config`), ``agents/pretrained/<Task>/`` the
@@ -79,7 +89,7 @@ from coopnav_env.vector_env import CoopNavVectorEnv
 
 from .base import Policy, PolicySpec, SurfacingEvents, shield_surfacing, spec_of
 
-__all__ = ["TrainConfig", "TrainingVectorEnv", "train", "load_policy", "ModelPolicy",
+__all__ = ["TrainConfig", "TrainingVectorEnv", "train", "distill", "load_policy", "ModelPolicy",
            "latest_checkpoint", "SEED_STRIDE", "resolve_budget", "task_train_config",
            "pretrained_path", "search_teacher", "advice_features", "teacher_data",
            "reference_policy", "teacher_policy"]

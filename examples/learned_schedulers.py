@@ -124,6 +124,34 @@ def table(args: argparse.Namespace) -> None:
         md += lines + [""]
     atomic_write_text(out / "learned.md", "\n".join(md))
     print("\n".join(md))
+    if args.readme:
+        write_readme_tables(Path(args.readme), "\n".join(md).rstrip("\n") + "\n", tasks)
+
+
+def write_readme_tables(readme: Path, md: str, tasks) -> None:
+    """Put the tables of ``tasks`` between the README's ``<!-- learned-tables -->`` markers:
+    a task's block (from its ``**id**`` line to the next) is replaced, other tasks' kept."""
+    begin, end = "<!-- learned-tables -->\n", "<!-- /learned-tables -->"
+    text = readme.read_text()
+    if begin not in text or end not in text:
+        raise SystemExit(f"{readme} has no {begin.strip()} ... {end} markers")
+    head, rest = text.split(begin, 1)
+    body, tail = rest.split(end, 1)
+
+    def blocks(s: str) -> dict[str, str]:
+        out: dict[str, str] = {}
+        for chunk in re.split(r"(?m)^(?=\*\*coopnav/)", s):
+            m = re.match(r"\*\*(\S+)\*\*", chunk)
+            if m:
+                out[m.group(1)] = chunk.rstrip("\n") + "\n\n"
+        return out
+
+    old, new = blocks(body), blocks(md)
+    merged = {**old, **new}
+    order = sorted(merged)
+    readme.write_text(head + begin + "".join(merged[k] for k in order).rstrip("\n") + "\n"
+                      + end + tail)
+    print(f"updated {', '.join(t.id for t in tasks)} in {readme}")
 
 
 def curve(args: argparse.Namespace) -> None:
@@ -248,6 +276,9 @@ def main() -> None:
     t.add_argument("--planner", action="store_true",
                    help="evaluate the planner where the suite has no result (slow)")
     t.add_argument("--out", default="results/learned")
+    t.add_argument("--readme", default=None, metavar="README.md",
+                   help="also replace these tasks' tables between the README's "
+                        "<!-- learned-tables --> markers")
     c = sub.add_parser("curve", help="learning curve of a training run's checkpoints")
     c.add_argument("run", help="the training run folder (coopnav train --out)")
     c.add_argument("--task", required=True)

@@ -280,16 +280,23 @@ def test_distillation_learns_a_deterministic_teacher():
     from agents.training import TrainingVectorEnv, _new_model, distill, teacher_policy
 
     cfg = TrainConfig(timesteps=0, out="x", method="distill", task=TASK, n_envs=16,
-                      n_steps=10, advice=True)
+                      n_steps=10, advice=True, surfacing_budget="task")
     cfg.validate()
     venv = TrainingVectorEnv(num_envs=16, train_seed=3, advice=True,
                              **{**cfg.env_arguments(), "mission_time": 100.0})
     from coopnav_env.vector_env import SB3VecEnv
 
-    model = _new_model(cfg, SB3VecEnv(vector_env=venv), venv)
-    info = distill(model, venv, teacher_policy("greedy", venv.config), iterations=3,
-                   first_episodes=2, episodes=2, beta=0.5, epochs=30, lr=3e-3, batch=64,
-                   weight_cap=20.0)
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        model = _new_model(cfg, SB3VecEnv(vector_env=venv), venv)
+        info = distill(model, venv, teacher_policy("greedy", venv.config), iterations=3,
+                       first_episodes=2, episodes=2, beta=0.5, epochs=15, lr=3e-3, batch=128,
+                       weight_cap=20.0)
+    finally:
+        torch.set_num_threads(threads)
     agree = [it["agreement_before_fit"] for it in info["iterations"][1:]]
     assert agree[-1] > 0.9, agree  # slots where any component decides something
 
