@@ -110,11 +110,19 @@ def table(args: argparse.Namespace) -> None:
                     cells.append("")
             m = meta.get(name)
             if m is not None:
-                cells.append(f"{m['wall_seconds'] / 60:.1f} min, {m['steps_per_second']:.0f} "
-                             f"steps/s, env {100 * m['env_share']:.0f} %")
+                if m.get("method") == "distill":  # the planner's labels: most of the time
+                    cells.append(f"distill: {m['wall_seconds'] / 60:.1f} min (CPU "
+                                 f"{m['cpu_seconds'] / 60:.1f}), {m['steps_per_second']:.0f} "
+                                 f"steps/s, env {100 * m['env_share']:.0f} %, planner "
+                                 f"{100 * m['teacher_share']:.0f} %")
+                else:
+                    cells.append(f"{m['wall_seconds'] / 60:.1f} min, "
+                                 f"{m['steps_per_second']:.0f} steps/s, env "
+                                 f"{100 * m['env_share']:.0f} %")
                 entry["training"] = {k: m.get(k) for k in (
-                    "wall_seconds", "steps_per_second", "env_share", "env_steps_per_second",
-                    "timesteps", "training_seed_range", "command", "load_average")}
+                    "method", "wall_seconds", "cpu_seconds", "steps_per_second", "env_share",
+                    "teacher_share", "env_steps_per_second", "timesteps", "training_seed_range",
+                    "command", "load_average")}
             else:
                 cells.append("")
             doc["policies"][name] = entry
