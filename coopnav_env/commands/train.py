@@ -13,7 +13,9 @@ With ``--task ID`` the task gives the scenario, budget and v1 observations
 and ``agents/train_configs/ID.toml`` (its ``[central]`` or ``[decentralized]``
 table) the hyperparameters; flags given on the command line override the file,
 so ``coopnav train --task coopnav/Spread-v1 --out runs/spread`` retrains the
-shipped Spread model. See :mod:`agents.training`.
+shipped Spread model. ``--method distill`` imitates the look-ahead planner
+(DAgger) instead of running PPO (the ``[central.distill]`` keys of the task's
+config). See :mod:`agents.training`.
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ from ._common import positive_int, show_progress
 
 NAME = "train"
 OUT_KIND = "dir-add"
-HELP = "train a surfacing/ranging scheduler with SB3 PPO (checkpoints, logs, resume)"
+HELP = ("train a surfacing/ranging scheduler with SB3 PPO or by distilling the planner "
+        "(checkpoints, logs, resume)")
 
 
 def _budget(text: str) -> str:
