@@ -110,11 +110,19 @@ def table(args: argparse.Namespace) -> None:
                     cells.append("")
             m = meta.get(name)
             if m is not None:
-                cells.append(f"{m['wall_seconds'] / 60:.1f} min, {m['steps_per_second']:.0f} "
-                             f"steps/s, env {100 * m['env_share']:.0f} %")
+                if m.get("method") == "distill":  # the planner's labels: most of the time
+                    cells.append(f"distill: {m['wall_seconds'] / 60:.1f} min (CPU "
+                                 f"{m['cpu_seconds'] / 60:.1f}), {m['steps_per_second']:.0f} "
+                                 f"steps/s, env {100 * m['env_share']:.0f} %, planner "
+                                 f"{100 * m['teacher_share']:.0f} %")
+                else:
+                    cells.append(f"{m['wall_seconds'] / 60:.1f} min, "
+                                 f"{m['steps_per_second']:.0f} steps/s, env "
+                                 f"{100 * m['env_share']:.0f} %")
                 entry["training"] = {k: m.get(k) for k in (
-                    "wall_seconds", "steps_per_second", "env_share", "env_steps_per_second",
-                    "timesteps", "training_seed_range", "command", "load_average")}
+                    "method", "wall_seconds", "cpu_seconds", "steps_per_second", "env_share",
+                    "teacher_share", "env_steps_per_second", "timesteps", "training_seed_range",
+                    "command", "load_average")}
             else:
                 cells.append("")
             doc["policies"][name] = entry
@@ -124,6 +132,34 @@ def table(args: argparse.Namespace) -> None:
         md += lines + [""]
     atomic_write_text(out / "learned.md", "\n".join(md))
     print("\n".join(md))
+    if args.readme:
+        write_readme_tables(Path(args.readme), "\n".join(md).rstrip("\n") + "\n", tasks)
+
+
+def write_readme_tables(readme: Path, md: str, tasks) -> None:
+    """Put the tables of ``tasks`` between the README's ``<!-- learned-tables -->`` markers:
+    a task's block (from its ``**id**`` line to the next) is replaced, other tasks' kept."""
+    begin, end = "<!-- learned-tables -->\n", "<!-- /learned-tables -->"
+    text = readme.read_text()
+    if begin not in text or end not in text:
+        raise SystemExit(f"{readme} has no {begin.strip()} ... {end} markers")
+    head, rest = text.split(begin, 1)
+    body, tail = rest.split(end, 1)
+
+    def blocks(s: str) -> dict[str, str]:
+        out: dict[str, str] = {}
+        for chunk in re.split(r"(?m)^(?=\*\*coopnav/)", s):
+            m = re.match(r"\*\*(\S+)\*\*", chunk)
+            if m:
+                out[m.group(1)] = chunk.rstrip("\n") + "\n\n"
+        return out
+
+    old, new = blocks(body), blocks(md)
+    merged = {**old, **new}
+    order = sorted(merged)
+    readme.write_text(head + begin + "".join(merged[k] for k in order).rstrip("\n") + "\n"
+                      + end + tail)
+    print(f"updated {', '.join(t.id for t in tasks)} in {readme}")
 
 
 def curve(args: argparse.Namespace) -> None:
@@ -167,7 +203,8 @@ def curve(args: argparse.Namespace) -> None:
 
 def plot(rows: list[dict], task: str, episodes: int, seed: int, png: Path) -> None:
     """Two panels: the paired CAUV error change against greedy (validation seeds, 95 % CI)
-    against env steps and against training wall time (the first point is the warm start)."""
+    against env steps and against training wall time (the first point is the warm start,
+    or a distillation's first iteration)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -177,7 +214,7 @@ def plot(rows: list[dict], task: str, episodes: int, seed: int, png: Path) -> No
     y = np.array([float(r["vs_greedy_pct"]) for r in rows])
     e = np.array([float(r["ci95_vs_greedy_pct"]) for r in rows])
     g = float(rows[0]["greedy_cauv_error_m"])
-    for ax, key, label in ((axes[0], "timesteps", "PPO env steps (slots)"),
+    for ax, key, label in ((axes[0], "timesteps", "training env steps (slots)"),
                            (axes[1], "wall_seconds", "training wall time (s)")):
         x = np.array([float(r[key]) for r in rows])
         ax.plot(x, y, "o-", label="checkpoint")
@@ -247,6 +284,9 @@ def main() -> None:
     t.add_argument("--planner", action="store_true",
                    help="evaluate the planner where the suite has no result (slow)")
     t.add_argument("--out", default="results/learned")
+    t.add_argument("--readme", default=None, metavar="README.md",
+                   help="also replace these tasks' tables between the README's "
+                        "<!-- learned-tables --> markers")
     c = sub.add_parser("curve", help="learning curve of a training run's checkpoints")
     c.add_argument("run", help="the training run folder (coopnav train --out)")
     c.add_argument("--task", required=True)
