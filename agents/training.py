@@ -763,9 +763,9 @@ def _relevant(venv: TrainingVectorEnv, raw: np.ndarray) -> np.ndarray:
     lay = venv.spec.layout
     m = np.ones((raw.shape[0], 1 + venv.n_fauvs), bool)
     away = lay.in_transit(raw) | lay.surfaced(raw)
-    if venv.events is not None and venv.events._left.shape == away.shape:
+    if venv.events is not None and venv.events.holds_left.shape == away.shape:
         # the adapter's holds (stale at slot 0 of a new episode: it clears them there)
-        away = away | ((venv.events._left > 0) & (lay.slot_index(raw) > 0)[:, None])
+        away = away | ((venv.events.holds_left > 0) & (lay.slot_index(raw) > 0)[:, None])
     m[:, 1:] = ~away
     return m
 
@@ -843,7 +843,7 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                 t3 = time.perf_counter()
                 if venv.events is not None and hasattr(teacher, "holds"):
                     # the events the env runs (the student's or the teacher's)
-                    teacher.holds = venv.events._left.copy()
+                    teacher.holds = venv.events.holds_left.copy()
                 t_teacher += t1 - t0
                 t_student += t2 - t1
                 t_env += t3 - t2

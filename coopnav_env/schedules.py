@@ -205,6 +205,11 @@ class SurfacingEvents:
     def reset(self) -> None:
         self._left = np.zeros((0, self.spec.n_fauvs), np.int64)
 
+    @property
+    def holds_left(self) -> np.ndarray:
+        """(B, n) slots each FAUV's running event still holds its command (0: none)."""
+        return self._left
+
     def __call__(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """(B, D) observations, (B, 1 + n) wishes -> (B, 1 + n) actions (a copy)."""
         s, lay = self.spec, self.spec.layout
