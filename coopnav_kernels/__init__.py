@@ -45,9 +45,9 @@ from concurrent.futures import ThreadPoolExecutor
 from numba import njit, prange, types
 from numba.extending import overload
 
-__all__ = ["get_threads", "set_threads", "twins_ready", "run_split", "batch_kernel", "BatchKernel", "chunk",
-           "slice_runs", "MIN_WORK", "PAR_MIN_WORK", "TWIN_AFTER_SECONDS", "set_twin_mode",
-           "kernels_cached"]
+__all__ = ["get_threads", "set_threads", "twins_ready", "run_split", "batch_kernel",
+           "BatchKernel", "chunk", "slice_runs", "MIN_WORK", "PAR_MIN_WORK",
+           "TWIN_AFTER_SECONDS", "set_twin_mode", "kernels_cached"]
 
 MIN_WORK = 400_000  # ~flops below which a loop is not handed to the thread pool
 PAR_MIN_WORK = 20_000  # ~flops below which a kernel's parallel twin is not used

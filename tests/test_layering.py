@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LAYER = {"coopnav_kernels": -1, "estimators": 0, "coopnav_env": 1, "agents": 2, "examples": 3, "benchmarks": 3}
+LAYER = {"coopnav_kernels": -1, "estimators": 0, "coopnav_env": 1, "agents": 2, "examples": 3,
+         "benchmarks": 3}
 
 # Private names knowingly used across modules (none today; an entry needs a reason).
 KNOWN_PRIVATE: set[tuple[str, str]] = set()

@@ -284,9 +284,9 @@ def test_distillation_learns_a_deterministic_teacher():
     cfg.validate()
     venv = TrainingVectorEnv(num_envs=16, train_seed=3, advice=True,
                              **{**cfg.env_arguments(), "mission_time": 100.0})
-    from coopnav_env.vector_env import SB3VecEnv
-
     import torch
+
+    from coopnav_env.vector_env import SB3VecEnv
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
