@@ -1060,22 +1060,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         set_random_seed(cfg.seed + model.num_timesteps)
     else:
         set_random_seed(cfg.seed)
-        if cfg.scheduler == "decentralized":
-            from .decentralized import FactorizedActorCritic, agent_columns
-
-            cauv_cols, fauv_cols = agent_columns(venv.spec.layout)
-            policy_cls: Any = FactorizedActorCritic
-            policy_kwargs = {"cauv_cols": cauv_cols, "fauv_cols": fauv_cols,
-                             "hidden": list(cfg.net_arch)}
-        else:
-            policy_cls, policy_kwargs = "MlpPolicy", {"net_arch": list(cfg.net_arch)}
-        model = PPO(policy_cls, sb3env, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
-                    n_epochs=cfg.n_epochs, learning_rate=cfg.learning_rate, gamma=cfg.gamma,
-                    gae_lambda=cfg.gae_lambda, ent_coef=cfg.ent_coef,
-                    clip_range=cfg.clip_range, device="cpu", seed=None, verbose=0,
-                    policy_kwargs=policy_kwargs)
-        model.action_space.seed(cfg.seed)
-        apply_action_prior(model, venv.n_fauvs, cfg.surface_prior, cfg.silence_prior)
+        model = _new_model(cfg, sb3env, venv)
         if cfg.warm_start is not None:
             t_bc = time.perf_counter()
             tkw = teacher_kw if cfg.warm_start == "greedy" else {}
