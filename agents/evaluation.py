@@ -262,7 +262,7 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
         std = np.zeros(B)
         spec = venv.config.obs_spec
         away_prev = np.zeros((B, lay_n), bool)
-        core = venv._core
+        core = venv.core
         for _ in range(steps):
             ta = time.perf_counter()
             a = policy.act_core(core) if getattr(policy, "uses_core", False) else \

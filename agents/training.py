@@ -653,7 +653,7 @@ def teacher_data(venv: TrainingVectorEnv, teacher: Policy, episodes: int, gamma:
             # the teacher reads the env's own observations (without any advice features),
             # a planner the env's beliefs
             if getattr(teacher, "uses_core", False):
-                a = teacher.act_core(venv._core)
+                a = teacher.act_core(venv.core)
             else:
                 a = teacher.act(venv.raw_obs if venv.advisor is not None else obs)
             o_ep.append(obs.copy())
@@ -822,7 +822,7 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                 raw = venv.raw_obs if venv.advisor is not None else obs
                 t0 = time.perf_counter()
                 if getattr(teacher, "uses_core", False):
-                    a_t = teacher.act_core(venv._core)
+                    a_t = teacher.act_core(venv.core)
                 else:
                     a_t = teacher.act(raw)
                 t1 = time.perf_counter()

@@ -108,6 +108,12 @@ class CoopNavVectorEnv(VectorEnv):
     def scenario(self):
         return self.config.scenario
 
+    @property
+    def core(self) -> Core:
+        """The batched env :class:`Core` behind the copies: beliefs and schedule state for
+        policies that decide from the estimators (``act_core``, the look-ahead planner)."""
+        return self._core
+
     # ------------------------------------------------------------------
     def _seeds(self, seed) -> list[np.random.SeedSequence]:
         B = self.num_envs
