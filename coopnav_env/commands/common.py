@@ -19,14 +19,21 @@ def scenario_from_args(args: argparse.Namespace) -> ScenarioConfig:
     return load_toml(args.config) if args.config else preset(args.preset)
 
 
-def positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return v
+def int_at_least(lo: int, what: str):
+    """An argparse ``type``: an integer >= ``lo``, else "must be ``what``, got ..."."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            v = lo - 1
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+        return v
+    return parse
+
+
+positive_int = int_at_least(1, "a positive integer")
+nonneg_int = int_at_least(0, "a non-negative integer")
 
 
 def require_extra(extra: str, *modules: str, what: str) -> None:

@@ -33,18 +33,9 @@ def _team_size(text: str) -> int:
     return v
 
 
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}")
-    return v
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from .common import positive_int
+    from .common import nonneg_int, positive_int
 
     p.add_argument("--max-auvs", type=_team_size, default=5, metavar="N",
                    help="largest team analysed, from 2 AUVs up (default: 5, at most 10)")
@@ -56,7 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gps-vehicle", type=positive_int, default=1, metavar="K",
                    help="FAUV index that has GPS (default: 1); teams from K+1 AUVs are "
                         "analysed")
-    p.add_argument("--stationary", type=_nonneg_int, nargs="+", default=(), metavar="IDX",
+    p.add_argument("--stationary", type=nonneg_int, nargs="+", default=(), metavar="IDX",
                    help="vehicles with zero controls (indices >= n are ignored for small teams)")
     p.add_argument("--points", type=positive_int, default=3,
                    help="random evaluation points per case (default: 3)")
