@@ -20,7 +20,10 @@ computed on the same slot:
   the CAUV holds it, from its last transmission): what the CAUV alone knows before the
   message arrives;
 * ``blockdiag``: the ``joint`` formula with the cross-covariances zeroed (same prior
-  blocks, same geometry): separates what the correlations add from the rest.
+  blocks, same geometry): separates what the correlations add from the rest;
+* ``joint_team``: the same joint update scored like the planner's cost (CAUV std
+  reduction over the 3-slot range horizon, plus the terminal term's share of FAUV i's
+  std reduction: weights 3 + 0.2 * 3 / 4 and 0.2 * 3 / 4 for 4 vehicles).
 
 Agreement is the fraction of slots where the two targets are equal; the 95 % CI treats
 the episodes as clusters (the slots of one episode are not independent). Optional
@@ -48,22 +51,28 @@ from estimators.alg2_slam_ekf import FLAG_ABSOLUTE, Alg2SlamEKF
 from estimators.ekf import range_measurement
 from estimators.models import wrap
 
-RULES = ("greedy", "joint", "joint_cauv", "blockdiag")
+RULES = ("greedy", "joint", "joint_cauv", "blockdiag", "joint_team")
 
 
 # --------------------------------------------------------------------------
 # the joint gain
 # --------------------------------------------------------------------------
-def joint_gains(core, range_var: float) -> dict[str, np.ndarray]:
+def joint_gains(core, range_var: float, team_weights: tuple[float, float] = (3.15, 0.15)
+                ) -> dict[str, np.ndarray]:
     """(B, n) CAUV x, y variance removed by a range to FAUV i, per variant (module doc),
-    from the CAUV's Alg2 SEKF (``core.est``: ``x`` (B, 3N), ``P`` (B, 3N, 3N)); read only."""
+    from the CAUV's Alg2 SEKF (``core.est``: ``x`` (B, 3N), ``P`` (B, 3N, 3N)); read only.
+
+    ``joint_team``: ``team_weights`` (w_C, w_F) times the *std* reductions of the CAUV and
+    of FAUV i (sqrt of the x, y trace) in the same joint update: the planner's cost in
+    one step (CAUV belief std over its range horizon, plus the terminal term's share of
+    the team's mean std)."""
     est = core.est
     if not isinstance(est, Alg2SlamEKF):
         raise ValueError(f"the joint gain reads Alg2's SEKF: the task's estimator must be "
                          f"'alg2' (or a subclass), got {type(est).__name__}")
     mean, cov = est.beliefs()
     B, N = mean.shape[:2]
-    out = {k: np.empty((B, N - 1)) for k in ("joint", "joint_cauv", "blockdiag")}
+    out = {k: np.empty((B, N - 1)) for k in ("joint", "joint_cauv", "blockdiag", "joint_team")}
     for i in range(1, N):
         s = np.full(B, i, np.int64)
         absolute = est.absolute[:, i]
@@ -88,6 +97,14 @@ def joint_gains(core, range_var: float) -> dict[str, np.ndarray]:
             PH = np.einsum("bij,bj->bi", P_p, H)
             S = np.einsum("bi,bi->b", H, PH) + range_var
             out[name][:, i - 1] = (PH[:, 0] ** 2 + PH[:, 1] ** 2) / S
+            if name == "joint":
+                o = 3 * i
+                vc = P_p[:, 0, 0] + P_p[:, 1, 1]
+                vf = P_p[:, o, o] + P_p[:, o + 1, o + 1]
+                rf = (PH[:, o] ** 2 + PH[:, o + 1] ** 2) / S
+                dc = np.sqrt(vc) - np.sqrt(np.maximum(vc - out[name][:, i - 1], 0.0))
+                df = np.sqrt(vf) - np.sqrt(np.maximum(vf - rf, 0.0))
+                out["joint_team"][:, i - 1] = team_weights[0] * dc + team_weights[1] * df
     return out
 
 
@@ -119,23 +136,33 @@ class JointGainGreedy(GeometricGreedy):
 # --------------------------------------------------------------------------
 # the rollout
 # --------------------------------------------------------------------------
-def rollout(task: str, episodes: int, seed: int) -> dict[str, np.ndarray]:
-    """Planner episodes; per slot (E, T): targets of the planner and every rule, gains."""
+def rollout(task: str, episodes: int, seed: int, replan_seed: int | None = None
+            ) -> dict[str, np.ndarray]:
+    """Planner episodes; per slot (E, T): targets of the planner and every rule, gains.
+
+    ``replan_seed``: a second planner with this seed decides on the same slots (its
+    decisions are recorded, never played): the planner's own repeatability there."""
     from coopnav_env.vector_env import CoopNavVectorEnv
 
     planner = make_policy("planner", {"task": task})
     greedy = make_policy("greedy", {"task": task})
     planner.reset(seed)
     greedy.reset(seed)
+    rules = RULES
+    if replan_seed is not None:
+        other = make_policy("planner", {"task": task}, seed=replan_seed)
+        other.reset(seed)
+        rules = RULES + ("planner_2",)
     venv = CoopNavVectorEnv(num_envs=episodes, task=task)
     obs, _ = venv.reset(seed=[seed + b for b in range(episodes)])
     core = venv._core
     lay, T, n = venv.config.obs_spec, venv.config.max_steps, venv.n_fauvs
     rv = planner.spec.range_var
-    rec = {k: np.zeros((episodes, T), np.int64) for k in ("planner",) + RULES}
+    rec = {k: np.zeros((episodes, T), np.int64) for k in ("planner",) + rules}
     rec["obs"] = np.zeros((episodes, T, core.obs.shape[1]), np.float32)
     rec["gain"] = np.zeros((episodes, T, n))
     rec["p_deliver"] = np.zeros((episodes, T, n))
+    rec["greedy_gain"] = np.zeros((episodes, T, n))
     err = np.zeros(episodes)
     for k in range(T):
         o = core.obs.copy()
@@ -143,9 +170,12 @@ def rollout(task: str, episodes: int, seed: int) -> dict[str, np.ndarray]:
         rec["obs"][:, k] = o
         rec["gain"][:, k] = g["joint"]
         rec["p_deliver"][:, k] = lay.table(o, "p_deliver")
-        for name in ("joint", "joint_cauv", "blockdiag"):
+        for name in ("joint", "joint_cauv", "blockdiag", "joint_team"):
             rec[name][:, k] = pick(g[name], o, lay)
         rec["greedy"][:, k] = greedy.act_batch(o)[:, 0]
+        rec["greedy_gain"][:, k] = greedy.gains(o, update=False)
+        if replan_seed is not None:
+            rec["planner_2"][:, k] = other.act_core(core)[:, 0]
         a = planner.act_core(core)
         rec["planner"][:, k] = a[:, 0]
         obs, _, _, _, info = venv.step(a)
@@ -233,6 +263,9 @@ def main() -> None:
     p.add_argument("--policy-episodes", type=int, default=0,
                    help="also evaluate the joint-gain greedy against greedy on this many "
                         "episodes from --seed (default 0: skip)")
+    p.add_argument("--replan-seed", type=int, default=None,
+                   help="a second planner with this seed decides on the same slots (not "
+                        "played): the planner's repeatability (default: skip)")
     p.add_argument("--classifier", action="store_true",
                    help="fit an MLP on the first 3/4 of the episodes, test on the rest")
     p.add_argument("--epochs", type=int, default=30, help="classifier epochs (default 30)")
@@ -249,7 +282,8 @@ def main() -> None:
                 f"{TRAIN_SEED_LIMIT}), got up to {last - 1}")
 
     t0 = time.perf_counter()
-    rec = rollout(args.task, args.episodes, args.seed)
+    rec = rollout(args.task, args.episodes, args.seed, args.replan_seed)
+    rules = RULES + (("planner_2",) if args.replan_seed is not None else ())
     E, T = rec["planner"].shape
     print(f"{args.task}: {E} planner episodes, seeds {args.seed}..{args.seed + E - 1}, "
           f"{E * T} slots, {time.perf_counter() - t0:.0f} s "
@@ -262,15 +296,24 @@ def main() -> None:
           f"greedy and joint choose the same FAUV on "
           f"{agreement(rec['greedy'], rec['joint'], masks['all slots'])[0]:.1f} %")
     print()
-    print("| slots | n | " + " | ".join(f"planner vs {r}" for r in RULES) + " |")
-    print("| --- | --- |" + " --- |" * len(RULES))
+    print("| slots | n | " + " | ".join(f"planner vs {r}" for r in rules) + " |")
+    print("| --- | --- |" + " --- |" * len(rules))
     for label, m in masks.items():
-        cells = [f"{a:.1f} ± {c:.1f} %" for a, c in (agreement(pl, rec[r], m) for r in RULES)]
+        cells = [f"{a:.1f} ± {c:.1f} %" for a, c in (agreement(pl, rec[r], m) for r in rules)]
         print(f"| {label} | {int(m.sum())} | " + " | ".join(cells) + " |")
     print()
     for label, m in list(masks.items())[:2]:
         d, c = paired_diff(pl, rec["joint"], pl, rec["greedy"], m)
         print(f"joint minus greedy agreement ({label}): {d:+.1f} ± {c:.1f} points")
+    # how much of the best one-step gain the planner's choice keeps where it disagrees
+    for rule, gain in (("joint", rec["gain"] * rec["p_deliver"]), ("greedy", rec["greedy_gain"])):
+        m = (pl != 0) & (pl != rec[rule])
+        chosen = np.take_along_axis(gain, np.maximum(pl - 1, 0)[..., None], axis=2)[..., 0]
+        ratio = chosen[m] / np.maximum(gain.max(axis=2)[m], 1e-300)
+        q = np.percentile(ratio, [25, 50, 75])
+        print(f"where the planner ranges another FAUV than {rule} ({int(m.sum())} slots): its "
+              f"choice has {q[1]:.2f} of {rule}'s best gain (quartiles {q[0]:.2f}, "
+              f"{q[2]:.2f}); >= 0.9 on {100 * (ratio >= 0.9).mean():.0f} %")
 
     if args.policy_episodes:
         n_ep = args.policy_episodes
