@@ -44,10 +44,9 @@ import time
 
 import numpy as np
 
-from agents.evaluation import (TRAIN_SEED_LIMIT, evaluate_policy, make_policy,
-                               paired_change)
+from agents.evaluation import TRAIN_SEED_LIMIT, evaluate_policy, make_policy, paired_change
 from agents.planner import GeometricGreedy
-from estimators.alg2_slam_ekf import FLAG_ABSOLUTE, Alg2SlamEKF
+from estimators.alg2_slam_ekf import Alg2SlamEKF, sekf_predict_reference
 from estimators.ekf import range_measurement
 from estimators.models import wrap
 
@@ -76,11 +75,15 @@ def joint_gains(core, range_var: float, team_weights: tuple[float, float] = (3.1
     for i in range(1, N):
         s = np.full(B, i, np.int64)
         absolute = est.absolute[:, i]
-        # the message FAUV i would send now (estimators.alg2_slam_ekf make_message)
-        msg = {"x": mean[:, i, 0], "y": mean[:, i, 1], "theta": wrap(mean[:, i, 2]),
-               "cov": np.where(absolute[:, None, None], cov[:, i], est.rekf_P[:, i]),
-               "jac": est.rekf_d[:, i], "flags": np.where(absolute, FLAG_ABSOLUTE, 0)}
-        variants = {"joint": est._sekf_predict(s, msg), "joint_cauv": est._sekf_predict(s, None)}
+        # steps i-iii with the message FAUV i would send now (Alg2SlamEKF.make_message:
+        # its REKF window, or its full covariance after a GPS fix), or with none
+        m_cov = np.where(absolute[:, None, None], cov[:, i], est.rekf_P[:, i])
+        common = (est.x, est.P, est.anchor, est.rekf_d, est.rekf_P, mean[:, 0, 2], est.table, s)
+        variants = {
+            "joint": sekf_predict_reference(*common, True, est.rekf_d[:, i],
+                                            wrap(mean[:, i, 2]), m_cov, absolute,
+                                            mean[:, i, 0], mean[:, i, 1]),
+            "joint_cauv": sekf_predict_reference(*common, False, *([None] * 6))}
         x_p, P_p = variants["joint"]
         Pd = np.zeros_like(P_p)
         for v in range(N):
@@ -142,7 +145,7 @@ def rollout(task: str, episodes: int, seed: int, replan_seed: int | None = None
 
     ``replan_seed``: a second planner with this seed decides on the same slots (its
     decisions are recorded, never played): the planner's own repeatability there."""
-    from coopnav_env.vector_env import CoopNavVectorEnv
+    from coopnav_env.env import Core, make_env_config
 
     planner = make_policy("planner", {"task": task})
     greedy = make_policy("greedy", {"task": task})
@@ -153,10 +156,10 @@ def rollout(task: str, episodes: int, seed: int, replan_seed: int | None = None
         other = make_policy("planner", {"task": task}, seed=replan_seed)
         other.reset(seed)
         rules = RULES + ("planner_2",)
-    venv = CoopNavVectorEnv(num_envs=episodes, task=task)
-    obs, _ = venv.reset(seed=[seed + b for b in range(episodes)])
-    core = venv._core
-    lay, T, n = venv.config.obs_spec, venv.config.max_steps, venv.n_fauvs
+    config = make_env_config(task=task)
+    core = Core(config, episodes)  # the engine of the vector env, episode b on seed + b
+    core.reset([np.random.SeedSequence(seed + b) for b in range(episodes)])
+    lay, T, n = config.obs_spec, config.max_steps, config.n_fauvs
     rv = planner.spec.range_var
     rec = {k: np.zeros((episodes, T), np.int64) for k in ("planner",) + rules}
     rec["obs"] = np.zeros((episodes, T, core.obs.shape[1]), np.float32)
@@ -178,9 +181,8 @@ def rollout(task: str, episodes: int, seed: int, replan_seed: int | None = None
             rec["planner_2"][:, k] = other.act_core(core)[:, 0]
         a = planner.act_core(core)
         rec["planner"][:, k] = a[:, 0]
-        obs, _, _, _, info = venv.step(a)
-        last = info["final_info"] if "final_info" in info else info
-        err += last["cauv_error_m"]
+        core.step(a[:, 0], a[:, 1:] == 1)  # the planner's actions are within the masks
+        err += core.err[:, 0]
     rec["cauv_error_m"] = err / T
     rec["decision_ms"] = np.array(planner.decision_ms())
     return rec
@@ -228,7 +230,7 @@ def classifier(rec: dict[str, np.ndarray], n_train: int, seed: int, epochs: int)
     for name, X in feats.items():
         torch.manual_seed(seed)
         Xtr, ytr = X[:n_train].reshape(-1, X.shape[2]), y[:n_train].reshape(-1)
-        Xte, yte = X[n_train:].reshape(-1, X.shape[2]), y[n_train:].reshape(-1)
+        Xte = X[n_train:].reshape(-1, X.shape[2])
         mu, sd = Xtr.mean(0), Xtr.std(0) + 1e-6
         tr = torch.tensor((Xtr - mu) / sd, dtype=torch.float32)
         te = torch.tensor((Xte - mu) / sd, dtype=torch.float32)
