@@ -57,20 +57,7 @@ def test_task_training_loads_acts_and_keeps_masks_and_budget(tiny):
     assert meta["advice"] is (scheduler == "central")
     assert 0 < meta["env_share"] < 1 and meta["steps_per_second"] > 0
     assert (out / "checkpoints" / "step_0000000000.zip").is_file()  # the post-warm-start start
-    pol = load_policy(out / "model.zip")
-    budget = pol.spec.surfacing_budget
-    kw = {"task": TASK, **SHORT}
-    env = parallel_env(**kw)
-    obs, infos = env.reset(seed=EVAL_SEED)
-    while env.agents:
-        a = pol.act(obs)
-        for agent, v in a.items():
-            assert env.action_space(agent).contains(v)
-            assert infos[agent]["action_mask"][v] == 1, (agent, v)  # never a masked action
-        obs, _, _, _, infos = env.step(a)
-    res = evaluate_policy(pol, episodes=8, seed=EVAL_SEED, env_kwargs=kw, n_envs=8)
-    assert res.per_episode["surfacing_seconds"].max() <= budget + 1e-9
-    assert np.isfinite(res.per_episode["cauv_error_m"]).all()
+    _check_loads_acts_masks_budget(out / "model.zip", TASK, SHORT)
 
 
 def test_decentralized_actors_read_only_their_own_observation(tiny):
