@@ -679,6 +679,23 @@ def teacher_data(venv: TrainingVectorEnv, teacher: Policy, episodes: int, gamma:
     return X, A, R
 
 
+def surfacing_weights(A: Any, M: Any, cap: float) -> Any:
+    """Per-sample weights (torch, like the mask ``M``) of the teacher's actions ``A``
+    (S, 1 + n): ``M`` itself, with each surfacing dimension's starts weighted up to
+    balance its classes among the samples where it counts (``M > 0``), at most ``cap``.
+    Surfacing starts are rare (a few per episode): unbalanced, the deterministic (mode)
+    policy would never surface."""
+    import torch
+
+    W = M.clone()
+    for d in range(1, A.shape[1]):
+        pos = ((A[:, d] == 1) & (M[:, d] > 0)).float()
+        kpos, krel = pos.sum().item(), M[:, d].sum().item()
+        if 0 < kpos < krel:
+            W[:, d] = M[:, d] * torch.where(pos > 0, min((krel - kpos) / kpos, cap), 1.0)
+    return W
+
+
 def warm_start(model: Any, venv: TrainingVectorEnv, teacher: Policy, episodes: int,
                gamma: float, epochs: int = 20, batch: int = 2048, lr: float = 1e-3,
                progress: bool = False, cache: str | Path | None = None) -> dict[str, float]:
@@ -702,14 +719,7 @@ def warm_start(model: Any, venv: TrainingVectorEnv, teacher: Policy, episodes: i
     opt = torch.optim.Adam(pol.parameters(), lr=lr)
     n = X.shape[0]
     batch = max(32, min(batch, n // 16))  # small data sets: smaller batches, more steps
-    # surfacing starts are rare (a few per episode): balance the classes of each
-    # surfacing dimension, or the deterministic (mode) policy never surfaces
-    W = torch.ones(A.shape, dtype=torch.float32)
-    for d in range(1, A.shape[1]):
-        pos = (A[:, d] == 1).float()
-        k = pos.sum().item()
-        if 0 < k < n:
-            W[:, d] = torch.where(pos > 0, min((n - k) / k, 20.0), 1.0)
+    W = surfacing_weights(A, torch.ones(A.shape, dtype=torch.float32), 20.0)
     rs = max(R.abs().mean().item(), 1e-6)
 
     def agreement() -> float:
@@ -802,7 +812,7 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     rng = np.random.default_rng(venv.train_seed)
     g = torch.Generator().manual_seed(int(venv.train_seed))
     steps = venv.config.max_steps
-    B, n = venv.num_envs, venv.n_fauvs
+    B = venv.num_envs
     total = (first_episodes + iterations * episodes) * steps * B
     bar = progress_bar(total, f"distill ({teacher.name})", progress)
     X_l: list[np.ndarray] = []
@@ -855,13 +865,7 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
         A = torch.as_tensor(np.concatenate(A_l), dtype=torch.long)
         M = torch.as_tensor(np.concatenate(M_l), dtype=torch.float32)
         T = torch.as_tensor(np.concatenate(T_l))
-        W = M.clone()
-        for d in range(1, 1 + n):
-            pos = ((A[:, d] == 1) & (M[:, d] > 0)).float()
-            kpos, krel = pos.sum().item(), M[:, d].sum().item()
-            if 0 < kpos < krel:
-                W[:, d] = M[:, d] * torch.where(pos > 0, min((krel - kpos) / kpos,
-                                                             float(weight_cap)), 1.0)
+        W = surfacing_weights(A, M, float(weight_cap))
         S = X.shape[0]
         bs = max(32, min(batch, S // 16))
         for _ in range(epochs):

@@ -110,10 +110,6 @@ class Task:
     def observation_time(self) -> float:
         return self.scenario.observation_time
 
-    @property
-    def max_steps(self) -> int:
-        return self.scenario.n_slots
-
     def env_arguments(self) -> dict[str, Any]:
         """The env arguments this task stands for (``make_env_config(**args)``)."""
         return {"scenario": self.scenario, "n_fauvs": self.scenario.n_auvs - 1,
