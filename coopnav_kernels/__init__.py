@@ -324,9 +324,9 @@ class BatchKernel:
         if work < PAR_MIN_WORK and work < MIN_WORK:
             kernel(*args)
             return
-        twin = _TWINS.get(kernel)
+        twin = self.twin
         cold = False
-        if twin is not None and twins_ready():
+        if twins_ready():
             if _twin_warm(kernel, twin):
                 k = _slices(B, work, PAR_MIN_WORK)
                 if k > 1:

@@ -21,8 +21,6 @@ def split(monkeypatch, request):
         monkeypatch.setattr(threads, "MIN_WORK", 0)
         monkeypatch.setattr(threads, "PAR_MIN_WORK", 0)
         threads.set_threads(2)
-    if request.param == "pool":
-        monkeypatch.setattr(threads, "_TWINS", {})
     threads.set_twin_mode("always" if request.param == "twins" else "never")
     yield request.param
     threads.set_threads(None)

@@ -20,10 +20,8 @@ def always_split(monkeypatch, request):
     numba's threads ("twins"), or every loop through the thread pool ("pool")."""
     monkeypatch.setattr(threads, "MIN_WORK", 0)
     monkeypatch.setattr(threads, "PAR_MIN_WORK", 0)
-    if request.param == "pool":
-        monkeypatch.setattr(threads, "_TWINS", {})
-    else:
-        threads.set_twin_mode("always")  # compiled even where numba's cache is cold
+    # twins compiled even where numba's cache is cold, or never run
+    threads.set_twin_mode("never" if request.param == "pool" else "always")
     yield request.param
     threads.set_threads(None)
     threads.set_twin_mode(None)
