@@ -22,7 +22,12 @@ event), which makes the reply 19 of the 32 bytes of a Micro-Modem frame
 (``estimators.base.POSE_COV_REPLY`` is 18 bytes), and the wish as one spare
 bit of the flags byte the Alg2 uplink already carries. The simulation
 delivers the grant every slot (an idealization: a real grant reaches a FAUV
-only with a delivered reply).
+only with a delivered reply). With ``advice_candidates`` (the distilled models)
+each FAUV's actor also reads that grant combined with its own condition: whether
+it may start an event now (its own position std above the greedy's threshold,
+the whole event inside the budget and its pace, nobody else away;
+:func:`agents.training.advice_features`); the CAUV's actor still reads only its
+own observation.
 
 Training is :func:`agents.training.train` with ``scheduler="decentralized"``
 (same vector env, reward, warm start and checkpoints as the central

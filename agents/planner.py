@@ -394,6 +394,12 @@ class LookaheadPlanner(GeometricGreedy):
             self._plan = plan
         return self._plan
 
+    def weighs_surfacing(self, steps: int) -> bool:
+        """Whether the planner considers starting a surfacing event in slot ``steps`` (every
+        ``surface_stride`` slots; in between it compares range targets only, and its
+        surfacing command is no decision)."""
+        return int(steps) % self.surface_stride == 0
+
     def decision_ms(self) -> float:
         """Mean compute time per decision (one copy, one slot), in ms."""
         return 1e3 * self.decision_seconds / max(self.decisions, 1)

@@ -148,9 +148,15 @@ def reference_policy(name: str, config: Any) -> Policy:
     return make_policy(name, config)
 
 
-def advice_features(advisor: Policy, obs: np.ndarray) -> np.ndarray:
+def advice_features(advisor: Policy, obs: np.ndarray, candidates: bool = False) -> np.ndarray:
     """(B, 2 n + 1) the greedy heuristic's proposal for ``obs`` (B, D) as features: its range
     target one-hot over ``0..n`` (0 = silence), then its surfacing command per FAUV.
+
+    With ``candidates`` (B, 4 n + 1): then also what the look-ahead planner chooses among,
+    per FAUV: its line-of-sight gain over the largest one (:meth:`GeometricGreedy.gains`,
+    0 for a FAUV in transit; the planner weighs the best ``targets`` of them), and whether
+    it may start a surfacing event now (:meth:`GeometricGreedy.eligible`, from the
+    observation's away flags: the threshold, the pace and the budget).
 
     The learned policy's input with ``advice=True`` is the observation followed by these
     features: the heuristic decides from the same observation (never the truth), so the
@@ -159,10 +165,22 @@ def advice_features(advisor: Policy, obs: np.ndarray) -> np.ndarray:
     """
     a = advisor.act(obs)
     n = a.shape[1] - 1
-    out = np.zeros((a.shape[0], 2 * n + 1), np.float32)
+    k = advice_size(n, candidates)
+    out = np.zeros((a.shape[0], k), np.float32)
     out[np.arange(a.shape[0]), a[:, 0]] = 1.0
-    out[:, n + 1:] = a[:, 1:]
+    out[:, n + 1:2 * n + 1] = a[:, 1:]
+    if candidates:
+        g = advisor.gains(obs, update=False)
+        g = np.where(np.isfinite(g), np.maximum(g, 0.0), 0.0)
+        out[:, 2 * n + 1:3 * n + 1] = g / np.maximum(g.max(axis=1, keepdims=True), 1e-12)
+        cand, _ = advisor.eligible(obs, np.zeros((obs.shape[0], n), np.int64))
+        out[:, 3 * n + 1:] = cand
     return out
+
+
+def advice_size(n: int, candidates: bool = False) -> int:
+    """Number of :func:`advice_features` for ``n`` FAUVs."""
+    return 4 * n + 1 if candidates else 2 * n + 1
 
 
 def search_teacher(config: Any, grid: dict[str, list], seed: int, episodes: int,
@@ -256,6 +274,8 @@ class TrainingVectorEnv(CoopNavVectorEnv):
         (:func:`advice_features`); ``raw_obs`` keeps the env's own observations.
     advice_kwargs : dict, optional
         The heuristic's parameters (:class:`agents.planner.GeometricGreedy`).
+    advice_candidates : bool
+        With ``advice``: the planner's candidates too (:func:`advice_features`).
     reference : None or a policy name (:data:`REFERENCES`: ``"round_robin"``,
         ``"periodic"``, ``"greedy"``)
         Difference reward: a shadow copy of every episode (same seeds, hence
@@ -277,9 +297,11 @@ class TrainingVectorEnv(CoopNavVectorEnv):
 
     def __init__(self, num_envs: int = 1, train_seed: int = 0, shield: bool = True,
                  events: bool = True, reference: str | None = None, advice: bool = False,
-                 advice_kwargs: dict[str, Any] | None = None, **config: Any) -> None:
+                 advice_kwargs: dict[str, Any] | None = None, advice_candidates: bool = False,
+                 **config: Any) -> None:
         super().__init__(num_envs=num_envs, **config)
         self.advisor = None
+        self.advice_candidates = bool(advice and advice_candidates)
         self.raw_obs = None
         if advice:
             from gymnasium import spaces
@@ -288,7 +310,7 @@ class TrainingVectorEnv(CoopNavVectorEnv):
             from .evaluation import make_policy
 
             self.advisor = make_policy("greedy", self.config, **(advice_kwargs or {}))
-            k = 2 * self.n_fauvs + 1
+            k = advice_size(self.n_fauvs, self.advice_candidates)
             box = self.single_observation_space
             self.single_observation_space = spaces.Box(
                 np.concatenate([box.low, np.zeros(k, np.float32)]),
@@ -351,7 +373,8 @@ class TrainingVectorEnv(CoopNavVectorEnv):
 
     def _advise(self, obs: np.ndarray) -> np.ndarray:
         self.raw_obs = np.array(obs, copy=True)
-        return np.concatenate([obs, advice_features(self.advisor, obs)], axis=1)
+        return np.concatenate([obs, advice_features(self.advisor, obs, self.advice_candidates)],
+                              axis=1)
 
     def _step(self, actions):
         if self.shield or self.events is not None:
@@ -432,6 +455,8 @@ class TrainConfig:
     warm_start_cache: str | None = None
     #: the greedy heuristic's proposal appended to the policy's input (:func:`advice_features`)
     advice: bool = False
+    #: with ``advice``: also the gains and surfacing eligibility the planner chooses among
+    advice_candidates: bool = False
     #: GeometricGreedy parameters of the teacher and the advice (e.g. ``threshold_m``)
     teacher_kwargs: dict[str, Any] = field(default_factory=dict)
     #: a grid of GeometricGreedy parameters searched on the first training episodes
@@ -461,6 +486,11 @@ class TrainConfig:
     distill_batch: int = 1024
     #: cap of the class-balancing weight of a surfacing start
     distill_weight_cap: float = 20.0
+    #: which slots teach the FAUVs' surfacing commands: "all" relevant ones, or "teacher":
+    #: only those where the teacher weighs surfacing at all (the planner every
+    #: ``surface_stride`` slots; its "no" in between is no decision, and a slot-count
+    #: pattern an observation-fed network cannot learn)
+    distill_surface_slots: str = "all"
 
     def validate(self) -> None:
         """Raise ValueError naming a bad field (fills in the automatic batch size)."""
@@ -485,12 +515,18 @@ class TrainConfig:
                 integer(name, getattr(self, name), 1)
             integer("distill_iterations", self.distill_iterations, 0)
             number("distill_beta", self.distill_beta, 0.0, 1.0)
+            if self.distill_surface_slots not in ("all", "teacher"):
+                raise ValueError(f"distill_surface_slots must be 'all' or 'teacher', got "
+                                 f"{self.distill_surface_slots!r}")
             for name in ("distill_lr", "distill_weight_cap"):
                 number(name, getattr(self, name), 0.0, lo_open=True)
         for name in (("n_envs", "n_steps", "batch_size", "n_epochs", "torch_threads",
                       "teacher_search_episodes", "warm_start_epochs", "warm_start_episodes")
                      + (("timesteps",) if self.method == "ppo" else ())):
             integer(name, getattr(self, name), 1)
+        if self.advice_candidates and not self.advice:
+            raise ValueError("advice_candidates needs advice = true (the candidates follow "
+                             "the greedy's proposal in the policy's input)")
         if self.algo != "ppo":
             raise ValueError(f"algo must be 'ppo' (the only algorithm implemented), got "
                              f"{self.algo!r}")
@@ -766,10 +802,13 @@ def student_actions(model: Any, venv: TrainingVectorEnv, obs: np.ndarray) -> np.
                     axis=1).astype(np.int64)
 
 
-def _relevant(venv: TrainingVectorEnv, raw: np.ndarray) -> np.ndarray:
+def _relevant(venv: TrainingVectorEnv, raw: np.ndarray, teacher: Policy | None = None
+              ) -> np.ndarray:
     """(B, 1 + n) which action components decide anything in this slot: the CAUV's range
     target always; FAUV i's command only while it is at depth and not in an event (the
-    events adapter holds the command during an event and ignores it in transit)."""
+    events adapter holds the command during an event and ignores it in transit), and,
+    given a ``teacher`` with ``weighs_surfacing``, only in the slots where it weighs
+    surfacing."""
     lay = venv.spec.layout
     m = np.ones((raw.shape[0], 1 + venv.n_fauvs), bool)
     away = lay.in_transit(raw) | lay.surfaced(raw)
@@ -777,13 +816,16 @@ def _relevant(venv: TrainingVectorEnv, raw: np.ndarray) -> np.ndarray:
         # the adapter's holds (stale at slot 0 of a new episode: it clears them there)
         away = away | ((venv.events.holds_left > 0) & (lay.slot_index(raw) > 0)[:, None])
     m[:, 1:] = ~away
+    if teacher is not None and hasattr(teacher, "weighs_surfacing") and \
+            not teacher.weighs_surfacing(venv.core.steps):
+        m[:, 1:] = False
     return m
 
 
 def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations: int,
             first_episodes: int, episodes: int, beta: float, epochs: int, lr: float,
-            batch: int, weight_cap: float, progress: bool = False,
-            on_iteration: Any = None) -> dict[str, Any]:
+            batch: int, weight_cap: float, surface_slots: str = "all",
+            progress: bool = False, on_iteration: Any = None) -> dict[str, Any]:
     """DAgger distillation of ``teacher`` (the look-ahead planner) into ``model``'s actor.
 
     Iteration 0 plays ``first_episodes`` episode batches of ``venv`` with the teacher;
@@ -797,7 +839,9 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     minibatches of ``batch``) by maximizing the log-likelihood of the teacher's actions,
     the CAUV's logits masked as at execution, each FAUV's command only where it decides
     anything (:func:`_relevant`), surfacing starts weighted up to balance the classes
-    (at most ``weight_cap``). ``on_iteration(k, env_steps, info)`` is called after each
+    (at most ``weight_cap``); with ``surface_slots="teacher"`` the FAUVs' commands are
+    learned only in the slots where the teacher weighs surfacing (its
+    ``weighs_surfacing(slot)``; every slot for a teacher without one). ``on_iteration(k, env_steps, info)`` is called after each
     fit (checkpoints). The critic is not trained.
 
     Returns the per-iteration record (samples, agreement with the teacher on the new
@@ -836,7 +880,7 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                 else:
                     a_t = teacher.act(raw)
                 t1 = time.perf_counter()
-                rel = _relevant(venv, raw)
+                rel = _relevant(venv, raw, teacher if surface_slots == "teacher" else None)
                 X_l.append(obs.copy())
                 A_l.append(a_t)
                 M_l.append(rel)
@@ -1042,6 +1086,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         teacher_kw = dict(search["best"])
     venv = TrainingVectorEnv(num_envs=cfg.n_envs, train_seed=cfg.seed, shield=cfg.shield,
                              events=cfg.events, reference=cfg.reference, advice=cfg.advice,
+                             advice_candidates=cfg.advice_candidates,
                              advice_kwargs=teacher_kw, **env_kw)
     venv.episode_batches = search_batches
     # VecMonitor adds SB3's "episode" infos, so rollout/ep_rew_mean and ep_len_mean are logged
@@ -1108,7 +1153,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
             "command": cfg.command,
             "policy_spec": venv.spec.to_dict(), "env_arguments": env_kw,
             "shield": cfg.shield, "events": cfg.events, "reference": cfg.reference,
-            "advice": cfg.advice, "advice_kwargs": teacher_kw, "teacher_search": search,
+            "advice": cfg.advice, "advice_candidates": cfg.advice_candidates,
+            "advice_kwargs": teacher_kw, "teacher_search": search,
             "train_seed": cfg.seed, "warm_start": bc_info,
             "training_seeds": [lo, lo + venv.episode_batches * venv.num_envs],
             "training_seed_range": [lo, hi], "timesteps": int(model.num_timesteps),
@@ -1134,6 +1180,13 @@ def _new_model(cfg: TrainConfig, sb3env: Any, venv: TrainingVectorEnv) -> Any:
         from .decentralized import FactorizedActorCritic, agent_columns
 
         cauv_cols, fauv_cols = agent_columns(venv.spec.layout)
+        if venv.advice_candidates:
+            # FAUV i's actor also reads whether it may start an event now: its own std over
+            # the threshold and the CAUV's grant (budget, pace, nobody else away), the
+            # grant bit of the CAUV's reply (agents.decentralized); the CAUV's actor reads
+            # its own observation only (the greedy's gains use the FAUVs' own covariances)
+            first = venv.spec.obs_dim + 3 * venv.n_fauvs + 1
+            fauv_cols = [cols + [first + i] for i, cols in enumerate(fauv_cols)]
         policy_cls: Any = FactorizedActorCritic
         policy_kwargs = {"cauv_cols": cauv_cols, "fauv_cols": fauv_cols,
                          "hidden": list(cfg.net_arch)}
@@ -1165,6 +1218,7 @@ def _train_distill(cfg: TrainConfig, out: Path, cfg_path: Path, progress: bool) 
     out.mkdir(parents=True, exist_ok=True)
     venv = TrainingVectorEnv(num_envs=cfg.n_envs, train_seed=cfg.seed, shield=cfg.shield,
                              events=cfg.events, reference=None, advice=cfg.advice,
+                             advice_candidates=cfg.advice_candidates,
                              advice_kwargs=dict(cfg.teacher_kwargs), **env_kw)
     sb3env = VecMonitor(SB3VecEnv(vector_env=venv))
     atomic_write_json(cfg_path, {**cfg.to_dict(), "env_arguments": env_kw,
@@ -1187,7 +1241,7 @@ def _train_distill(cfg: TrainConfig, out: Path, cfg_path: Path, progress: bool) 
                    first_episodes=cfg.distill_first_episodes, episodes=cfg.distill_episodes,
                    beta=cfg.distill_beta, epochs=cfg.distill_epochs, lr=cfg.distill_lr,
                    batch=cfg.distill_batch, weight_cap=cfg.distill_weight_cap,
-                   progress=progress, on_iteration=checkpoint)
+                   surface_slots=cfg.distill_surface_slots, progress=progress, on_iteration=checkpoint)
     wall, cpu = time.perf_counter() - t_start, time.process_time() - c_start
     lo, hi = venv.seed_range()
     steps = info["env_steps"]
@@ -1196,7 +1250,8 @@ def _train_distill(cfg: TrainConfig, out: Path, cfg_path: Path, progress: bool) 
             "scheduler": cfg.scheduler, "command": cfg.command,
             "policy_spec": venv.spec.to_dict(), "env_arguments": env_kw,
             "shield": cfg.shield, "events": cfg.events, "reference": None,
-            "advice": cfg.advice, "advice_kwargs": dict(cfg.teacher_kwargs),
+            "advice": cfg.advice, "advice_candidates": cfg.advice_candidates,
+            "advice_kwargs": dict(cfg.teacher_kwargs),
             "teacher_search": None, "train_seed": cfg.seed, "warm_start": None,
             "distill": info, "training_seeds": [lo, lo + venv.episode_batches * venv.num_envs],
             "training_seed_range": [lo, hi], "timesteps": int(steps),
@@ -1244,8 +1299,10 @@ class ModelPolicy(Policy):
 
     def __init__(self, model: Any, env: Any, shield: bool = True, events: bool = False,
                  meta: dict[str, Any] | None = None, advice: bool = False,
-                 advice_kwargs: dict[str, Any] | None = None) -> None:
+                 advice_kwargs: dict[str, Any] | None = None,
+                 advice_candidates: bool = False) -> None:
         super().__init__(env)
+        self.advice_candidates = bool(advice_candidates)
         self.model = model
         self.advisor = None
         if advice:
@@ -1266,7 +1323,8 @@ class ModelPolicy(Policy):
         import torch
 
         x = obs if self.advisor is None else \
-            np.concatenate([obs, advice_features(self.advisor, obs)], axis=1)
+            np.concatenate([obs, advice_features(self.advisor, obs, self.advice_candidates)],
+                           axis=1)
         # one intra-op thread: for networks this small, more threads only add overhead
         # (about 8x slower per call on 2 busy cores)
         threads = torch.get_num_threads()
@@ -1320,6 +1378,7 @@ def load_policy(path: str | Path, env: Any = None) -> ModelPolicy:
     pol = ModelPolicy(model, spec_src, shield=meta.get("shield", True),
                       events=meta.get("events", False), meta=meta,
                       advice=bool(meta.get("advice", False)),
+                      advice_candidates=bool(meta.get("advice_candidates", False)),
                       advice_kwargs=meta.get("advice_kwargs") or {})
     pol.name = str(path)
     return pol

@@ -308,3 +308,103 @@ def test_distill_config_and_its_errors(tmp_path):
     with pytest.raises(ValueError, match="distill_teacher must be one of greedy, planner"):
         TrainConfig(timesteps=0, out=str(tmp_path), task=TASK, method="distill",
                     distill_teacher="oracle").validate()
+
+
+def test_advice_candidates_are_the_planners_choice_set():
+    """advice_candidates: the greedy's normalized line-of-sight gains and its surfacing
+    eligibility follow the proposal in the policy's input (4 n + 1 features)."""
+    from agents.training import TrainingVectorEnv, advice_features, advice_size
+
+    kw = {"task": TASK, "mission_time": 200.0}
+    venv = TrainingVectorEnv(num_envs=4, train_seed=7, advice=True, advice_candidates=True,
+                             **kw)
+    obs, _ = venv.reset()
+    D, n = venv.spec.obs_dim, venv.n_fauvs
+    assert advice_size(n, True) == 4 * n + 1 and advice_size(n) == 2 * n + 1
+    greedy = make_policy("greedy", kw)
+    seen_eligible = False
+    for _ in range(12):
+        assert obs.shape == (4, D + 4 * n + 1)
+        assert venv.single_observation_space.contains(obs[0])
+        raw = venv.raw_obs
+        feats = obs[:, D:]
+        np.testing.assert_array_equal(feats, advice_features(greedy, raw, candidates=True))
+        gain = feats[:, 2 * n + 1:3 * n + 1]
+        assert (gain >= 0).all() and (gain <= 1).all()
+        g = greedy.gains(raw, update=False)
+        has = np.isfinite(g).any(axis=1) & (np.where(np.isfinite(g), g, 0).max(axis=1) > 0)
+        np.testing.assert_allclose(gain.max(axis=1)[has], 1.0)
+        # the largest gain is the greedy's own range target
+        np.testing.assert_array_equal(np.argmax(gain, axis=1)[has] + 1,
+                                      np.argmax(feats[:, :n + 1], axis=1)[has])
+        cand, _ = greedy.eligible(raw, np.zeros((4, n), np.int64))
+        np.testing.assert_array_equal(feats[:, 3 * n + 1:], cand)
+        seen_eligible |= bool(cand.any())
+        obs, *_ = venv.step(np.zeros((4, 1 + n), np.int64))
+    assert seen_eligible  # the eligibility features were exercised
+
+
+def test_surfacing_is_taught_only_where_the_planner_weighs_it():
+    """distill_surface_slots="teacher": the FAUVs' commands count only in the slots where the
+    planner compares surfacing events (every surface_stride slots); the range target counts
+    in every slot."""
+    from agents.training import TrainingVectorEnv, _relevant, teacher_policy
+
+    venv = TrainingVectorEnv(num_envs=3, train_seed=2, task="coopnav/DeepSurfacing-v1",
+                             mission_time=400.0)
+    planner = teacher_policy("planner", venv.config)
+    stride = planner.surface_stride
+    assert stride > 1
+    venv.reset()
+    n = venv.n_fauvs
+    for slot in range(2 * stride + 1):
+        raw = venv.raw_obs
+        every = _relevant(venv, raw)
+        taught = _relevant(venv, raw, planner)
+        assert venv.core.steps == slot
+        assert taught[:, 0].all()
+        if slot % stride == 0:
+            np.testing.assert_array_equal(taught, every)
+            assert every[:, 1:].any()
+        else:
+            assert not taught[:, 1:].any()
+        venv.step(np.zeros((3, 1 + n), np.int64))
+    with pytest.raises(ValueError, match="distill_surface_slots must be 'all' or 'teacher'"):
+        TrainConfig(timesteps=0, out="x", task=TASK, method="distill",
+                    distill_surface_slots="stride").validate()
+
+
+def test_decentralized_candidates_give_each_fauv_only_its_own_grant(tmp_path):
+    """With advice_candidates the shared FAUV actor of FAUV i reads its own block and its own
+    eligibility feature (its std condition and the CAUV's grant), nothing else; the CAUV's
+    actor reads only its own observation. Without advice, advice_candidates is refused."""
+    import torch
+
+    from agents.decentralized import agent_columns
+    from agents.training import TrainingVectorEnv, _new_model
+    from coopnav_env.vector_env import SB3VecEnv
+
+    cfg = TrainConfig(timesteps=0, out=str(tmp_path), method="distill", task=TASK,
+                      scheduler="decentralized", n_envs=2, n_steps=10, advice=True,
+                      advice_candidates=True, surfacing_budget="task")
+    cfg.validate()
+    venv = TrainingVectorEnv(num_envs=2, train_seed=3, advice=True, advice_candidates=True,
+                             **{**cfg.env_arguments(), "mission_time": 100.0})
+    model = _new_model(cfg, SB3VecEnv(vector_env=venv), venv)
+    net = model.policy
+    cauv, fauvs = agent_columns(venv.spec.layout)
+    D, n = venv.spec.obs_dim, venv.n_fauvs
+    assert net.cauv_cols == cauv
+    assert net.fauv_cols == [f + [D + 3 * n + 1 + i] for i, f in enumerate(fauvs)]
+    x = torch.rand(3, D + 4 * n + 1)
+    with torch.no_grad():
+        base = net.action_net(net.mlp_extractor.forward_actor(x))
+        y = x.clone()
+        y[:, D + 3 * n + 1] = 1.0 - y[:, D + 3 * n + 1]  # FAUV 1's eligibility only
+        out = net.action_net(net.mlp_extractor.forward_actor(y))
+    assert not torch.allclose(out[:, n + 1:n + 3], base[:, n + 1:n + 3])
+    torch.testing.assert_close(out[:, :n + 1], base[:, :n + 1])
+    torch.testing.assert_close(out[:, n + 3:], base[:, n + 3:])
+    with pytest.raises(ValueError, match="advice_candidates needs advice = true"):
+        TrainConfig(timesteps=0, out=str(tmp_path), task=TASK, method="distill",
+                    advice_candidates=True).validate()

@@ -132,6 +132,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="distill: episode batches per DAgger iteration")
     p.add_argument("--distill-epochs", type=positive_int, default=None,
                    help="distill: passes over the aggregated data per iteration")
+    p.add_argument("--distill-surface-slots", choices=("all", "teacher"), default=None,
+                   help="distill: slots that teach the surfacing commands (all, or only "
+                        "those where the teacher weighs surfacing)")
+    p.add_argument("--advice-candidates", action="store_true", default=None,
+                   help="with advice: the greedy's gains and surfacing eligibility (what the "
+                        "planner chooses among) in the policy's input too")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -141,7 +147,8 @@ _FIELDS = ("algo", "estimator", "timesteps", "seed", "n_envs", "surfacing_budget
            "checkpoint_every",
            "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "ent_coef",
            "clip_range", "net_arch", "torch_threads", "distill_iterations",
-           "distill_first_episodes", "distill_episodes", "distill_epochs")
+           "distill_first_episodes", "distill_episodes", "distill_epochs",
+           "distill_surface_slots")
 
 
 def config_from_args(args: argparse.Namespace):
@@ -186,6 +193,9 @@ def config_from_args(args: argparse.Namespace):
     if args.no_teacher_search:
         fields["teacher_search"] = None
         explicit.append("--no-teacher-search")
+    if args.advice_candidates:
+        fields["advice"] = fields["advice_candidates"] = True  # the candidates are advice
+        explicit.append("--advice-candidates")
     if args.no_shield:
         fields["shield"] = False
         fields["events"] = False
