@@ -841,8 +841,8 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     anything (:func:`_relevant`), surfacing starts weighted up to balance the classes
     (at most ``weight_cap``); with ``surface_slots="teacher"`` the FAUVs' commands are
     learned only in the slots where the teacher weighs surfacing (its
-    ``weighs_surfacing(slot)``; every slot for a teacher without one). ``on_iteration(k, env_steps, info)`` is called after each
-    fit (checkpoints). The critic is not trained.
+    ``weighs_surfacing(slot)``; every slot for a teacher without one).
+    ``on_iteration(k, env_steps, info)`` is called after each fit (checkpoints). The critic is not trained.
 
     Returns the per-iteration record (samples, agreement with the teacher on the new
     data before the fit, teacher/env/fit seconds) and the totals.
@@ -1241,7 +1241,8 @@ def _train_distill(cfg: TrainConfig, out: Path, cfg_path: Path, progress: bool) 
                    first_episodes=cfg.distill_first_episodes, episodes=cfg.distill_episodes,
                    beta=cfg.distill_beta, epochs=cfg.distill_epochs, lr=cfg.distill_lr,
                    batch=cfg.distill_batch, weight_cap=cfg.distill_weight_cap,
-                   surface_slots=cfg.distill_surface_slots, progress=progress, on_iteration=checkpoint)
+                   surface_slots=cfg.distill_surface_slots, progress=progress,
+                   on_iteration=checkpoint)
     wall, cpu = time.perf_counter() - t_start, time.process_time() - c_start
     lo, hi = venv.seed_range()
     steps = info["env_steps"]
