@@ -842,7 +842,8 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     (at most ``weight_cap``); with ``surface_slots="teacher"`` the FAUVs' commands are
     learned only in the slots where the teacher weighs surfacing (its
     ``weighs_surfacing(slot)``; every slot for a teacher without one).
-    ``on_iteration(k, env_steps, info)`` is called after each fit (checkpoints). The critic is not trained.
+    ``on_iteration(k, env_steps, info)`` is called after each fit (checkpoints).
+    The critic is not trained.
 
     Returns the per-iteration record (samples, agreement with the teacher on the new
     data before the fit, teacher/env/fit seconds) and the totals.
