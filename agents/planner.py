@@ -337,6 +337,9 @@ class LookaheadPlanner(GeometricGreedy):
         if left > 0 and self.terminal_weight > 0:
             cost += self.terminal_weight * left * plan.pos_std.mean(axis=1)
         score = cost.reshape(B, K, M).mean(axis=2)
+        #: the last decision's candidates and their scores (B, K) each: a student can
+        #: learn the scores' differences, not only the winner (agents.training.distill)
+        self.last_scores = {"target": cand_t, "start": cand_s, "score": score}
         best = np.argmin(score, axis=1)
         b = np.arange(B)
         a = np.zeros((B, 1 + n), np.int64)
@@ -393,6 +396,24 @@ class LookaheadPlanner(GeometricGreedy):
             plan.reset(seeds)
             self._plan = plan
         return self._plan
+
+    def start_values(self) -> tuple[np.ndarray, np.ndarray]:
+        """From the last decision: (B, n) how much lower the best score of starting FAUV
+        i's event is than the best score of starting none (positive: the start is better),
+        and (B, n) whether that start was a candidate at all (else the value is 0)."""
+        ls = self.last_scores
+        sc, st = ls["score"], ls["start"]
+        B, n = sc.shape[0], self.spec.n_fauvs
+        best = lambda m: np.where(m, sc, np.inf).min(axis=1)  # noqa: E731
+        none = best(st == 0)
+        value = np.zeros((B, n))
+        cand = np.zeros((B, n), bool)
+        for i in range(1, n + 1):
+            m = st == i
+            has = m.any(axis=1)
+            cand[:, i - 1] = has
+            value[has, i - 1] = (none - best(m))[has]
+        return value, cand
 
     def weighs_surfacing(self, steps: int) -> bool:
         """Whether the planner considers starting a surfacing event in slot ``steps`` (every

@@ -491,6 +491,10 @@ class TrainConfig:
     #: ``surface_stride`` slots; its "no" in between is no decision, and a slot-count
     #: pattern an observation-fed network cannot learn)
     distill_surface_slots: str = "all"
+    #: what teaches a surfacing start: the teacher's "action", or the "value" of its
+    #: scores (soft labels, :func:`distill`) at ``distill_temperature``
+    distill_surface_labels: str = "action"
+    distill_temperature: float = 1.0
 
     def validate(self) -> None:
         """Raise ValueError naming a bad field (fills in the automatic batch size)."""
@@ -515,6 +519,10 @@ class TrainConfig:
                 integer(name, getattr(self, name), 1)
             integer("distill_iterations", self.distill_iterations, 0)
             number("distill_beta", self.distill_beta, 0.0, 1.0)
+            if self.distill_surface_labels not in ("action", "value"):
+                raise ValueError(f"distill_surface_labels must be 'action' or 'value', got "
+                                 f"{self.distill_surface_labels!r}")
+            number("distill_temperature", self.distill_temperature, 0.0, lo_open=True)
             if self.distill_surface_slots not in ("all", "teacher"):
                 raise ValueError(f"distill_surface_slots must be 'all' or 'teacher', got "
                                  f"{self.distill_surface_slots!r}")
@@ -825,6 +833,7 @@ def _relevant(venv: TrainingVectorEnv, raw: np.ndarray, teacher: Policy | None =
 def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations: int,
             first_episodes: int, episodes: int, beta: float, epochs: int, lr: float,
             batch: int, weight_cap: float, surface_slots: str = "all",
+            surface_labels: str = "action", temperature: float = 1.0,
             progress: bool = False, on_iteration: Any = None) -> dict[str, Any]:
     """DAgger distillation of ``teacher`` (the look-ahead planner) into ``model``'s actor.
 
@@ -841,7 +850,13 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     anything (:func:`_relevant`), surfacing starts weighted up to balance the classes
     (at most ``weight_cap``); with ``surface_slots="teacher"`` the FAUVs' commands are
     learned only in the slots where the teacher weighs surfacing (its
-    ``weighs_surfacing(slot)``; every slot for a teacher without one).
+    ``weighs_surfacing(slot)``; every slot for a teacher without one). With
+    ``surface_labels="value"`` a FAUV the teacher weighed starting is taught a soft label
+    instead of its 0/1 choice: ``sigmoid(dV / tau)``, ``dV`` how much lower the teacher
+    scored starting its event than starting none (:meth:`LookaheadPlanner.start_values`),
+    ``tau`` ``temperature`` times the median ``|dV|`` of the data; a start worth little
+    is then a coin toss rather than a certainty, so the student deviates from "none"
+    only where the teacher's scores say it pays.
     ``on_iteration(k, env_steps, info)`` is called after each fit (checkpoints).
     The critic is not trained.
 
@@ -864,6 +879,9 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     A_l: list[np.ndarray] = []
     M_l: list[np.ndarray] = []
     T_l: list[np.ndarray] = []  # CAUV targets the mask forbids (in transit)
+    V_l: list[np.ndarray] = []  # the teacher's start values and which starts it weighed
+    C_l: list[np.ndarray] = []
+    values = surface_labels == "value" and hasattr(teacher, "start_values")
     history = []
     env_steps = 0
     teacher.reset()
@@ -886,6 +904,10 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                 A_l.append(a_t)
                 M_l.append(rel)
                 T_l.append(venv.spec.layout.in_transit(raw))
+                if values:
+                    v, c = teacher.start_values()
+                    V_l.append(v)
+                    C_l.append(c & rel[:, 1:])
                 if p_teacher < 1.0:
                     a_s = student_actions(model, venv, obs)
                     agree.append(((a_s == a_t) | ~rel).all(axis=1))
@@ -912,6 +934,14 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
         T = torch.as_tensor(np.concatenate(T_l))
         W = surfacing_weights(A, M, float(weight_cap))
         S = X.shape[0]
+        P = A[:, 1:].float()  # the surfacing targets: the teacher's choices, or soft labels
+        tau = None
+        if values:
+            V = torch.as_tensor(np.concatenate(V_l), dtype=torch.float32)
+            C = torch.as_tensor(np.concatenate(C_l))
+            if C.any():
+                tau = float(temperature) * max(V[C].abs().median().item(), 1e-12)
+                P = torch.where(C, torch.sigmoid(V / tau), P)
         bs = max(32, min(batch, S // 16))
         for _ in range(epochs):
             perm = torch.randperm(S, generator=g)
@@ -922,7 +952,13 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                 cl = comps[0].logits.clone()
                 cl[:, 1:] = cl[:, 1:].masked_fill(T[idx], -1e9)
                 logp = [torch.log_softmax(cl, dim=1).gather(1, A[idx, :1]).squeeze(1)]
-                logp += [c.log_prob(A[idx, d]) for d, c in enumerate(comps) if d > 0]
+                if tau is None:
+                    logp += [c.log_prob(A[idx, d]) for d, c in enumerate(comps) if d > 0]
+                else:
+                    for d, c in enumerate(comps[1:]):  # cross-entropy with the soft labels
+                        lp = torch.log_softmax(c.logits, dim=1)
+                        p1 = P[idx, d]
+                        logp.append(p1 * lp[:, 1] + (1.0 - p1) * lp[:, 0])
                 loss = -(W[idx] * torch.stack(logp, dim=1)).sum(dim=1).mean()
                 opt.zero_grad()
                 loss.backward()
@@ -932,7 +968,7 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                "agreement_before_fit": float(np.concatenate(agree).mean()) if agree else None,
                "teacher_seconds": t_teacher, "env_seconds": t_env,
                "student_seconds": t_student, "fit_seconds": time.perf_counter() - t_fit,
-               "final_loss": float(loss.item())}
+               "final_loss": float(loss.item()), "temperature_scale": tau}
         history.append(rec)
         if on_iteration is not None:
             on_iteration(k, env_steps, rec)
@@ -1242,7 +1278,9 @@ def _train_distill(cfg: TrainConfig, out: Path, cfg_path: Path, progress: bool) 
                    first_episodes=cfg.distill_first_episodes, episodes=cfg.distill_episodes,
                    beta=cfg.distill_beta, epochs=cfg.distill_epochs, lr=cfg.distill_lr,
                    batch=cfg.distill_batch, weight_cap=cfg.distill_weight_cap,
-                   surface_slots=cfg.distill_surface_slots, progress=progress,
+                   surface_slots=cfg.distill_surface_slots,
+                   surface_labels=cfg.distill_surface_labels,
+                   temperature=cfg.distill_temperature, progress=progress,
                    on_iteration=checkpoint)
     wall, cpu = time.perf_counter() - t_start, time.process_time() - c_start
     lo, hi = venv.seed_range()

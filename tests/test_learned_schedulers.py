@@ -408,3 +408,51 @@ def test_decentralized_candidates_give_each_fauv_only_its_own_grant(tmp_path):
     with pytest.raises(ValueError, match="advice_candidates needs advice = true"):
         TrainConfig(timesteps=0, out=str(tmp_path), task=TASK, method="distill",
                     advice_candidates=True).validate()
+
+
+def test_planner_start_values_agree_with_its_choice():
+    """LookaheadPlanner.start_values: the start it chose has the largest value (>= 0); when
+    it chose none, no candidate start has a positive value; a FAUV it did not weigh has 0."""
+    from agents.training import TrainingVectorEnv, teacher_policy
+
+    venv = TrainingVectorEnv(num_envs=8, train_seed=4, task=TASK, mission_time=400.0)
+    planner = teacher_policy("planner", venv.config)
+    planner.reset()
+    venv.reset()
+    weighed = 0
+    for _ in range(venv.config.max_steps - 1):
+        a = planner.act_core(venv.core)
+        value, cand = planner.start_values()
+        ls = planner.last_scores
+        chosen = ls["start"][np.arange(8), np.argmin(ls["score"], axis=1)]
+        assert (value[~cand] == 0).all()
+        for b in np.nonzero(cand.any(axis=1))[0]:
+            weighed += 1
+            v = np.where(cand[b], value[b], -np.inf)
+            if chosen[b] > 0:
+                assert v[chosen[b] - 1] == v.max() and v.max() >= 0
+            else:
+                assert v.max() <= 0
+        venv.step(a)
+    assert weighed > 0  # some slots weighed a surfacing start
+
+
+def test_value_labels_train_and_are_recorded(tmp_path):
+    """distill_surface_labels="value": a tiny distillation runs, records the soft labels'
+    temperature scale (a positive number once the planner weighed a start), and loads."""
+    out = tmp_path / "value"
+    code = main(["train", "--task", TASK, "--method", "distill", "--out", str(out),
+                 "--seed", "5", "--n-envs", "8", "--mission-time", "400",
+                 "--advice-candidates", "--distill-surface-slots", "teacher",
+                 "--distill-surface-labels", "value", "--distill-first-episodes", "1",
+                 "--distill-iterations", "1", "--distill-episodes", "1",
+                 "--distill-epochs", "2", "--quiet"])
+    assert code == 0
+    meta = json.loads((out / "model.json").read_text())
+    assert meta["config"]["distill_surface_labels"] == "value" and meta["advice_candidates"]
+    scales = [it["temperature_scale"] for it in meta["distill"]["iterations"]]
+    assert all(s is not None and s > 0 for s in scales), scales
+    _check_loads_acts_masks_budget(out / "model.zip", TASK, SHORT)
+    with pytest.raises(ValueError, match="distill_surface_labels must be 'action' or 'value'"):
+        TrainConfig(timesteps=0, out=str(tmp_path), task=TASK, method="distill",
+                    distill_surface_labels="soft").validate()

@@ -135,6 +135,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--distill-surface-slots", choices=("all", "teacher"), default=None,
                    help="distill: slots that teach the surfacing commands (all, or only "
                         "those where the teacher weighs surfacing)")
+    p.add_argument("--distill-surface-labels", choices=("action", "value"), default=None,
+                   help="distill: a surfacing start taught by the teacher's choice or by "
+                        "the value of its scores (soft labels)")
+    p.add_argument("--distill-temperature", type=float, default=None,
+                   help="distill: soft labels' temperature, in medians of the score gaps")
     p.add_argument("--advice-candidates", action="store_true", default=None,
                    help="with advice: the greedy's gains and surfacing eligibility (what the "
                         "planner chooses among) in the policy's input too")
@@ -148,7 +153,7 @@ _FIELDS = ("algo", "estimator", "timesteps", "seed", "n_envs", "surfacing_budget
            "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "ent_coef",
            "clip_range", "net_arch", "torch_threads", "distill_iterations",
            "distill_first_episodes", "distill_episodes", "distill_epochs",
-           "distill_surface_slots")
+           "distill_surface_slots", "distill_surface_labels", "distill_temperature")
 
 
 def config_from_args(args: argparse.Namespace):
