@@ -679,6 +679,7 @@ def teacher_data(venv: TrainingVectorEnv, teacher: Policy, episodes: int, gamma:
     key = json.dumps({"teacher": teacher.name, "episodes": episodes, "gamma": gamma,
                       "first_batch": venv.episode_batches, "num_envs": venv.num_envs,
                       "seed_range": list(venv.seed_range()), "advice": venv.advisor is not None,
+                      "advice_candidates": venv.advice_candidates,
                       "config": repr(venv.config)}, sort_keys=True)
     if cache is not None and Path(cache).is_file():
         with np.load(cache, allow_pickle=False) as z:

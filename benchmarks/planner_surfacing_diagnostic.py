@@ -1,0 +1,104 @@
+"""What the look-ahead planner's surfacing choices add to greedy's.
+
+The planner plays ``--episodes`` training episodes of a task (seeds from ``--seed``,
+batched); in every slot where it weighs surfacing and greedy would start an event
+(some FAUV is eligible: greedy then starts the one of highest priority at once), the
+planner's own choice is counted as: the same FAUV, another FAUV, or none (it waits).
+It also counts the events each started in the episode and the slot of their first
+start. The planner decides from the env's beliefs only; greedy's choice is computed on
+the same observation with the planner's event holds.
+
+    python benchmarks/planner_surfacing_diagnostic.py --task coopnav/DeepSurfacing-v1
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+import coopnav_env  # noqa: F401  (registers the tasks)
+from agents.training import TrainingVectorEnv, teacher_policy
+from coopnav_env.metrics import ci95
+
+
+def diagnose(task: str, episodes: int, seed: int, batch: int = 32,
+             mission_time: float | None = None) -> dict:
+    """Counts of the planner's choice where greedy would start an event (module doc)."""
+    kw = {"task": task} | ({"mission_time": mission_time} if mission_time else {})
+    counts = {"same": 0, "other": 0, "wait": 0}
+    per_ep: list[np.ndarray] = []  # per episode: share of greedy's starts the planner waits
+    first_planner: list[float] = []
+    done = 0
+    while done < episodes:
+        B = min(batch, episodes - done)
+        venv = TrainingVectorEnv(num_envs=B, train_seed=0, shield=False, events=False, **kw)
+        planner = teacher_policy("planner", venv.config)
+        planner.reset(seed)
+        venv.reset(seed=[seed + done + b for b in range(B)])
+        waits = np.zeros(B)
+        offers = np.zeros(B)
+        first = np.full(B, np.nan)
+        for _ in range(venv.config.max_steps):
+            core = venv.core
+            obs = core.obs
+            steps = core.steps
+            n = venv.n_fauvs
+            # the planner's event holds as it sees them (cleared at an episode's slot 0)
+            holds = planner.holds if planner.holds.shape == (B, n) and steps > 0 else \
+                np.zeros((B, n), np.int64)
+            cand, prio = planner.eligible(obs, holds)
+            a = planner.act_core(core)
+            if planner.weighs_surfacing(steps):
+                ls = planner.last_scores
+                chosen = ls["start"][np.arange(B), np.argmin(ls["score"], axis=1)]
+                g = np.argmax(prio, axis=1) + 1
+                offer = cand.any(axis=1)
+                counts["same"] += int((offer & (chosen == g)).sum())
+                counts["other"] += int((offer & (chosen > 0) & (chosen != g)).sum())
+                counts["wait"] += int((offer & (chosen == 0)).sum())
+                waits += offer & (chosen == 0)
+                offers += offer
+                new = np.isnan(first) & (chosen > 0)
+                first[new] = steps
+            venv.step(a)
+        per_ep.append(np.where(offers > 0, waits / np.maximum(offers, 1), np.nan))
+        first_planner += first.tolist()
+        done += B
+    w = np.concatenate(per_ep)
+    w = w[np.isfinite(w)]
+    tot = max(sum(counts.values()), 1)
+    f = np.asarray(first_planner, float)
+    return {"task": task, "episodes": episodes, "seed": seed, "offers": sum(counts.values()),
+            "share": {k: v / tot for k, v in counts.items()},
+            "wait_share_per_episode": [float(w.mean()), float(ci95(w))] if w.size > 1 else None,
+            "first_start_slot": float(np.nanmean(f)) if np.isfinite(f).any() else None}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--task", default="coopnav/DeepSurfacing-v1")
+    p.add_argument("--episodes", type=int, default=64)
+    p.add_argument("--seed", type=int, default=90_000_000, help="first episode seed (training "
+                   "range)")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        print("error: --episodes must be >= 1", file=sys.stderr)
+        return 2
+    out = diagnose(args.task, args.episodes, args.seed)
+    if args.json:
+        print(json.dumps(out, indent=1))
+    else:
+        s = out["share"]
+        print(f"{out['task']}: {out['episodes']} planner episodes from seed {out['seed']}, "
+              f"{out['offers']} slots where greedy would start an event")
+        print(f"planner starts the same FAUV {100 * s['same']:.1f} %, another "
+              f"{100 * s['other']:.1f} %, waits {100 * s['wait']:.1f} %")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
