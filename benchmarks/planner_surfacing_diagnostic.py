@@ -9,6 +9,15 @@ start. The planner decides from the env's beliefs only; greedy's choice is compu
 the same observation with the planner's event holds.
 
     python benchmarks/planner_surfacing_diagnostic.py --task coopnav/DeepSurfacing-v1
+
+``--hybrid MODEL`` instead plays two mixtures of the planner and a trained model on the
+test seeds (from 10**9): the model's range targets with the planner's surfacing, and the
+planner's range targets with the model's surfacing (the planner's event holds follow the
+events the model's adapter runs), and gives each one's CAUV error change against the
+planner alone, paired:
+
+    python benchmarks/planner_surfacing_diagnostic.py --task coopnav/DeepSurfacing-v1 \
+        --hybrid agents/pretrained/DeepSurfacing-v1/model.zip --episodes 100
 """
 
 from __future__ import annotations
@@ -20,7 +29,9 @@ import sys
 import numpy as np
 
 import coopnav_env  # noqa: F401  (registers the tasks)
-from agents.training import TrainingVectorEnv, teacher_policy
+from agents.base import Policy
+from agents.evaluation import EVAL_SEED, evaluate_policy, make_policy, paired_change
+from agents.training import TrainingVectorEnv, load_policy, teacher_policy
 from coopnav_env.metrics import ci95
 
 
@@ -77,17 +88,84 @@ def diagnose(task: str, episodes: int, seed: int, batch: int = 32,
             "first_start_slot": float(np.nanmean(f)) if np.isfinite(f).any() else None}
 
 
+class Hybrid(Policy):
+    """The planner's and a trained model's decisions mixed: ``surfacing_from`` is
+    ``"planner"`` (the model ranges) or ``"model"`` (the planner ranges)."""
+
+    uses_core = True
+
+    def __init__(self, env, model: str, surfacing_from: str, seed: int) -> None:
+        super().__init__(env)
+        self.planner = make_policy("planner", env, seed=seed)
+        self.model = load_policy(model, env=env)
+        self.surfacing_from = surfacing_from
+        self.name = f"{'model' if surfacing_from == 'planner' else 'planner'} ranges, " \
+                    f"{surfacing_from} surfaces"
+
+    def reset(self, seed=None) -> None:
+        self.planner.reset(seed)
+        self.model.reset(seed)
+
+    def act_core(self, core):
+        ap = self.planner.act_core(core)
+        am = self.model.act(core.obs)
+        if self.surfacing_from == "planner":
+            a = ap.copy()
+            a[:, 0] = am[:, 0]
+            return a
+        a = am.copy()
+        a[:, 0] = ap[:, 0]
+        if self.model.events is not None:
+            self.planner.holds = self.model.events.holds_left.copy()
+        return a
+
+
+def hybrid(task: str, model: str, episodes: int, seed: int = EVAL_SEED,
+           mission_time: float | None = None) -> dict:
+    """CAUV error of the planner, the model and the two mixtures (module doc)."""
+    kw = {"task": task} | ({"mission_time": mission_time} if mission_time else {})
+    run = lambda pol: evaluate_policy(pol, episodes=episodes, seed=seed, env_kwargs=kw,  # noqa: E731
+                                      n_envs=min(episodes, 100))
+    base = run(make_policy("planner", kw, seed=seed))
+    rows = {"planner": base, "model": run(load_policy(model, env=kw))}
+    for src in ("planner", "model"):
+        h = Hybrid(kw, model, src, seed)
+        rows[h.name] = run(h)
+    out = {"task": task, "model": model, "episodes": episodes, "seed": seed, "rows": {}}
+    for name, r in rows.items():
+        d, ci = paired_change(r, base) if r is not base else (0.0, 0.0)
+        out["rows"][name] = {"cauv_error_m": r.mean("cauv_error_m"), "vs_planner_pct": d,
+                             "ci95_pct": ci, "surfacing_seconds": r.mean("surfacing_seconds")}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--task", default="coopnav/DeepSurfacing-v1")
     p.add_argument("--episodes", type=int, default=64)
     p.add_argument("--seed", type=int, default=90_000_000, help="first episode seed (training "
                    "range)")
+    p.add_argument("--hybrid", default=None, metavar="MODEL",
+                   help="mix the planner with this trained model (test seeds from 10**9)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     if args.episodes < 1:
         print("error: --episodes must be >= 1", file=sys.stderr)
         return 2
+    if args.hybrid is not None:
+        try:
+            out = hybrid(args.task, args.hybrid, args.episodes)
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        if args.json:
+            print(json.dumps(out, indent=1))
+        else:
+            print(f"{args.task}, {args.episodes} test episodes, model {args.hybrid}")
+            for name, r in out["rows"].items():
+                print(f"  {name:36s} {r['cauv_error_m']:.3f} m  {r['vs_planner_pct']:+.1f} ± "
+                      f"{r['ci95_pct']:.1f} % vs planner")
+        return 0
     out = diagnose(args.task, args.episodes, args.seed)
     if args.json:
         print(json.dumps(out, indent=1))

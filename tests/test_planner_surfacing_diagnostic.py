@@ -37,3 +37,36 @@ def test_cli_refuses_no_episodes():
     r = subprocess.run([sys.executable, str(SCRIPT), "--episodes", "0"], capture_output=True,
                        text=True)
     assert r.returncode == 2 and "--episodes must be >= 1" in r.stderr
+
+
+@pytest.mark.parametrize("source", ["planner", "model"])
+def test_hybrid_takes_each_component_from_its_source(diag, source):
+    """The hybrid's range target comes from one policy and its surfacing from the other, as
+    each would decide on the same beliefs."""
+    import numpy as np
+
+    from agents.evaluation import make_policy
+    from agents.training import load_policy, pretrained_path
+    from coopnav_env.env import Core, make_env_config
+
+    task = "coopnav/Spread-v1"
+    model = str(pretrained_path(task))
+    kw = {"task": task, "mission_time": 100.0}
+    cfg = make_env_config(**kw)
+    core = Core(cfg, 3)
+    core.reset([np.random.SeedSequence(s) for s in (7, 8, 9)])
+    planner, student = make_policy("planner", kw, seed=1), load_policy(model, env=kw)
+    planner.reset(1)
+    student.reset(1)
+    h = diag.Hybrid(kw, model, source, seed=1)
+    h.reset(1)
+    ap, am = planner.act_core(core), student.act(core.obs)
+    a = h.act_core(core)
+    rng, surf = (am, ap) if source == "planner" else (ap, am)
+    np.testing.assert_array_equal(a[:, 0], rng[:, 0])
+    np.testing.assert_array_equal(a[:, 1:], surf[:, 1:])
+    out = diag.hybrid(task, model, episodes=2, mission_time=100.0)
+    assert set(out["rows"]) == {"planner", "model", "model ranges, planner surfaces",
+                                "planner ranges, model surfaces"}
+    assert out["rows"]["planner"]["vs_planner_pct"] == 0.0
+    assert all(np.isfinite(r["cauv_error_m"]) for r in out["rows"].values())
