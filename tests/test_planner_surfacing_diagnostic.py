@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
+import runpy
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -14,10 +15,7 @@ SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "planner_surfacing
 
 @pytest.fixture(scope="module")
 def diag():
-    spec = importlib.util.spec_from_file_location("planner_surfacing_diagnostic", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return SimpleNamespace(**runpy.run_path(str(SCRIPT), run_name="diagnostic"))
 
 
 def test_counts_cover_every_offer_and_repeat_bit_identically(diag):
