@@ -33,6 +33,15 @@ futures. Channel losses follow the task's delivery model (range-dependent
 where the task has one). Cost per decision: ``candidates x samples x horizon``
 simulated slots (``decision_ms`` in ``coopnav evaluate``).
 
+**Batch dependence.** Unlike the env and the other policies, the search is not
+independent of the batch it runs in: one generator draws the imagined truths of
+every copy, the imagined worlds' streams run on from decision to decision, and a
+batch weighs surfacing over the long horizon as soon as one of its copies may start
+an event. The same episode therefore gets slightly different decisions in batches
+of different sizes (on DeepSurfacing, 20-min episodes, per-episode CAUV errors
+within 4 % of each other in batches of 1, 2 and 4). Results are reproducible for a
+given batch size; the suite and the tables use batches of 100.
+
 :class:`PrivilegedReference` (``privileged``) is the same search started from
 the **true** state of the episode (poses and gyro biases), still averaging
 over futures it samples itself: it never reads the episode's own future

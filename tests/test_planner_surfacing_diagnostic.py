@@ -26,9 +26,10 @@ def test_counts_cover_every_offer_and_repeat_bit_identically(diag):
     assert all(0.0 <= v <= 1.0 for v in a["share"].values())
     # the planner sometimes takes greedy's own pick (it is among its candidates)
     assert a["share"]["same"] > 0
-    b = diag.diagnose("coopnav/Spread-v1", episodes=3, seed=90_000_000, batch=3,
+    # repeatable for a given batch size (the planner's search itself depends on the batch)
+    b = diag.diagnose("coopnav/Spread-v1", episodes=3, seed=90_000_000, batch=2,
                       mission_time=300.0)
-    assert a["share"] == b["share"] and a["offers"] == b["offers"]  # any batch, same counts
+    assert a == b
 
 
 def test_cli_refuses_no_episodes():

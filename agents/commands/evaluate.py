@@ -54,7 +54,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threshold", type=float, default=None,
                    help="--policy greedy: FAUV position std (m) that triggers surfacing")
     p.add_argument("--n-envs", type=positive_int, default=100,
-                   help="episodes simulated at once (default 100; does not change results)")
+                   help="episodes simulated at once (default 100; does not change results, "
+                        "except the planner's and the privileged reference's: they draw "
+                        "their imagined futures batch by batch)")
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
     p.add_argument("--out", metavar="FILE", help="also write the JSON result to FILE (atomic)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
