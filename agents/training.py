@@ -165,22 +165,32 @@ def advice_features(advisor: Policy, obs: np.ndarray, candidates: bool = False) 
     """
     a = advisor.act(obs)
     n = a.shape[1] - 1
-    k = advice_size(n, candidates)
-    out = np.zeros((a.shape[0], k), np.float32)
-    out[np.arange(a.shape[0]), a[:, 0]] = 1.0
-    out[:, n + 1:2 * n + 1] = a[:, 1:]
+    cols = advice_columns(n, candidates)
+    out = np.zeros((a.shape[0], advice_size(n, candidates)), np.float32)
+    out[:, cols["target"]][np.arange(a.shape[0]), a[:, 0]] = 1.0
+    out[:, cols["surface"]] = a[:, 1:]
     if candidates:
         g = advisor.gains(obs, update=False)
         g = np.where(np.isfinite(g), np.maximum(g, 0.0), 0.0)
-        out[:, 2 * n + 1:3 * n + 1] = g / np.maximum(g.max(axis=1, keepdims=True), 1e-12)
+        out[:, cols["gain"]] = g / np.maximum(g.max(axis=1, keepdims=True), 1e-12)
         cand, _ = advisor.eligible(obs, np.zeros((obs.shape[0], n), np.int64))
-        out[:, 3 * n + 1:] = cand
+        out[:, cols["eligible"]] = cand
     return out
+
+
+def advice_columns(n: int, candidates: bool = False) -> dict[str, slice]:
+    """Where each part of :func:`advice_features` lies among them, for ``n`` FAUVs: the
+    range target one-hot (``n + 1``), the surfacing commands, and with ``candidates`` the
+    gains and the eligibility flags (``n`` each)."""
+    cols = {"target": slice(0, n + 1), "surface": slice(n + 1, 2 * n + 1)}
+    if candidates:
+        cols |= {"gain": slice(2 * n + 1, 3 * n + 1), "eligible": slice(3 * n + 1, 4 * n + 1)}
+    return cols
 
 
 def advice_size(n: int, candidates: bool = False) -> int:
     """Number of :func:`advice_features` for ``n`` FAUVs."""
-    return 4 * n + 1 if candidates else 2 * n + 1
+    return max(c.stop for c in advice_columns(n, candidates).values())
 
 
 def search_teacher(config: Any, grid: dict[str, list], seed: int, episodes: int,
@@ -301,7 +311,10 @@ class TrainingVectorEnv(CoopNavVectorEnv):
                  **config: Any) -> None:
         super().__init__(num_envs=num_envs, **config)
         self.advisor = None
-        self.advice_candidates = bool(advice and advice_candidates)
+        if advice_candidates and not advice:
+            raise ValueError("advice_candidates needs advice=True (the candidates follow the "
+                             "greedy's proposal in the policy's input)")
+        self.advice_candidates = bool(advice_candidates)
         self.raw_obs = None
         if advice:
             from gymnasium import spaces
@@ -523,6 +536,10 @@ class TrainConfig:
                 raise ValueError(f"distill_surface_labels must be 'action' or 'value', got "
                                  f"{self.distill_surface_labels!r}")
             number("distill_temperature", self.distill_temperature, 0.0, lo_open=True)
+            if self.distill_surface_labels == "value" and self.distill_teacher != "planner":
+                raise ValueError(f"distill_surface_labels 'value' needs distill_teacher "
+                                 f"'planner' (the scores it learns from), got "
+                                 f"{self.distill_teacher!r}")
             if self.distill_surface_slots not in ("all", "teacher"):
                 raise ValueError(f"distill_surface_slots must be 'all' or 'teacher', got "
                                  f"{self.distill_surface_slots!r}")
@@ -882,7 +899,10 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     T_l: list[np.ndarray] = []  # CAUV targets the mask forbids (in transit)
     V_l: list[np.ndarray] = []  # the teacher's start values and which starts it weighed
     C_l: list[np.ndarray] = []
-    values = surface_labels == "value" and hasattr(teacher, "start_values")
+    values = surface_labels == "value"
+    if values and not hasattr(teacher, "start_values"):
+        raise ValueError(f"surface_labels='value' needs a teacher with start_values (the "
+                         f"planner), got {teacher.name!r}")
     history = []
     env_steps = 0
     teacher.reset()
@@ -953,7 +973,7 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                 cl = comps[0].logits.clone()
                 cl[:, 1:] = cl[:, 1:].masked_fill(T[idx], -1e9)
                 logp = [torch.log_softmax(cl, dim=1).gather(1, A[idx, :1]).squeeze(1)]
-                if tau is None:
+                if tau is None:  # the 0/1 choices (this path keeps earlier runs bit-identical)
                     logp += [c.log_prob(A[idx, d]) for d, c in enumerate(comps) if d > 0]
                 else:
                     for d, c in enumerate(comps[1:]):  # cross-entropy with the soft labels
@@ -1223,7 +1243,7 @@ def _new_model(cfg: TrainConfig, sb3env: Any, venv: TrainingVectorEnv) -> Any:
             # the threshold and the CAUV's grant (budget, pace, nobody else away), the
             # grant bit of the CAUV's reply (agents.decentralized); the CAUV's actor reads
             # its own observation only (the greedy's gains use the FAUVs' own covariances)
-            first = venv.spec.obs_dim + 3 * venv.n_fauvs + 1
+            first = venv.spec.obs_dim + advice_columns(venv.n_fauvs, True)["eligible"].start
             fauv_cols = [cols + [first + i] for i, cols in enumerate(fauv_cols)]
         policy_cls: Any = FactorizedActorCritic
         policy_kwargs = {"cauv_cols": cauv_cols, "fauv_cols": fauv_cols,

@@ -5,8 +5,8 @@ batched); in every slot where it weighs surfacing and greedy would start an even
 (some FAUV is eligible: greedy then starts the one of highest priority at once), the
 planner's own choice is counted as: the same FAUV, another FAUV, or none (it waits).
 It also counts the events each started in the episode and the slot of their first
-start. The planner decides from the env's beliefs only; greedy's choice is computed on
-the same observation with the planner's event holds.
+start. The planner decides from the env's beliefs only; greedy's choice is the first
+of the planner's start options (they are greedy's eligible FAUVs by its priority).
 
     python benchmarks/planner_surfacing_diagnostic.py --task coopnav/DeepSurfacing-v1
 
@@ -54,19 +54,16 @@ def diagnose(task: str, episodes: int, seed: int, batch: int = 32,
         first = np.full(B, np.nan)
         for _ in range(venv.config.max_steps):
             core = venv.core
-            obs = core.obs
             steps = core.steps
-            n = venv.n_fauvs
-            # the planner's event holds as it sees them (cleared at an episode's slot 0)
-            holds = planner.holds if planner.holds.shape == (B, n) and steps > 0 else \
-                np.zeros((B, n), np.int64)
-            cand, prio = planner.eligible(obs, holds)
             a = planner.act_core(core)
             if planner.weighs_surfacing(steps):
                 ls = planner.last_scores
                 chosen = ls["start"][np.arange(B), np.argmin(ls["score"], axis=1)]
-                g = np.argmax(prio, axis=1) + 1
-                offer = cand.any(axis=1)
+                # the planner's start options are "none" and then the eligible FAUVs by
+                # greedy's priority, so the first option after "none" is greedy's own start
+                # (0 where no FAUV may start: no option after "none")
+                g = ls["start"][:, 1] if ls["start"].shape[1] > 1 else np.zeros(B, np.int64)
+                offer = g > 0
                 counts["same"] += int((offer & (chosen == g)).sum())
                 counts["other"] += int((offer & (chosen > 0) & (chosen != g)).sum())
                 counts["wait"] += int((offer & (chosen == 0)).sum())

@@ -408,6 +408,8 @@ def test_decentralized_candidates_give_each_fauv_only_its_own_grant(tmp_path):
     with pytest.raises(ValueError, match="advice_candidates needs advice = true"):
         TrainConfig(timesteps=0, out=str(tmp_path), task=TASK, method="distill",
                     advice_candidates=True).validate()
+    with pytest.raises(ValueError, match="advice_candidates needs advice=True"):
+        TrainingVectorEnv(num_envs=1, task=TASK, advice_candidates=True)
 
 
 def test_planner_start_values_agree_with_its_choice():
@@ -456,3 +458,6 @@ def test_value_labels_train_and_are_recorded(tmp_path):
     with pytest.raises(ValueError, match="distill_surface_labels must be 'action' or 'value'"):
         TrainConfig(timesteps=0, out=str(tmp_path), task=TASK, method="distill",
                     distill_surface_labels="soft").validate()
+    with pytest.raises(ValueError, match="distill_surface_labels 'value' needs distill_teacher"):
+        TrainConfig(timesteps=0, out=str(tmp_path), task=TASK, method="distill",
+                    distill_surface_labels="value", distill_teacher="greedy").validate()
