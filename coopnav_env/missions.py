@@ -19,7 +19,8 @@ from estimators.registry import Registry
 
 from .config import MissionConfig
 
-__all__ = ["Mission", "survey_controls", "lane_survey_controls", "lane_turns",
+__all__ = ["Mission", "OpenLoopMission", "SharedSurvey", "StaggeredSurvey", "Circles", "Lanes",
+           "Stations", "survey_controls", "lane_survey_controls", "lane_turns",
            "CallableMission", "make_mission", "MISSIONS"]
 
 
@@ -95,18 +96,21 @@ class Mission:
         raise NotImplementedError
 
 
-class _OpenLoop(Mission):
-    def __init__(self, n_vehicles: int, fn: Callable[[np.ndarray], np.ndarray],
-                 starts: np.ndarray):
+class OpenLoopMission(Mission):
+    """An open-loop mission of ``N`` vehicles: :meth:`controls` depends on time only.
+
+    Subclasses set ``self._starts`` (N, 3) and implement ``controls``. They are
+    module-level classes holding plain data (the mission config), so that envs and
+    worlds pickle at any time (subprocess vector envs, checkpointing tools, Ray).
+    """
+
+    def __init__(self, cfg: MissionConfig, n_vehicles: int) -> None:
         super().__init__(n_vehicles)
-        self._fn = fn
-        self._starts = starts
+        self.cfg = cfg
+        self._starts = np.zeros((n_vehicles, 3))
 
     def nominal_start(self) -> np.ndarray:
         return self._starts.copy()
-
-    def controls(self, t: np.ndarray) -> np.ndarray:
-        return self._fn(t)
 
 
 class _Waypoints(Mission):
@@ -189,85 +193,109 @@ def make_mission(cfg: MissionConfig, n_vehicles: int) -> Mission:
 
 
 @MISSIONS.register("shared_survey")
-def _shared_survey(cfg: MissionConfig, N: int) -> Mission:
-    def fn(t):
+class SharedSurvey(OpenLoopMission):
+    """Every vehicle follows the CAUV's lawnmower survey controls (Table I), from the origin."""
+
+    def controls(self, t: np.ndarray) -> np.ndarray:
+        cfg, N = self.cfg, self.N
         u = survey_controls(t, cfg.speed, cfg.leg_length, cfg.turn_rate)
         return np.broadcast_to(u[:, None, :], (len(t), N, 3)).copy()
-    return _OpenLoop(N, fn, np.zeros((N, 3)))
 
 
 @MISSIONS.register("survey")
-def _survey(cfg: MissionConfig, N: int) -> Mission:
-    sv = (cfg.speed, cfg.leg_length, cfg.turn_rate)
-    period = 2 * (cfg.leg_length / cfg.speed + np.pi / cfg.turn_rate)
-    def fn(t):
-        return np.stack([survey_controls(t, *sv, phase=n * period / N) for n in range(N)], 1)
-    starts = np.zeros((N, 3))
-    starts[:, 1] = 25.0 * np.arange(N)
-    return _OpenLoop(N, fn, starts)
+class StaggeredSurvey(OpenLoopMission):
+    """Parallel lawnmower surveys 25 m apart, vehicle n a fraction n / N of a period ahead."""
+
+    def __init__(self, cfg: MissionConfig, n_vehicles: int) -> None:
+        super().__init__(cfg, n_vehicles)
+        self.period = 2 * (cfg.leg_length / cfg.speed + np.pi / cfg.turn_rate)
+        self._starts[:, 1] = 25.0 * np.arange(n_vehicles)
+
+    def controls(self, t: np.ndarray) -> np.ndarray:
+        cfg, N = self.cfg, self.N
+        sv = (cfg.speed, cfg.leg_length, cfg.turn_rate)
+        return np.stack([survey_controls(t, *sv, phase=n * self.period / N) for n in range(N)],
+                        1)
 
 
 @MISSIONS.register("fig2")
 @MISSIONS.register("circles")
-def _circles(cfg: MissionConfig, N: int) -> Mission:
-    sv = (cfg.speed, cfg.leg_length, cfg.turn_rate)
-    w = cfg.circle_speed / cfg.circle_radius
-    first_circler = 1 if cfg.kind == "fig2" else 0
-    def fn(t):
+class Circles(OpenLoopMission):
+    """FAUVs on circles (alternately left and right turns); ``kind="fig2"``: the CAUV
+    surveys (the paper's Fig. 2 layout), ``"circles"``: every vehicle circles."""
+
+    def __init__(self, cfg: MissionConfig, n_vehicles: int) -> None:
+        super().__init__(cfg, n_vehicles)
+        N = n_vehicles
+        starts = self._starts
+        if cfg.kind == "fig2":
+            # FAUVs spread over the CAUV's survey area (legs along x, stacked in y)
+            spacing = 2 * cfg.speed / cfg.turn_rate
+            for i in range(1, N):
+                frac = i / N
+                starts[i, 0] = cfg.leg_length * (0.2 + 0.6 * ((i - 1) % 2))
+                starts[i, 1] = spacing * (1.5 * frac * (N - 1) / 2)
+        else:
+            starts[:, 0] = 3 * cfg.circle_radius * np.arange(N)
+
+    def controls(self, t: np.ndarray) -> np.ndarray:
+        cfg, N = self.cfg, self.N
+        w = cfg.circle_speed / cfg.circle_radius
+        first_circler = 1 if cfg.kind == "fig2" else 0
         u = np.zeros((len(t), N, 3))
         if first_circler == 1:
-            u[:, 0] = survey_controls(t, *sv)
+            u[:, 0] = survey_controls(t, cfg.speed, cfg.leg_length, cfg.turn_rate)
         u[:, first_circler:, 0] = cfg.circle_speed
         sign = np.where(np.arange(first_circler, N) % 2 == 1, 1.0, -1.0)
         u[:, first_circler:, 2] = w * sign
         return u
-    starts = np.zeros((N, 3))
-    if cfg.kind == "fig2":
-        # FAUVs spread over the CAUV's survey area (legs along x, stacked in y)
-        spacing = 2 * cfg.speed / cfg.turn_rate
-        for i in range(1, N):
-            frac = i / N
-            starts[i, 0] = cfg.leg_length * (0.2 + 0.6 * ((i - 1) % 2))
-            starts[i, 1] = spacing * (1.5 * frac * (N - 1) / 2)
-    else:
-        starts[:, 0] = 3 * cfg.circle_radius * np.arange(N)
-    return _OpenLoop(N, fn, starts)
 
 
 @MISSIONS.register("lanes")
-def _lanes(cfg: MissionConfig, N: int) -> Mission:
-    # lane l spans y in [(l - mid) spacing, (l - mid + 1) spacing); the CAUV takes the
-    # middle lane, the FAUVs the others in order
-    mid = (N - 1) // 2
-    lanes = [mid] + [lane for lane in range(N) if lane != mid]
-    speeds = [cfg.speed] + [cfg.fauv_speed] * (N - 1)
+class Lanes(OpenLoopMission):
+    """Each vehicle surveys a lane of its own (:func:`lane_survey_controls`)."""
 
-    def fn(t):
-        return np.stack([lane_survey_controls(t, speeds[n], cfg.leg_length, cfg.turn_rate,
-                                              cfg.spacing) for n in range(N)], 1)
-    starts = np.zeros((N, 3))
-    starts[:, 1] = (np.array(lanes) - mid) * cfg.spacing
-    return _OpenLoop(N, fn, starts)
+    def __init__(self, cfg: MissionConfig, n_vehicles: int) -> None:
+        super().__init__(cfg, n_vehicles)
+        N = n_vehicles
+        # lane l spans y in [(l - mid) spacing, (l - mid + 1) spacing); the CAUV takes the
+        # middle lane, the FAUVs the others in order
+        mid = (N - 1) // 2
+        lanes = [mid] + [lane for lane in range(N) if lane != mid]
+        self.speeds = [cfg.speed] + [cfg.fauv_speed] * (N - 1)
+        self._starts[:, 1] = (np.array(lanes) - mid) * cfg.spacing
+
+    def controls(self, t: np.ndarray) -> np.ndarray:
+        cfg = self.cfg
+        return np.stack([lane_survey_controls(t, self.speeds[n], cfg.leg_length, cfg.turn_rate,
+                                              cfg.spacing) for n in range(self.N)], 1)
 
 
 @MISSIONS.register("stations")
-def _stations(cfg: MissionConfig, N: int) -> Mission:
-    # FAUV i circles station (i spacing, +-spacing) beside the CAUV's transect along x
-    w = cfg.circle_speed / cfg.circle_radius
+class Stations(OpenLoopMission):
+    """FAUV i circles station (i spacing, +-spacing) beside the CAUV's transect along x."""
 
-    def fn(t):
+    def __init__(self, cfg: MissionConfig, n_vehicles: int) -> None:
+        super().__init__(cfg, n_vehicles)
+        starts = self._starts
+        for i in range(1, n_vehicles):
+            side = 1.0 if i % 2 == 1 else -1.0
+            # on the circle below (left turns) or above (right turns) the station, heading 0
+            starts[i, 0] = i * cfg.spacing
+            starts[i, 1] = side * cfg.spacing - side * cfg.circle_radius
+
+    def controls(self, t: np.ndarray) -> np.ndarray:
+        cfg, N = self.cfg, self.N
+        w = cfg.circle_speed / cfg.circle_radius
         u = np.zeros((len(t), N, 3))
         u[:, 0, 0] = cfg.speed
         u[:, 1:, 0] = cfg.circle_speed
         u[:, 1:, 2] = w * np.where(np.arange(1, N) % 2 == 1, 1.0, -1.0)
         return u
-    starts = np.zeros((N, 3))
-    for i in range(1, N):
-        side = 1.0 if i % 2 == 1 else -1.0
-        # on the circle below (left turns) or above (right turns) the station, heading 0
-        starts[i, 0] = i * cfg.spacing
-        starts[i, 1] = side * cfg.spacing - side * cfg.circle_radius
-    return _OpenLoop(N, fn, starts)
 
 
-MISSIONS.register("waypoints", lambda cfg, N: _Waypoints(N, cfg))
+def _waypoints(cfg: MissionConfig, N: int) -> Mission:
+    return _Waypoints(N, cfg)
+
+
+MISSIONS.register("waypoints", _waypoints)
