@@ -218,8 +218,10 @@ True
 ```
 
 Registered as ``"coopnav/coopnav_v0"`` in PettingZoo's registries
-(``pettingzoo.make("parallel", "coopnav/coopnav_v0")``; ``"aec"`` gives the
-``parallel_to_aec`` conversion). The single-agent central scheduler for SB3 is
+(``pettingzoo.make("parallel", "coopnav/coopnav_v0")``; ``"aec"`` gives the AEC view
+:func:`env`, PettingZoo's ``parallel_to_aec`` conversion whose ``step`` checks each
+agent's action at its own turn, before anything changes). The single-agent central
+scheduler for SB3 is
 :class:`coopnav_env.wrappers.SchedulingEnv` (``gymnasium.make("coopnav/Scheduling-v0")``)
 and the batched version :class:`coopnav_env.vector_env.CoopNavVectorEnv`.
 
@@ -243,7 +245,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from estimators import available, drive_block
 from estimators.events import GpsEvent, RangeEvent
@@ -254,7 +257,8 @@ from .observation import ObservationSpec, ObservationState, make_spec
 from .runner import estimator_from_config
 from .world import World
 
-__all__ = ["CoopNavParallelEnv", "parallel_env", "env", "EnvConfig", "make_env_config",
+__all__ = ["CoopNavParallelEnv", "CoopNavAECEnv", "parallel_env", "env", "EnvConfig",
+           "make_env_config",
            "episode_seed"]
 
 REWARD_MODES = ("error", "uncertainty")
@@ -879,10 +883,20 @@ class CoopNavParallelEnv(ParallelEnv):
         if missing:
             raise ValueError(f"missing action for agent(s) {', '.join(missing)}: every live "
                              f"agent must act every step (agents: {', '.join(self.agents)})")
-        target = _as_action(actions["cauv"], "cauv", self.n_fauvs + 1, self._cauv_meaning)
-        surface = np.array([_as_action(actions[a], a, 2, self._fauv_meaning) == 1
+        target = self.check_action("cauv", actions["cauv"])
+        surface = np.array([self.check_action(a, actions[a]) == 1
                             for a in self.possible_agents[1:]], bool)
         return target, surface
+
+    def check_action(self, agent: str, action: Any) -> int:
+        """``action`` of ``agent`` as a validated int, or ``ValueError`` naming the agent and
+        the allowed values (nothing changes: the AEC view checks each step with it)."""
+        if agent == "cauv":
+            return _as_action(action, "cauv", self.n_fauvs + 1, self._cauv_meaning)
+        if agent not in self._index:
+            raise ValueError(f"unknown agent {agent!r}; agents are "
+                             f"{', '.join(self.possible_agents)}")
+        return _as_action(action, agent, 2, self._fauv_meaning)
 
     def _observations(self) -> dict[str, Any]:
         core = self._core
@@ -942,6 +956,21 @@ def parallel_env(**config: Any) -> CoopNavParallelEnv:
     return CoopNavParallelEnv(**config)
 
 
-def env(**config: Any):
-    """The AEC version (``parallel_to_aec(parallel_env(**config))``)."""
-    return parallel_to_aec(parallel_env(**config))
+class CoopNavAECEnv(parallel_to_aec_wrapper):
+    """The AEC view of :class:`CoopNavParallelEnv` (PettingZoo's ``parallel_to_aec``
+    conversion) whose ``step`` checks the acting agent's action *before* anything changes:
+    a bad action raises ``ValueError`` at that agent's turn (not at the last agent's,
+    where the parallel step runs), the turn stays with it and the env stays usable."""
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        if not (self.terminations[agent] or self.truncations[agent]):
+            action = self.env.check_action(agent, action)
+        super().step(action)
+
+
+def env(**config: Any) -> OrderEnforcingWrapper:
+    """The AEC version: :class:`CoopNavAECEnv` over ``parallel_env(**config)``, wrapped as
+    PettingZoo's ``parallel_to_aec`` wraps it (order enforcing: ``step`` before ``reset``
+    is an error)."""
+    return OrderEnforcingWrapper(CoopNavAECEnv(parallel_env(**config)))

@@ -27,7 +27,7 @@ from estimators.validation import integer
 from ..config import ScenarioConfig
 
 __all__ = ["Task", "register_task", "get_task", "available_tasks", "suite_tasks", "task_ids",
-           "register_ids", "TASKS"]
+           "register_ids", "RegisteredEntry", "TASKS"]
 
 
 @dataclass(frozen=True)
@@ -144,15 +144,51 @@ def register_task(task: Task, replace: bool = False) -> Task:
     return TASKS.register(task.id, task, replace)
 
 
-def register_ids(gym_id: str, pettingzoo_id: str, **kwargs: Any) -> None:
-    """Register the env with ``kwargs`` under a Gymnasium id (the single-agent scheduler,
-    the vector env as its vector entry point) and a PettingZoo id (parallel and AEC)."""
+@dataclass(frozen=True)
+class RegisteredEntry:
+    """The entry point of a registered id: ``target`` (``"module:attr"``) built with the
+    id's own task (None: the v0 env).
+
+    Gymnasium's and PettingZoo's ``make`` merge the caller's keyword arguments over the
+    registered ones, so a ``task=`` naming another task would silently replace the id's;
+    it is refused instead (the id fixes its task: make the other id). A plain module-level
+    dataclass, so registered envs stay picklable.
+    """
+
+    target: str
+    env_id: str
+    task: str | None = None
+
+    def __call__(self, **kwargs: Any) -> Any:
+        import importlib
+
+        given = kwargs.pop("task", self.task)
+        if given is not None and get_task(given).id != self.task:
+            shown = given.id if isinstance(given, Task) else given
+            fixed = f"task {self.task!r}" if self.task else "the v0 env (no task)"
+            raise ValueError(f"{self.env_id} fixes {fixed}; task={shown!r} contradicts it: "
+                             f"make that task's own id (coopnav tasks lists them) instead of "
+                             f"passing task=")
+        if self.task is not None:
+            kwargs["task"] = self.task
+        module, attr = self.target.split(":")
+        return getattr(importlib.import_module(module), attr)(**kwargs)
+
+
+def register_ids(gym_id: str, pettingzoo_id: str, task: str | None = None) -> None:
+    """Register the env of ``task`` (None: the v0 env) under a Gymnasium id (the single-agent
+    scheduler, the vector env as its vector entry point) and a PettingZoo id (parallel and
+    AEC); each entry point refuses a ``task=`` other than the id's (:class:`RegisteredEntry`)."""
     import gymnasium
 
+    kwargs = {} if task is None else {"task": task}
     if gym_id not in gymnasium.registry:
-        gymnasium.register(id=gym_id, entry_point="coopnav_env.wrappers:SchedulingEnv",
-                           vector_entry_point="coopnav_env.vector_env:CoopNavVectorEnv",
-                           kwargs=kwargs)
+        gymnasium.register(
+            id=gym_id, entry_point=RegisteredEntry("coopnav_env.wrappers:SchedulingEnv",
+                                                   gym_id, task),
+            vector_entry_point=RegisteredEntry("coopnav_env.vector_env:CoopNavVectorEnv",
+                                               gym_id, task),
+            kwargs=kwargs)
     try:  # PettingZoo >= 1.26 has a registry
         from pettingzoo import aec_registry, parallel_registry, register
     except ImportError:  # pragma: no cover
@@ -160,7 +196,9 @@ def register_ids(gym_id: str, pettingzoo_id: str, **kwargs: Any) -> None:
     for kind, registry, entry in (("parallel", parallel_registry, "parallel_env"),
                                   ("aec", aec_registry, "env")):
         if pettingzoo_id not in registry:
-            register(kind, pettingzoo_id, entry_point=f"coopnav_env.env:{entry}", kwargs=kwargs)
+            register(kind, pettingzoo_id, kwargs=kwargs,
+                     entry_point=RegisteredEntry(f"coopnav_env.env:{entry}", pettingzoo_id,
+                                                 task))
 
 
 def available_tasks() -> list[Task]:
