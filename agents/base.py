@@ -211,7 +211,12 @@ class Policy:
             raise ValueError(f"observations must have {D} features (observation "
                              f"{self.layout.version} for n_fauvs={self.spec.n_fauvs}), got "
                              f"shape {obs.shape}")
-        a = np.asarray(self.act_batch(np.asarray(obs, np.float32)), dtype=np.int64)
+        x = np.asarray(obs, np.float32)
+        if not np.isfinite(x).all():
+            bad = np.count_nonzero(~np.isfinite(x))
+            raise ValueError(f"observations must be finite; got {bad} NaN or infinite "
+                             f"entries (an env's observations never are)")
+        a = np.asarray(self.act_batch(x), dtype=np.int64)
         assert a.shape == (obs.shape[0], 1 + self.spec.n_fauvs), a.shape
         return a
 

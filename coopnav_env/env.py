@@ -254,6 +254,7 @@ from estimators.validation import integer
 
 from .config import PRESETS, ScenarioConfig, preset
 from .observation import ObservationSpec, ObservationState, make_spec
+from .render import EnvRenderer, Trail
 from .runner import estimator_from_config
 from .world import World
 
@@ -587,8 +588,8 @@ class Core:
         self.invalid_cauv = np.zeros(B, bool)
         self.invalid_fauv = np.zeros((B, n), bool)
         self._observe(cov, mean)
-        self.history = {b: {"truth": [self.world.pose[b].copy()], "est": [mean[b].copy()]}
-                        for b in self.record}
+        self.history = {b: Trail.for_scenario(self.world.pose[b], mean[b], self.cfg)
+                        for b in self.record}  # fixed size: what a frame shows
         self.cov = cov
 
     def step(self, target: np.ndarray, surface: np.ndarray) -> None:
@@ -643,9 +644,7 @@ class Core:
         self.reward = -e - ec.surfacing_cost * ss_total
         self.cov = cov
         for b in self.record:
-            h = self.history[b]
-            h["truth"].append(block.truth[b, 1:].copy())
-            h["est"].append(track.array[b].copy())
+            self.history[b].add(block.truth[b, 1:], track.array[b])
 
     # ------------------------------------------------------------------ look-ahead
     def snapshot(self) -> CoreSnapshot:
@@ -738,11 +737,7 @@ class Core:
 
     def frame(self, b: int = 0) -> dict[str, Any]:
         """What the renderer draws for copy ``b`` (must be in ``record``)."""
-        h = self.history[b]
-        truth = np.concatenate([h["truth"][0][None]] + h["truth"][1:]) if len(h["truth"]) > 1 \
-            else h["truth"][0][None]
-        est = np.concatenate([h["est"][0][None]] + h["est"][1:]) if len(h["est"]) > 1 \
-            else h["est"][0][None]
+        truth, est = self.history[b].arrays()
         mean, _ = self.est.beliefs()
         return {"truth": truth, "est": est, "mean": mean[b].copy(), "cov": self.cov[b].copy(),
                 "target": int(self.target[b]), "delivered": bool(self.delivered[b]),
@@ -795,7 +790,8 @@ class CoopNavParallelEnv(ParallelEnv):
                                       dtype=np.float32)
         self._np_random: np.random.Generator | None = None
         self._np_random_seed: int | None = None
-        self._renderer = None
+        self._renderer = EnvRenderer(self.render_mode, self.metadata["render_fps"],
+                                     " to parallel_env()")
 
     # ------------------------------------------------------------------ spaces
     def _make_obs_space(self, agent: str) -> spaces.Space:
@@ -938,14 +934,10 @@ class CoopNavParallelEnv(ParallelEnv):
 
     def render(self):
         """rgb_array: uint8 (H, W, 3) frame; human: draw in a matplotlib window (None)."""
-        from .render import render_env
-
-        return render_env(self, " to parallel_env()")
+        return self._renderer.render(self._core)
 
     def close(self) -> None:
-        from .render import close_env
-
-        close_env(self)
+        self._renderer.close()
 
     def __str__(self) -> str:
         return self.metadata["name"]

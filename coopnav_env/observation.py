@@ -187,6 +187,8 @@ class ObservationSpec:
         if feature not in self._own_cols:
             raise ValueError(f"unknown own feature {feature!r}; allowed: "
                              f"{', '.join(self.own_names)}")
+        if vehicles not in ("fauvs", "all"):
+            raise ValueError(f"vehicles must be 'fauvs' or 'all', got {vehicles!r}")
         c = self._own_cols[feature]
         return c[1:] if vehicles == "fauvs" else c
 
@@ -199,7 +201,11 @@ class ObservationSpec:
 
     def agent_slice(self, agent: str) -> slice:
         """The columns of ``agent``'s own observation in the flat observation."""
-        return self._slices[agent]
+        try:
+            return self._slices[agent]
+        except (KeyError, TypeError):
+            raise ValueError(f"unknown agent {agent!r}; agents are "
+                             f"{', '.join(self.agents)}") from None
 
     def has(self, name: str) -> bool:
         return name in self._index
@@ -217,9 +223,12 @@ class ObservationSpec:
 
     def own(self, obs: np.ndarray, feature: str, vehicle: str = "fauvs") -> np.ndarray:
         """(B, n) FAUVs' (or (B,) the CAUV's, ``vehicle="cauv"``) own ``feature``."""
+        if vehicle not in ("fauvs", "cauv"):
+            raise ValueError(f"vehicle must be 'fauvs' or 'cauv', got {vehicle!r}")
+        cols = self.own_cols(feature, "all" if vehicle == "cauv" else "fauvs")
         if vehicle == "cauv":
-            return self.decode(obs, self._own_cols[feature][:1])[..., 0]
-        return self.decode(obs, self.own_cols(feature))
+            return self.decode(obs, cols[:1])[..., 0]
+        return self.decode(obs, cols)
 
     def table(self, obs: np.ndarray, feature: str) -> np.ndarray:
         """(B, n) the CAUV's table ``feature`` about FAUVs 1..n (physical units)."""

@@ -3,8 +3,10 @@
 A frame shows, for one copy of the env, in the x-y plane:
 
 * the true tracks (solid) and the estimated tracks (dashed) of every vehicle
-  since the episode start, the current true pose (filled marker) and belief
-  (hollow marker),
+  over the last :data:`TRAIL_SECONDS` of the episode (an hour: the whole episode of
+  every shipped task; kept in a fixed-size :class:`Trail`, so memory does not grow
+  with the episode), the current true pose (filled marker) and belief (hollow
+  marker),
 * the 3-sigma position ellipse of every vehicle's belief,
 * the slot's acoustic link CAUV - target FAUV (solid black: the range was
   delivered, dotted grey: attempted but lost or late),
@@ -15,7 +17,7 @@ A frame shows, for one copy of the env, in the x-y plane:
 ``Renderer("rgb_array")`` returns uint8 (H, W, 3) arrays; ``Renderer("human")``
 draws into a pyplot window and returns None. Without a display (a
 non-interactive backend) "human" falls back to off-screen drawing with one
-warning.
+warning. :class:`EnvRenderer` is what an env's ``render()`` and ``close()`` call.
 """
 
 from __future__ import annotations
@@ -25,9 +27,71 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Renderer", "ellipse_params"]
+__all__ = ["Renderer", "EnvRenderer", "Trail", "TRAIL_SECONDS", "ellipse_params"]
 
 _NON_INTERACTIVE = {"agg", "pdf", "ps", "svg", "pgf", "cairo", "template"}
+
+#: seconds of track a frame shows: an hour, DeepSurfacing-v1's episode, the longest of the
+#: suite (every shipped task's episode is drawn whole; a longer one shows its last hour)
+TRAIL_SECONDS = 3600.0
+
+
+class Trail:
+    """The last ``capacity`` true and estimated poses of every vehicle of one env copy.
+
+    A ring buffer allocated once: an episode of any length keeps the same memory
+    (``nbytes``), and :meth:`arrays` returns the poses oldest first.
+
+    Parameters
+    ----------
+    truth0, est0 : ndarray (N, 3)
+        The first true pose and belief mean (the episode start).
+    capacity : int
+        Poses kept per vehicle (>= 1).
+    """
+
+    def __init__(self, truth0: np.ndarray, est0: np.ndarray, capacity: int) -> None:
+        cap = max(1, int(capacity))
+        self._truth = np.empty((cap,) + truth0.shape)
+        self._est = np.empty((cap,) + est0.shape)
+        self._truth[0], self._est[0] = truth0, est0
+        self._next = 1 % cap  # where the next pose goes
+        self.count = 1
+
+    @classmethod
+    def for_scenario(cls, truth0: np.ndarray, est0: np.ndarray, scenario: Any,
+                     seconds: float | None = None) -> Trail:
+        """A trail of ``seconds`` (default :data:`TRAIL_SECONDS`) of ``scenario``'s sub-steps
+        (no more than its episode)."""
+        seconds = TRAIL_SECONDS if seconds is None else seconds
+        steps = min(int(round(seconds / scenario.dt)), scenario.n_steps)
+        return cls(truth0, est0, steps + 1)
+
+    @property
+    def capacity(self) -> int:
+        return self._truth.shape[0]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held (fixed at construction)."""
+        return self._truth.nbytes + self._est.nbytes
+
+    def add(self, truth: np.ndarray, est: np.ndarray) -> None:
+        """Append poses (T, N, 3), true and estimated (the oldest drop out when full)."""
+        cap = self.capacity
+        T = len(truth)
+        if T > cap:
+            truth, est, T = truth[-cap:], est[-cap:], cap
+        idx = (self._next + np.arange(T)) % cap
+        self._truth[idx] = truth
+        self._est[idx] = est
+        self._next = (self._next + T) % cap
+        self.count = min(self.count + T, cap)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The kept poses, true and estimated (count, N, 3), oldest first (copies)."""
+        idx = (self._next - self.count + np.arange(self.count)) % self.capacity
+        return self._truth[idx], self._est[idx]
 
 
 def ellipse_params(cov2: np.ndarray, nsigma: float = 3.0) -> tuple[float, float, float]:
@@ -58,6 +122,15 @@ class Renderer:
         self._fig = None
         self._plt = None
         self._interactive = False
+
+    @property
+    def figure(self):
+        """The matplotlib figure of the last frame (None before the first draw)."""
+        return self._fig
+
+    def __getstate__(self) -> dict[str, Any]:
+        # a pickled env carries no figure or window: the copy draws a new one
+        return {**self.__dict__, "_fig": None, "_plt": None, "_interactive": False}
 
     # ------------------------------------------------------------------
     def _figure(self):
@@ -154,24 +227,42 @@ class Renderer:
         self._fig = None
 
 
-def render_env(env: Any, how_to: str):
-    """The envs' shared ``render()``: ``env`` has ``render_mode``, ``metadata``, ``_core`` and
-    ``_renderer``; ``how_to`` finishes the warning given when there is no render mode."""
-    if env.render_mode is None:
-        from gymnasium import logger
+class EnvRenderer:
+    """What an env's ``render()`` and ``close()`` call: draws copy 0 of the env's
+    :class:`~coopnav_env.env.Core` (its :meth:`~coopnav_env.env.Core.frame`), with a
+    :class:`Renderer` made at the first frame.
 
-        logger.warn("render() called without a render_mode; pass render_mode='rgb_array' "
-                    f"or 'human'{how_to}")
-        return None
-    if env._core.world is None:
-        raise RuntimeError("call reset() before render()")
-    if env._renderer is None:
-        env._renderer = Renderer(env.render_mode, fps=env.metadata["render_fps"])
-    return env._renderer.draw(env._core.frame(0))
+    Parameters
+    ----------
+    mode : None, "rgb_array" or "human"
+        The env's ``render_mode`` (None: ``render`` warns and returns None).
+    fps : float
+        The env's ``metadata["render_fps"]``.
+    how_to : str
+        Finishes the warning given without a render mode (where to pass it).
+    """
 
+    def __init__(self, mode: str | None, fps: float, how_to: str = "") -> None:
+        self.mode, self.fps, self.how_to = mode, float(fps), how_to
+        #: the Renderer (None until the first frame and after ``close``)
+        self.renderer: Renderer | None = None
 
-def close_env(env: Any) -> None:
-    """The envs' shared ``close()``: release the renderer (a window in human mode)."""
-    if env._renderer is not None:
-        env._renderer.close()
-        env._renderer = None
+    def render(self, core: Any) -> np.ndarray | None:
+        """The frame of ``core``'s copy 0: uint8 (H, W, 3) in rgb_array mode, else None."""
+        if self.mode is None:
+            from gymnasium import logger
+
+            logger.warn("render() called without a render_mode; pass render_mode='rgb_array' "
+                        f"or 'human'{self.how_to}")
+            return None
+        if core.world is None:
+            raise RuntimeError("call reset() before render()")
+        if self.renderer is None:
+            self.renderer = Renderer(self.mode, fps=self.fps)
+        return self.renderer.draw(core.frame(0))
+
+    def close(self) -> None:
+        """Release the renderer (a window in human mode)."""
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None

@@ -56,6 +56,7 @@ from gymnasium.vector.utils import batch_space
 from estimators.validation import integer
 
 from .env import Core, check_seed, episode_seed, make_env_config
+from .render import EnvRenderer
 from .wrappers import check_flat_actions, flat_action_mask
 
 __all__ = ["CoopNavVectorEnv", "SB3VecEnv"]  # noqa: F822 (SB3VecEnv: module __getattr__)
@@ -102,7 +103,7 @@ class CoopNavVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
-        self._renderer = None
+        self._renderer = EnvRenderer(render_mode, self.metadata["render_fps"])
 
     @property
     def scenario(self):
@@ -188,23 +189,16 @@ class CoopNavVectorEnv(VectorEnv):
         return flat_action_mask(self._core).astype(bool)
 
     def render(self):
+        """A tuple with the frame of copy 0 (rgb_array), or None without a render mode."""
         if self.render_mode is None:
             from gymnasium import logger
 
             logger.warn("render() called without render_mode='rgb_array'")
             return None
-        if self._core.world is None:
-            raise RuntimeError("call reset() before render()")
-        if self._renderer is None:
-            from .render import Renderer
-
-            self._renderer = Renderer("rgb_array", fps=self.metadata["render_fps"])
-        return (self._renderer.draw(self._core.frame(0)),)
+        return (self._renderer.render(self._core),)
 
     def close_extras(self, **kwargs: Any) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._renderer.close()
 
 
 # --------------------------------------------------------------------------

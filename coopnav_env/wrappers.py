@@ -42,6 +42,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .env import Core, check_seed, episode_seed, make_env_config
+from .render import EnvRenderer
 
 __all__ = ["SchedulingEnv", "flat_action_mask", "check_flat_actions"]
 
@@ -104,7 +105,7 @@ class SchedulingEnv(gym.Env):
         self.action_space = spaces.MultiDiscrete([n + 1] + [2] * n)
         self.observation_space = spaces.Box(self._core.flat_low(), self._core.flat_high(),
                                             dtype=np.float32)
-        self._renderer = None
+        self._renderer = EnvRenderer(self.render_mode, self.metadata["render_fps"])
 
     @property
     def scenario(self):
@@ -142,11 +143,7 @@ class SchedulingEnv(gym.Env):
         return flat_action_mask(self._core)[0].astype(bool)
 
     def render(self):
-        from .render import render_env
-
-        return render_env(self, "")
+        return self._renderer.render(self._core)
 
     def close(self) -> None:
-        from .render import close_env
-
-        close_env(self)
+        self._renderer.close()

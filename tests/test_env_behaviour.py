@@ -302,9 +302,9 @@ def test_render_legend_does_not_cover_the_axes():
     env.reset(seed=0)
     env.step(acts(cauv=1))
     img = env.render()
-    r = env._renderer
+    r = env._renderer.renderer
     assert isinstance(r, Renderer)
-    ax = r._fig.axes[0]
+    ax = r.figure.axes[0]
     leg = ax.get_legend()
     assert leg is not None and img.shape[2] == 3
     a = ax.get_window_extent()
