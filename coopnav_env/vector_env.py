@@ -57,6 +57,7 @@ from estimators.validation import integer
 
 from .env import Core, check_seed, episode_seed, make_env_config
 from .render import EnvRenderer
+from .world import check_memory, run_bytes
 from .wrappers import check_flat_actions, flat_action_mask
 
 __all__ = ["CoopNavVectorEnv", "SB3VecEnv"]  # noqa: F822 (SB3VecEnv: module __getattr__)
@@ -71,7 +72,8 @@ class CoopNavVectorEnv(VectorEnv):
     Parameters
     ----------
     num_envs : int
-        Number of copies B.
+        Number of copies B (checked against the machine's available memory before
+        anything is allocated: :func:`coopnav_env.world.check_memory`).
     render_mode : None or "rgb_array"
         ``render()`` returns a tuple with the frame of copy 0 (rendering every
         copy of a large batch would dominate the run time).
@@ -93,6 +95,7 @@ class CoopNavVectorEnv(VectorEnv):
             raise ValueError(f"render_mode must be None or 'rgb_array' for the vector env, "
                              f"got {render_mode!r}")
         self.config = make_env_config(render_mode=render_mode, **config)
+        check_memory("num_envs", int(num_envs), run_bytes(self.config.scenario))
         self.render_mode = render_mode
         self.num_envs = int(num_envs)
         self.n_fauvs = n = self.config.n_fauvs

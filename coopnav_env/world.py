@@ -36,7 +36,90 @@ from .missions import Mission, make_mission
 from .rng import RunStreams, as_seed_sequences
 from .schedules import EventSchedule, event_hold, round_robin
 
-__all__ = ["World", "Block", "RangeStats"]
+__all__ = ["World", "Block", "RangeStats", "available_memory", "run_bytes", "check_memory"]
+
+#: share of the available memory one batch may take (the estimate is conservative too)
+MEMORY_FRACTION = 0.8
+
+
+def available_memory() -> int | None:
+    """Bytes of memory this process may still allocate: ``MemAvailable`` of
+    ``/proc/meminfo`` (else ``os.sysconf``'s available pages), capped by a cgroup v2
+    limit (``memory.max`` minus ``memory.current``) where one applies; None if unknown."""
+    import os
+
+    avail = None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError, IndexError):
+        pass
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            return None
+    try:
+        with open("/sys/fs/cgroup/memory.max") as f:
+            limit = f.read().strip()
+        if limit != "max":
+            with open("/sys/fs/cgroup/memory.current") as f:
+                avail = min(avail, int(limit) - int(f.read().strip()))
+    except (OSError, ValueError):
+        pass
+    return max(int(avail), 0)
+
+
+def run_bytes(config: ScenarioConfig) -> int:
+    """Estimated peak bytes one run (one env copy) takes while a slot is simulated and
+    its estimator driven: 16 arrays of the slot's poses ((T + 1) x N x 3 float64: truth,
+    controls, odometry, noise, the estimator's track and its temporaries) and 4 joint
+    covariances (3N x 3N), plus 4 kB of generators and bookkeeping. Measured peaks
+    (tracemalloc, the vector env over the suite's tasks and estimators) are 0.55-0.8
+    of it (``tests/test_robustness.py``)."""
+    N, T = config.n_auvs, config.slot_steps
+    return 16 * (T + 1) * N * 3 * 8 + 4 * (3 * N) ** 2 * 8 + 4096
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if abs(n) < 1000 or unit == "TB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    raise AssertionError  # pragma: no cover
+
+
+def check_memory(name: str, count: int, per_item: int, fixed: int = 0,
+                 available: int | None = None) -> None:
+    """``ValueError`` naming ``name`` unless ``count`` items of ``per_item`` bytes (and
+    ``fixed`` more) fit in :data:`MEMORY_FRACTION` of the :func:`available_memory`.
+
+    Parameters
+    ----------
+    name : str
+        The argument (``"num_envs"``) or command-line flag (``"--n-envs"``) that sets
+        ``count``; the message names it and the largest value that fits.
+    count, per_item, fixed : int
+        How many, bytes each, bytes besides.
+    available : int, optional
+        Bytes available (default: :func:`available_memory`; unknown: no check).
+    """
+    avail = available_memory() if available is None else available
+    if avail is None:
+        return
+    budget = int(MEMORY_FRACTION * avail)
+    need = count * per_item + fixed
+    if need <= budget:
+        return
+    largest = max((budget - fixed) // max(per_item, 1), 0)
+    shown = f"{name} {count}" if name.startswith("-") else f"{name}={count}"
+    fit = f"the largest {name} that fits is {largest}" if largest >= 1 else \
+        "not even one fits"
+    raise ValueError(f"{shown} needs about {_size(need)} of memory ({_size(per_item)} each) "
+                     f"but {_size(avail)} is available: {fit}")
 
 
 @dataclass
@@ -402,6 +485,11 @@ class World:
         self._n_steps = config.n_steps
         self._slot_steps = config.slot_steps
         self._guard_steps = config.guard_steps
+        runs = batch if isinstance(seeds, (int, np.integer)) else \
+            len(seeds) if hasattr(seeds, "__len__") else None
+        if isinstance(runs, (int, np.integer)) and runs > 0:  # before any per-run allocation
+            check_memory("batch" if batch is not None else "len(seeds)", int(runs),
+                         run_bytes(config))
         self.seeds = as_seed_sequences(seeds, batch)
         self.B = len(self.seeds)
         self.N = config.n_auvs
