@@ -4,10 +4,27 @@ Sub-commands are the modules of :mod:`coopnav_env.commands` and the modules othe
 packages declare under the ``coopnav.commands`` entry points (``agents`` declares
 ``evaluate`` and ``train``: the CLI finds them without importing an upper layer). Each
 defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int`` and
-imports its heavy dependencies inside ``run``; ``OUT_KIND`` (``"file"``, ``"dir"``
-or ``"dir-add"``) says what ``--out`` is, and it is checked before ``run`` starts.
-A ``ValueError`` raised by a command (bad input) is printed as
-``coopnav: error: ...`` with exit status 2.
+imports its heavy dependencies inside ``run``. Optional attributes:
+
+``check(args) -> None``
+    The command's **check phase**: validate every argument (ranges, names, files read,
+    memory needed) and raise ``ValueError`` naming the flag and what is allowed. It
+    runs after parsing and before anything is created or computed: no output folder,
+    no file, no compiled kernel exists yet when it fails. ``run`` may assume it passed.
+``OUT_KIND``
+    What ``--out`` is: ``"file"`` (written atomically; an existing file is replaced),
+    ``"dir"`` (a folder published whole) or ``"dir-add"`` (a folder files are added
+    to); checked right after ``check``.
+``OUTPUT_ARGS``
+    The arguments that name outputs (default ``("out",)``): a folder one of them
+    creates is removed again if the command fails and leaves it empty.
+``USES_KERNELS``
+    False for commands that never run a numba kernel (no compile notice).
+
+Any failure of a user's input gets one line ``coopnav: error: ...`` on stderr and
+exit status 2, with no traceback: an argparse error (a flag's type or choice), a
+``ValueError`` raised by ``check`` or ``run``, and a ``MemoryError`` (sizes beyond
+what the machine has, where no check estimated them).
 """
 
 from __future__ import annotations
@@ -50,8 +67,18 @@ def _command_modules():
     return [COMMANDS.get(n) for n in sorted(COMMANDS.names())]
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``coopnav: error: <command>: <message>``, exit 2
+    (the usage is one ``--help`` away)."""
+
+    def error(self, message: str):
+        cmd = self.prog.partition(" ")[2]
+        self.exit(2, f"coopnav: error: {cmd + ': ' if cmd else ''}{message} "
+                     f"(see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="coopnav",
         description="Cooperative localization of AUV teams: simulate, reproduce the paper, "
                     "replay recorded data, train and evaluate scheduling policies.")
@@ -62,9 +89,37 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(mod.NAME, help=mod.HELP.replace("%", "%%"),
                            description=getattr(mod, "DESCRIPTION", mod.HELP))
         mod.add_arguments(p)
-        p.set_defaults(_run=mod.run, _out_kind=getattr(mod, "OUT_KIND", None),
+        p.set_defaults(_run=mod.run, _check=getattr(mod, "check", None),
+                       _out_kind=getattr(mod, "OUT_KIND", None),
+                       _outputs=tuple(getattr(mod, "OUTPUT_ARGS", ("out",))),
                        _kernels=getattr(mod, "USES_KERNELS", True))
     return parser
+
+
+def _new_folders(args: argparse.Namespace) -> list[Path]:
+    """The top-most folder each output argument would create (the first missing one on
+    its path), to remove again if the command fails and leaves it empty."""
+    out = []
+    for name in args._outputs:
+        value = getattr(args, name, None)
+        if not isinstance(value, (str, Path)) or not str(value):
+            continue
+        p = Path(value).absolute()
+        while not p.parent.exists() and p.parent != p:
+            p = p.parent
+        if not p.exists():
+            out.append(p)
+    return out
+
+
+def _remove_if_empty(folders: list[Path]) -> None:
+    """Remove each folder that exists and holds no file (only empty sub-folders)."""
+    import shutil
+
+    for d in folders:
+        if d.is_dir() and not d.is_symlink() and all(p.is_dir() and not p.is_symlink()
+                                                     for p in d.rglob("*")):
+            shutil.rmtree(d, ignore_errors=True)
 
 
 def _check_out(args: argparse.Namespace) -> None:
@@ -100,22 +155,36 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return 0
+    created = _new_folders(args)
+    ok = False
     try:
+        if args._check is not None:
+            args._check(args)
         _check_out(args)
         if args._kernels:
             _compile_notice()
-        return int(args._run(args) or 0)
+        status = int(args._run(args) or 0)
+        ok = status == 0
+        return status
     except ValueError as e:
         print(f"coopnav: error: {e}", file=sys.stderr)
+        return 2
+    except MemoryError as e:
+        print(f"coopnav: error: not enough memory ({e or 'an allocation failed'}); use "
+              f"smaller sizes (episodes, runs, batch, copies)", file=sys.stderr)
         return 2
     except BrokenPipeError:  # output piped into head & co.
         import os
 
+        ok = True
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except KeyboardInterrupt:
         print("coopnav: interrupted (nothing half-written)", file=sys.stderr)
         return 130
+    finally:
+        if not ok:
+            _remove_if_empty(created)
 
 
 if __name__ == "__main__":  # pragma: no cover

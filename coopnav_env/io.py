@@ -51,10 +51,21 @@ def to_jsonable(x: Any) -> Any:
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically: a temporary file beside it, renamed over it.
+
+    An existing file is replaced (readers see the old or the new content, never a
+    mix) and keeps its permission bits; a new file gets ``0o666`` less the umask, as
+    ``open(path, "w")`` would (the temporary file's own mode is 0600).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        mode = path.stat().st_mode & 0o7777 if path.is_file() else 0o666 & ~_umask()
+    except OSError:
+        mode = 0o666 & ~_umask()
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, mode)
         with os.fdopen(fd, "w") as f:
             f.write(text)
             f.flush()
@@ -84,6 +95,8 @@ def _probe_writable(path: Path, arg: str) -> None:
     virtual file system still does), so it answers what the write itself would.
     """
     base = _nearest_existing(path)
+    if base == path.absolute() and base.is_file():  # an existing output file: replaced
+        base = base.parent
     if not base.is_dir():
         raise ValueError(f"{arg} {path}: {base} is a file, not a folder; choose a path in "
                          f"a folder")
@@ -132,7 +145,8 @@ def check_output_dir(path: str | Path, arg: str = "--out", replace: bool = True)
 
 
 def check_output_file(path: str | Path, arg: str = "--out") -> Path:
-    """Check, before any work, that a file can be written (atomically) at ``path``.
+    """Check, before any work, that a file can be written (atomically) at ``path``;
+    an existing file there is fine (the write replaces it).
 
     Raises
     ------
@@ -208,6 +222,14 @@ class OutputDir:
 
 
 def _umask() -> int:
+    """The process's umask (read from ``/proc`` where it can be, without changing it)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
     mask = os.umask(0)
     os.umask(mask)
     return mask

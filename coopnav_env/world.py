@@ -73,15 +73,22 @@ def available_memory() -> int | None:
     return max(int(avail), 0)
 
 
-def run_bytes(config: ScenarioConfig) -> int:
-    """Estimated peak bytes one run (one env copy) takes while a slot is simulated and
-    its estimator driven: 16 arrays of the slot's poses ((T + 1) x N x 3 float64: truth,
-    controls, odometry, noise, the estimator's track and its temporaries) and 4 joint
-    covariances (3N x 3N), plus 4 kB of generators and bookkeeping. Measured peaks
-    (tracemalloc, the vector env over the suite's tasks and estimators) are 0.55-0.8
-    of it (``tests/test_robustness.py``)."""
+def run_bytes(config: ScenarioConfig, estimators: int = 1) -> int:
+    """Estimated peak bytes of one run (one env copy) while a slot is simulated and
+    ``estimators`` estimators are driven on it.
+
+    With A the bytes of one slot's poses ((T + 1) x N x 3 float64) and C those of one
+    joint covariance (3N x 3N float64): 16 A (truth, controls, odometry, noise, the
+    estimator's track and temporaries), 2 A more per further estimator, 4 C per
+    estimator, and 4 kB of generators and bookkeeping. Measured peaks (tracemalloc:
+    the vector env over the suite's tasks and estimators, the Monte Carlo runner with
+    one and with every estimator) lie between 0.45 and 0.85 of it
+    (``tests/test_robustness.py``).
+    """
     N, T = config.n_auvs, config.slot_steps
-    return 16 * (T + 1) * N * 3 * 8 + 4 * (3 * N) ** 2 * 8 + 4096
+    A, C = (T + 1) * N * 3 * 8, (3 * N) ** 2 * 8
+    k = max(int(estimators), 1)
+    return (16 + 2 * (k - 1)) * A + 4 * k * C + 4096
 
 
 def _size(n: float) -> str:

@@ -49,8 +49,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "'fig8' (default inf, or the model's)")
     p.add_argument("--mission-time", type=float, default=None, metavar="SECONDS",
                    help="episode length in s (default: the env's 600 s, or the model's)")
-    p.add_argument("--surfacing-per-hour", type=float, default=750.0,
-                   help="budget of --policy periodic in vehicle-seconds per hour (default 750)")
+    p.add_argument("--surfacing-per-hour", type=float, default=None,
+                   help="--policy periodic: its budget in vehicle-seconds per hour (default "
+                        "750; with --task: the task's budget)")
     p.add_argument("--threshold", type=float, default=None,
                    help="--policy greedy: FAUV position std (m) that triggers surfacing")
     p.add_argument("--n-envs", type=positive_int, default=100,
@@ -98,14 +99,30 @@ def env_kwargs_for(args: argparse.Namespace) -> tuple[dict, dict | None]:
     return kw, meta
 
 
-def run(args: argparse.Namespace) -> int:
-    from coopnav_env.io import atomic_write_json
+#: flags only some policies read (argument name -> those policies): given with another
+#: policy, such a flag is refused, never silently ignored
+POLICY_FLAGS = {"surfacing_per_hour": ("periodic",), "threshold": ("greedy",)}
 
-    from ..evaluation import EVAL_SEED, evaluate_policy, format_table, make_policy
+
+def _setup(args: argparse.Namespace) -> tuple[int, dict, dict | None, dict]:
+    """The first seed, env arguments, model metadata and policy arguments of ``args``,
+    each checked (``ValueError`` naming the flag)."""
+    from estimators.validation import number
+
+    from ..evaluation import EVAL_SEED, policy_names
     from ..training import training_seed_range
 
-    if args.policy.endswith(".zip") or args.policy.startswith("pretrained"):
+    for name, users in POLICY_FLAGS.items():
+        if getattr(args, name) is not None and args.policy not in users:
+            flag = "--" + name.replace("_", "-")
+            raise ValueError(f"{flag} applies to --policy {' or '.join(users)} only, got "
+                             f"--policy {args.policy}")
+    model = args.policy.endswith(".zip") or args.policy.startswith("pretrained")
+    if model:
         require_extra("rl", "torch", "stable_baselines3", what="coopnav evaluate --policy MODEL")
+    elif args.policy not in policy_names():
+        raise ValueError(f"--policy must be one of {', '.join(policy_names())} or a path to "
+                         f"a model .zip, got {args.policy!r}")
     seed = EVAL_SEED if args.seed is None else args.seed
     if seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, got {seed}")
@@ -117,14 +134,36 @@ def run(args: argparse.Namespace) -> int:
                              f"model's training seeds [{rng[0]}, {rng[1]}); use seeds >= 10**9")
     extra: dict = {}
     if args.policy == "periodic":
-        if "task" in kw:
-            extra["surfacing_seconds_per_hour"] = "budget"
-        else:
-            extra["surfacing_seconds_per_hour"] = args.surfacing_per_hour
+        rate = args.surfacing_per_hour
+        extra["surfacing_seconds_per_hour"] = (
+            ("budget" if "task" in kw else 750.0) if rate is None else
+            number("--surfacing-per-hour", rate, 0.0, lo_open=True))
     if args.threshold is not None:
-        if args.policy != "greedy":
-            raise ValueError("--threshold applies to --policy greedy only")
-        extra["threshold_m"] = args.threshold
+        extra["threshold_m"] = number("--threshold", args.threshold, 0.0)
+    return seed, kw, meta, extra
+
+
+def check(args: argparse.Namespace) -> None:
+    """Every flag, before any output exists: the policy and its flags, the env arguments
+    (as the env checks them), the model's seeds, and the memory the episodes need."""
+    from coopnav_env.env import make_env_config
+    from coopnav_env.world import check_memory, run_bytes
+
+    _, kw, _, _ = _setup(args)
+    config = make_env_config(**kw)
+    copies = min(args.n_envs, args.episodes)
+    per_copy = run_bytes(config.scenario)
+    check_memory("--n-envs", copies, per_copy)
+    # the per-episode metrics (6 float64 columns, gathered then joined)
+    check_memory("--episodes", args.episodes, 6 * 8 * 2, fixed=copies * per_copy)
+
+
+def run(args: argparse.Namespace) -> int:
+    from coopnav_env.io import atomic_write_json
+
+    from ..evaluation import evaluate_policy, format_table, make_policy
+
+    seed, kw, meta, extra = _setup(args)
     policy = make_policy(args.policy, kw, seed=seed, **extra)
     res = evaluate_policy(policy, episodes=args.episodes, seed=seed, env_kwargs=kw,
                           n_envs=args.n_envs, progress=show_progress(args), name=args.policy)

@@ -274,19 +274,40 @@ def format_table(rep: dict) -> str:
     return "\n".join(lines)
 
 
-def run(args: argparse.Namespace) -> int:
+OUTPUT_ARGS = ("out", "plot")
+
+
+def _estimators(args: argparse.Namespace) -> list[str]:
     from estimators import available
 
-    from ..io import atomic_write_json, to_jsonable
     from ..reproduce import table1_estimators
 
-    cfg = scenario_from_args(args)
     reg = available()
     names = list(args.estimators or table1_estimators(variants=True))
     for n in names:
         if n not in reg:
             raise ValueError(f"--estimators: each name must be one of {', '.join(reg)}, "
                              f"got {n!r}")
+    return names
+
+
+def check(args: argparse.Namespace) -> None:
+    """The scenario, the estimators, ``--plot`` and the memory of a ``--batch``."""
+    from ..io import check_output_file
+    from ..world import check_memory, run_bytes
+
+    cfg = scenario_from_args(args)
+    names = _estimators(args)
+    if args.plot:
+        check_output_file(args.plot, "--plot")
+    check_memory("--batch", min(args.batch, args.runs), run_bytes(cfg, len(names)))
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..io import atomic_write_json, to_jsonable
+
+    cfg = scenario_from_args(args)
+    names = _estimators(args)
     rep = consistency_report(cfg, names, args.runs, args.seed, args.batch,
                              progress=show_progress(args))
     if args.out:

@@ -60,12 +60,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="FILE", help="also write the detailed results as JSON")
 
 
-def run(args: argparse.Namespace) -> int:
-    import json
-
+def check(args: argparse.Namespace) -> None:
+    """sympy, and ``--gps-vehicle`` against ``--max-auvs``."""
     from .common import require_extra
 
     require_extra("observability", "sympy", what="coopnav observability")
+    if args.gps_vehicle >= args.max_auvs:
+        raise ValueError(f"--gps-vehicle must be a FAUV index in [1, {args.max_auvs - 1}] "
+                         f"for --max-auvs {args.max_auvs}, got {args.gps_vehicle}")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
     from estimators.observability import (
         GPS_CASES,
         analyze,
@@ -76,9 +83,6 @@ def run(args: argparse.Namespace) -> int:
 
     from ..io import atomic_write_json
 
-    if args.gps_vehicle >= args.max_auvs:
-        raise ValueError(f"--gps-vehicle must be a FAUV index in [1, {args.max_auvs - 1}] "
-                         f"for --max-auvs {args.max_auvs}, got {args.gps_vehicle}")
     first = max(2, args.gps_vehicle + 1)        # smallest team that has FAUV k
     results = []
     for n in range(first, args.max_auvs + 1):

@@ -115,22 +115,12 @@ def _cauvs(values: list[str], subjects: list[int], skipped: list[int]) -> list[i
     return list(dict.fromkeys(out))
 
 
-def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
+def _estimators_and_settings(args: argparse.Namespace):
+    """The estimator names and the :class:`~coopnav_env.replay.driver.ReplaySettings`."""
     from estimators import available
 
-    from .. import __version__
-    from ..io import OutputDir
-    from ..replay.driver import ReplaySettings, default_estimators, replay_dataset
-    from ..replay.mrclam import load_mrclam
-    from .common import show_progress
+    from ..replay.driver import ReplaySettings, default_estimators
 
-    ds = load_mrclam(args.path)
-    if not args.quiet:
-        for w in ds.warnings:
-            print(f"coopnav replay: warning: {w}", file=sys.stderr)
-    cauvs = _cauvs(args.cauv, ds.subjects, ds.skipped)
     reg = available()
     if args.estimator is None:
         names = default_estimators()
@@ -145,6 +135,29 @@ def run(args: argparse.Namespace) -> int:
                               gate_prob=args.gate, slot=args.slot, schedule=args.schedule,
                               direction=args.direction, start=args.start,
                               duration=args.duration, block_steps=max(1, round(5.0 / args.dt)))
+    return names, settings
+
+
+def check(args: argparse.Namespace) -> None:
+    """The estimator names and the replay settings (the dataset is read by ``run``)."""
+    _estimators_and_settings(args)
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .. import __version__
+    from ..io import OutputDir
+    from ..replay.driver import replay_dataset
+    from ..replay.mrclam import load_mrclam
+    from .common import show_progress
+
+    names, settings = _estimators_and_settings(args)
+    ds = load_mrclam(args.path)
+    if not args.quiet:
+        for w in ds.warnings:
+            print(f"coopnav replay: warning: {w}", file=sys.stderr)
+    cauvs = _cauvs(args.cauv, ds.subjects, ds.skipped)
     doc, results = replay_dataset(ds, cauvs, names, settings, progress=show_progress(args))
     doc = {"dataset": doc.pop("dataset"), "robots": doc.pop("robots"),
            "coopnav_version": __version__, "path": str(ds.path), **doc}

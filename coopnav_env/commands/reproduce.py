@@ -79,15 +79,29 @@ def _summary(name: str, r: dict) -> str:
     return json.dumps(r)[:400]
 
 
-def run(args: argparse.Namespace) -> int:
-    from ..io import check_output_dir, to_jsonable
+def _outputs(args: argparse.Namespace) -> dict[str, str]:
+    """Experiment -> its output folder."""
     from ..reproduce import EXPERIMENTS
 
     names = list(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
-    outs = {name: args.out if (args.out and len(names) == 1) else (
+    return {name: args.out if (args.out and len(names) == 1) else (
         f"{args.out}/{name}" if args.out else f"results/{name}") for name in names}
-    for out in outs.values():  # every output folder, before the first experiment runs
+
+
+def check(args: argparse.Namespace) -> None:
+    """Every output folder, before the first experiment runs."""
+    from ..io import check_output_dir
+
+    for out in _outputs(args).values():
         check_output_dir(out, "--out" if args.out else "output folder")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..io import to_jsonable
+    from ..reproduce import EXPERIMENTS
+
+    outs = _outputs(args)
+    names = list(outs)
     results = {}
     for name in names:
         fn = EXPERIMENTS[name]

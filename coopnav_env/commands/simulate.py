@@ -22,17 +22,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _estimators(args: argparse.Namespace) -> list[str]:
+    from estimators import available
+
+    reg = available()
+    for n in args.estimator or ():
+        if n not in reg:
+            raise ValueError(f"--estimator must be one of {', '.join(reg)} (each name), "
+                             f"got {n!r}")
+    return list(args.estimator or [n for n in ("prediction", "alg2") if n in reg])
+
+
+def check(args: argparse.Namespace) -> None:
+    """The scenario and the estimator names."""
+    scenario_from_args(args)
+    _estimators(args)
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
-
-    from estimators import available
 
     from .. import __version__
     from ..io import OutputDir
     from ..runner import run_monte_carlo
 
     cfg = scenario_from_args(args)
-    names = args.estimator or [n for n in ("prediction", "alg2") if n in available()]
+    names = _estimators(args)
     res = run_monte_carlo(cfg, names, runs=1, seed=args.seed, record=True,
                           progress=show_progress(args))
     truth = res.truth[0]

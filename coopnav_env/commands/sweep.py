@@ -22,11 +22,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true")
 
 
-def run(args: argparse.Namespace) -> int:
-    from ..sweep import load_sweep, run_sweep
+def check(args: argparse.Namespace) -> None:
+    """``--workers`` and the sweep file."""
+    from ..sweep import load_sweep
 
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be a positive integer, got {args.workers}")
+    load_sweep(args.config)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..sweep import load_sweep, run_sweep
+
     spec = load_sweep(args.config)
     rows = run_sweep(spec, args.out, backend=args.backend, workers=args.workers,
                      progress=show_progress(args))
