@@ -57,7 +57,7 @@ from estimators.validation import integer
 
 from .env import Core, check_seed, episode_seed, make_env_config
 from .render import EnvRenderer
-from .world import check_memory, run_bytes
+from .world import check_scenario_memory
 from .wrappers import check_flat_actions, flat_action_mask
 
 __all__ = ["CoopNavVectorEnv", "SB3VecEnv"]  # noqa: F822 (SB3VecEnv: module __getattr__)
@@ -95,7 +95,7 @@ class CoopNavVectorEnv(VectorEnv):
             raise ValueError(f"render_mode must be None or 'rgb_array' for the vector env, "
                              f"got {render_mode!r}")
         self.config = make_env_config(render_mode=render_mode, **config)
-        check_memory("num_envs", int(num_envs), run_bytes(self.config.scenario))
+        check_scenario_memory(self.config.scenario, int(num_envs), "num_envs", "mission_time")
         self.render_mode = render_mode
         self.num_envs = int(num_envs)
         self.n_fauvs = n = self.config.n_fauvs

@@ -36,7 +36,8 @@ from .missions import Mission, make_mission
 from .rng import RunStreams, as_seed_sequences
 from .schedules import EventSchedule, event_hold, round_robin
 
-__all__ = ["World", "Block", "RangeStats", "available_memory", "run_bytes", "check_memory"]
+__all__ = ["World", "Block", "RangeStats", "available_memory", "run_bytes", "check_memory",
+           "check_scenario_memory"]
 
 #: share of the available memory one batch may take (the estimate is conservative too)
 MEMORY_FRACTION = 0.8
@@ -99,8 +100,23 @@ def _size(n: float) -> str:
     raise AssertionError  # pragma: no cover
 
 
+def check_scenario_memory(config: ScenarioConfig, runs: int, runs_name: str = "batch",
+                          duration_name: str = "duration", estimators: int = 1,
+                          mission: Mission | None = None) -> None:
+    """:func:`check_memory` of ``runs`` runs of ``config`` (:func:`run_bytes`) and of its
+    open-loop mission's controls and chain, computed once for the whole mission (4
+    arrays of n_steps x N x 3 float64), each naming its argument."""
+    mission = make_mission(config.mission, config.n_auvs) if mission is None else mission
+    chain = 0
+    if not mission.closed_loop:
+        per_step = 4 * config.n_auvs * 3 * 8
+        chain = config.n_steps * per_step
+        check_memory(duration_name, config.n_steps, per_step, scale=config.dt, unit="s")
+    check_memory(runs_name, int(runs), run_bytes(config, estimators), fixed=chain)
+
+
 def check_memory(name: str, count: int, per_item: int, fixed: int = 0,
-                 available: int | None = None) -> None:
+                 available: int | None = None, scale: float = 1.0, unit: str = "") -> None:
     """``ValueError`` naming ``name`` unless ``count`` items of ``per_item`` bytes (and
     ``fixed`` more) fit in :data:`MEMORY_FRACTION` of the :func:`available_memory`.
 
@@ -113,6 +129,8 @@ def check_memory(name: str, count: int, per_item: int, fixed: int = 0,
         How many, bytes each, bytes besides.
     available : int, optional
         Bytes available (default: :func:`available_memory`; unknown: no check).
+    scale, unit : float, str
+        ``name``'s value is ``count * scale`` ``unit`` (a duration of ``count`` steps).
     """
     avail = available_memory() if available is None else available
     if avail is None:
@@ -122,11 +140,16 @@ def check_memory(name: str, count: int, per_item: int, fixed: int = 0,
     if need <= budget:
         return
     largest = max((budget - fixed) // max(per_item, 1), 0)
-    shown = f"{name} {count}" if name.startswith("-") else f"{name}={count}"
-    fit = f"the largest {name} that fits is {largest}" if largest >= 1 else \
+
+    def value(n: int) -> str:
+        return f"{n}" if scale == 1.0 and not unit else f"{n * scale:g}{' ' + unit if unit else ''}"
+
+    shown = f"{name} {value(count)}" if name.startswith("-") else f"{name}={value(count)}"
+    fit = f"the largest {name} that fits is {value(largest)}" if largest >= 1 else \
         "not even one fits"
-    raise ValueError(f"{shown} needs about {_size(need)} of memory ({_size(per_item)} each) "
-                     f"but {_size(avail)} is available: {fit}")
+    each = f"{_size(per_item)} per {'step' if unit else 'copy'}"
+    raise ValueError(f"{shown} needs about {_size(need)} of memory ({each}) but "
+                     f"{_size(avail)} is available: {fit}")
 
 
 @dataclass
@@ -492,15 +515,16 @@ class World:
         self._n_steps = config.n_steps
         self._slot_steps = config.slot_steps
         self._guard_steps = config.guard_steps
-        runs = batch if isinstance(seeds, (int, np.integer)) else \
+        one_seed = isinstance(seeds, (int, np.integer))
+        runs = (1 if batch is None else batch) if one_seed else \
             len(seeds) if hasattr(seeds, "__len__") else None
-        if isinstance(runs, (int, np.integer)) and runs > 0:  # before any per-run allocation
-            check_memory("batch" if batch is not None else "len(seeds)", int(runs),
-                         run_bytes(config))
-        self.seeds = as_seed_sequences(seeds, batch)
-        self.B = len(self.seeds)
         self.N = config.n_auvs
         self.mission = mission if mission is not None else make_mission(config.mission, self.N)
+        if isinstance(runs, (int, np.integer)) and runs > 0:  # before any allocation
+            check_scenario_memory(config, int(runs), "batch" if one_seed else "len(seeds)",
+                                  mission=self.mission)
+        self.seeds = as_seed_sequences(seeds, batch)
+        self.B = len(self.seeds)
         # the open-loop chain of a mission built from the config depends on the config only
         self._chain_key = (config.mission, self.N, config.n_steps, config.dt) \
             if mission is None else None

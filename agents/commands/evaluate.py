@@ -147,15 +147,15 @@ def check(args: argparse.Namespace) -> None:
     """Every flag, before any output exists: the policy and its flags, the env arguments
     (as the env checks them), the model's seeds, and the memory the episodes need."""
     from coopnav_env.env import make_env_config
-    from coopnav_env.world import check_memory, run_bytes
+    from coopnav_env.world import check_memory, check_scenario_memory, run_bytes
 
     _, kw, _, _ = _setup(args)
     config = make_env_config(**kw)
     copies = min(args.n_envs, args.episodes)
-    per_copy = run_bytes(config.scenario)
-    check_memory("--n-envs", copies, per_copy)
+    check_scenario_memory(config.scenario, copies, "--n-envs", "--mission-time")
     # the per-episode metrics (6 float64 columns, gathered then joined)
-    check_memory("--episodes", args.episodes, 6 * 8 * 2, fixed=copies * per_copy)
+    check_memory("--episodes", args.episodes, 6 * 8 * 2,
+                 fixed=copies * run_bytes(config.scenario))
 
 
 def run(args: argparse.Namespace) -> int:
