@@ -255,9 +255,9 @@ def _same(x, y) -> bool:
     return x == y or (isinstance(x, float) and math.isnan(x) and math.isnan(y))
 
 
-@pytest.mark.parametrize("task", ["coopnav/Paper-v1", "coopnav/Heterogeneous-v1"])
+@pytest.mark.parametrize("task", [None] + TASKS)
 def test_gym_and_vector_envs_pickle_mid_episode_and_continue_bit_for_bit(task):
-    env = gym.make(task)
+    env = gym.make(task or "coopnav/Scheduling-v0")
     env.reset(seed=5)
     act = env.action_space.sample()
     env.step(act)
@@ -265,7 +265,7 @@ def test_gym_and_vector_envs_pickle_mid_episode_and_continue_bit_for_bit(task):
     for _ in range(3):
         a, b = env.step(act), copy.step(act)
         assert np.array_equal(a[0], b[0]) and a[1] == b[1] and _same(a[4], b[4])
-    venv = CoopNavVectorEnv(num_envs=3, task=task)
+    venv = CoopNavVectorEnv(num_envs=3, **({} if task is None else {"task": task}))
     venv.reset(seed=[1, 2, 3])
     acts = np.zeros((3, venv.n_fauvs + 1), np.int64)
     acts[:, 0] = [1, 2, 0]
