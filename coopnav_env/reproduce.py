@@ -43,19 +43,20 @@ def table1_estimators(variants: bool = False) -> list[str]:
     extra rows of Table I and curves of Fig. 3), each family after its row."""
     from estimators import available, family
 
-    rows = [*PAPER_TABLE1, *(n for n in available() if family(n) == n and n not in PAPER_TABLE1)]
-    extra = sorted((n for n in available() if n not in rows), key=lambda n: rows.index(family(n)))
+    names = available(aliases=False)  # the variants under their grammar names only
+    rows = [*PAPER_TABLE1, *(n for n in names if family(n) == n and n not in PAPER_TABLE1)]
+    extra = sorted((n for n in names if n not in rows), key=lambda n: rows.index(family(n)))
     return rows + extra if variants else rows
 
 
 LABELS = {"prediction": "Prediction", "cona": "CONA", "cona_modified": "CONA, modified",
           "alg1": "Alg1", "alg2": "Alg2", "cekf": "Centralized EKF (reference)",
           "ci": "Covariance intersection (reference)",
-          "prediction_som": "Prediction, 2nd-moment window",
-          "alg2_fej": "Alg2, FEJ", "alg2_fej_som": "Alg2, FEJ + 2nd-moment window",
-          "alg2_fej_so": "Alg2, FEJ + 2nd-order window and range",
-          "cekf_fej": "Centralized EKF, FEJ", "cekf_fej_som": "CEKF, FEJ + 2nd-moment window",
-          "cekf_fej_so": "CEKF, FEJ + 2nd-order window and range"}
+          "prediction_smw": "Prediction, 2nd-moment window",
+          "alg2_fej": "Alg2, FEJ", "alg2_fej_smw": "Alg2, FEJ + 2nd-moment window",
+          "alg2_fej_smw_sor": "Alg2, FEJ + 2nd-moment window + 2nd-order range",
+          "cekf_fej": "Centralized EKF, FEJ", "cekf_fej_smw": "CEKF, FEJ + 2nd-moment window",
+          "cekf_fej_smw_sor": "CEKF, FEJ + 2nd-moment window + 2nd-order range"}
 
 #: Observation times of the Fig. 3/4 sweep (s).
 OBS_TIMES = (1.0, 2.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0)
@@ -209,7 +210,7 @@ def shift_factor(sweep: dict, name: str = "alg2") -> dict[str, float]:
 
 def fig3(runs: int = 200, seed: int = 0, out=None, progress: bool = True,
          names: Sequence[str] = ("prediction", "alg1", "alg2", "cekf", "ci", "alg2_fej",
-                                 "alg2_fej_som", "alg2_fej_so", "cekf_fej_so"),
+                                 "alg2_fej_smw", "alg2_fej_smw_sor", "cekf_fej_smw_sor"),
          obs_times: Sequence[float] = OBS_TIMES) -> dict:
     """Fig. 3: mean CAUV error against observation time, 4 AUVs, no GPS."""
     t0 = time.perf_counter()

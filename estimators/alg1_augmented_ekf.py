@@ -54,12 +54,15 @@ def message_pose(msg: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
 class Alg1AugmentedEKF(Estimator):
     """Algorithm 1: [CAUV, CCFAUV] EKF range update with block-diagonal prior.
 
-    Parameters are those of :class:`~estimators.base.Estimator`.
+    Parameters are those of :class:`~estimators.base.Estimator`; ``ranges`` chooses the
+    range update of the augmented pair (``"second_order"``: from its block-diagonal
+    relative-position covariance, :mod:`estimators.range_second_order`).
     """
 
     name = "alg1"
     uplink = POSE_COV_UPLINK
     downlink = POSE_COV_REPLY
+    choices = ("window", "ranges")
 
     def on_range(self, ev: RangeEvent) -> None:
         """Algorithm 1, steps 2a i-iii, for every run with a valid range."""
@@ -78,9 +81,9 @@ class Alg1AugmentedEKF(Estimator):
         # iii) EKF range update of both (Joseph form)
         h, Ha, Hb = range_measurement(x[:, :2], x[:, 2], lever, x[:, 3:5], x[:, 5], None)
         H = np.concatenate([Ha, Hb], axis=1)[:, None, :]
-        y = (ev.z - h)[:, None]
-        x_new, P_new, res = joseph_update(x, P, H, y, np.array([[ev.r_var]]), mask=valid,
-                                          gate=self.gate)
+        corr, R = self.ranges.terms(ev, P, np.ones(B, np.int64), h, Ha)  # CCFAUV: entry 1
+        y = (ev.z - h if corr is None else ev.z - h - corr)[:, None]
+        x_new, P_new, res = joseph_update(x, P, H, y, R, mask=valid, gate=self.gate)
         ok = res.applied
         self.rejected += valid & ~ok
         self.updates += ok

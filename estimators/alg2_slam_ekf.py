@@ -67,7 +67,43 @@ paper; the SEKF's view of the FAUVs is kept in ``self.x`` / ``self.P``.
 Timing convention: the SEKF entry of a FAUV refers to its last transmit
 instant, the CAUV entry to the last SEKF step. With two vehicles, no GPS,
 exact messages and an instantaneous exchange this is algebraically the
-centralized EKF (Section III): ``tests/test_alg2_equals_cekf.py`` checks it.
+centralized EKF (Section III): ``tests/test_alg2_equals_cekf.py`` checks it, for every
+variant.
+
+First-estimates Jacobians (``fej=True``, ``alg2_fej``)
+-------------------------------------------------------
+Steps i)-ii) move the entries of the CAUV and of the ranged FAUV ``s`` with the window
+Jacobians :math:`\Phi_v = [[I_2, J d_v],[0, 1]]`, :math:`d_v = R(\alpha_v)\,\mathrm{jac}_v`,
+applied to the SEKF's *current* estimate of v. That estimate has been corrected since
+v's entry was last moved (by its own range and, through the cross-covariances, by every
+later range of the team), while the range Jacobian of that update was evaluated at the
+entry *before* those corrections. As for the centralized EKF
+(:mod:`estimators.centralized_fej`), the product of the Jacobians then loses the team's
+global translation and rotation from its null space, and every range adds spurious
+information along the global rotation.
+
+FEJ keeps, for every SEKF entry v, its first estimate :math:`\hat p_v^{f}` (``first``
+(B, N, 2)): the entry right after its last move (its prior at that SEKF step). The move
+uses
+
+.. math::  d_v^{FEJ} = \hat p_v^{-} - \hat p_v^{f} = d_v + (\hat p_v - \hat p_v^{f}),
+
+where :math:`\hat p_v^{-}` is the moved (predicted) entry, so that
+:math:`\Phi^{FEJ} N(\hat X^{f}) = N(\hat X^{-})` with the null space :math:`N` of
+:func:`~estimators.centralized_fej.team_nullspace`; entries held still (eq. 6:
+identity) keep their first estimates. The range Jacobian is evaluated at the
+predicted entries of the CAUV and of ``s``, which are their first estimates, and
+annihilates :math:`N` there. The information the SEKF gains along the global
+translation and rotation is then zero up to round-off (``track_nullspace``; tested).
+The messages are unchanged (the paper's 2-parameter Jacobian in the 27-byte uplink):
+the first estimates are SEKF quantities kept on the CAUV, so the constraint costs
+**0 extra bytes**. An absolute message (GPS) replaces the entry and its first estimate.
+
+With ``window="second_moment"`` every REKF accumulates the shrunk displacement
+:math:`\tilde d` (still the 2 Jacobian parameters) and the exact process noise
+(:mod:`estimators.second_order`); with ``ranges="second_order"`` the SEKF's range update
+is the Gaussian second-order one (:mod:`estimators.range_second_order`), from the SEKF's
+relative-position covariance: everything it needs is on the CAUV.
 """
 
 from __future__ import annotations
@@ -81,6 +117,7 @@ from coopnav_kernels import batch_kernel
 
 from .base import POSE_COV_REPLY, Estimator
 from .centralized_ekf import joint_propagate_run
+from .centralized_fej import propagate_nullspace, team_nullspace
 from .ekf import joseph_update, range_measurement
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
@@ -136,33 +173,49 @@ def set_absolute_entry(x, P, o, mx, my, mtheta, mcov):
             P[o + r, o + q] = mcov[r, q]
 
 
-@batch_kernel("bbbbbbbb-bbbbbbbb", work="x.size * x.shape[1] ** 2")
+@batch_kernel("bbbbbbbb-bbbbbbb-bbbbb", work="x.size * x.shape[1] ** 2")
 @njit(cache=True, nogil=True)
 def _sekf_predict_kernel(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_msg, m_jac,
-                         m_theta, m_cov, m_abs, m_x, m_y, x_out, P_out):
+                         m_theta, m_cov, m_abs, m_x, m_y, first, fej, x_out, P_out, d_used,
+                         move_out, first_out):
     """Algorithm 2 steps i)-iii) for every run (see :meth:`Alg2SlamEKF._sekf_predict`; the
-    same equations in numpy: :func:`sekf_predict_reference`)."""
+    same equations in numpy: :func:`sekf_predict_reference`).
+
+    The means move as in Algorithm 2; the Jacobian of a moved entry v uses its
+    displacement, or with ``fej`` ``x_out[v] - first[v]`` (first-estimates Jacobians).
+    Also writes the displacements used (``d_used``), the moved entries (``move_out``) and
+    the first estimates after the step (``first_out``: moved entries <- their prediction).
+    """
     B, n3 = x.shape
     N = n3 // 3
-    d = np.zeros((N, 2))
     Q = np.zeros((N, 3, 3))
-    move = np.zeros(N, np.bool_)
     for b in range(B):
-        d[:] = 0.0
         Q[:] = 0.0
-        move[:] = False
+        for v in range(N):
+            d_used[b, v, 0] = 0.0
+            d_used[b, v, 1] = 0.0
+            move_out[b, v] = False
+            first_out[b, v, 0] = first[b, v, 0]
+            first_out[b, v, 1] = first[b, v, 1]
         for i in range(n3):
             x_out[b, i] = x[b, i]
         # i) the CAUV: its REKF motion since the last SEKF step, rotated into the SEKF frame
         a = x[b, 2] - anchor[b, 0, 2]
         c, sn = math.cos(a), math.sin(a)
-        d[0, 0] = c * rekf_d[b, 0, 0] - sn * rekf_d[b, 0, 1]
-        d[0, 1] = sn * rekf_d[b, 0, 0] + c * rekf_d[b, 0, 1]
-        x_out[b, 0] = x[b, 0] + d[0, 0]
-        x_out[b, 1] = x[b, 1] + d[0, 1]
+        d0 = c * rekf_d[b, 0, 0] - sn * rekf_d[b, 0, 1]
+        d1 = sn * rekf_d[b, 0, 0] + c * rekf_d[b, 0, 1]
+        x_out[b, 0] = x[b, 0] + d0
+        x_out[b, 1] = x[b, 1] + d1
         x_out[b, 2] = x[b, 2] + (heading0[b] - anchor[b, 0, 2])
         rotate_cov_into(rekf_P[b, 0], a, Q[0])
-        move[0] = True
+        if fej:
+            d0 = x_out[b, 0] - first[b, 0, 0]
+            d1 = x_out[b, 1] - first[b, 0, 1]
+        d_used[b, 0, 0] = d0
+        d_used[b, 0, 1] = d1
+        move_out[b, 0] = True
+        first_out[b, 0, 0] = x_out[b, 0]
+        first_out[b, 0, 1] = x_out[b, 1]
         v = s[b]
         o = 3 * v
         # ii) the CCFAUV: the message's REKF window applied to the SEKF's own estimate of it
@@ -170,26 +223,39 @@ def _sekf_predict_kernel(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_m
         if has_msg and not m_abs[b]:
             a = x_out[b, o + 2] - table[b, v, 2]
             c, sn = math.cos(a), math.sin(a)
-            d[v, 0] = c * m_jac[b, 0] - sn * m_jac[b, 1]
-            d[v, 1] = sn * m_jac[b, 0] + c * m_jac[b, 1]
-            x_out[b, o] += d[v, 0]
-            x_out[b, o + 1] += d[v, 1]
+            e0 = c * m_jac[b, 0] - sn * m_jac[b, 1]
+            e1 = sn * m_jac[b, 0] + c * m_jac[b, 1]
+            x_out[b, o] += e0
+            x_out[b, o + 1] += e1
             x_out[b, o + 2] += wrap1(m_theta[b] - table[b, v, 2])
             rotate_cov_into(m_cov[b], a, Q[v])
-            move[v] = True
+            if fej:
+                e0 = x_out[b, o] - first[b, v, 0]
+                e1 = x_out[b, o + 1] - first[b, v, 1]
+            d_used[b, v, 0] = e0
+            d_used[b, v, 1] = e1
+            move_out[b, v] = True
+            first_out[b, v, 0] = x_out[b, o]
+            first_out[b, v, 1] = x_out[b, o + 1]
         # iii) P <- Phi P Phi^T + Q_SEKF (eq. 6)
-        joint_propagate_run(P[b], d, Q, move, P_out[b])
+        joint_propagate_run(P[b], d_used[b], Q, move_out[b], P_out[b])
         if has_msg and m_abs[b]:
             # the FAUV surfaced: its entry is the message pose and covariance
             set_absolute_entry(x_out[b], P_out[b], o, m_x[b], m_y[b], m_theta[b], m_cov[b])
+            first_out[b, v, 0] = m_x[b]
+            first_out[b, v, 1] = m_y[b]
 
 
 def sekf_predict_reference(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_msg, m_jac,
-                           m_theta, m_cov, m_abs, m_x, m_y):
+                           m_theta, m_cov, m_abs, m_x, m_y, first, fej):
     """Algorithm 2 steps i)-iii) in plain numpy, run by run, filterpy's way (what
-    :func:`_sekf_predict_kernel` is tested against): returns the predicted x, P."""
+    :func:`_sekf_predict_kernel` is tested against): returns the predicted x, P, the
+    displacements of the Jacobians (B, N, 2), the moved entries (B, N) and the first
+    estimates after the step (B, N, 2)."""
     B, n3 = x.shape
+    N = n3 // 3
     x_out, P_out = x.copy(), np.empty_like(P)
+    d_used, move, first_out = np.zeros((B, N, 2)), np.zeros((B, N), bool), first.copy()
     J = np.array([[0.0, -1.0], [1.0, 0.0]])
     for b in range(B):
         Phi, Q = np.eye(n3), np.zeros((n3, n3))
@@ -200,8 +266,11 @@ def sekf_predict_reference(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has
         d = rot(a) @ rekf_d[b, 0]
         x_out[b, :2] += d
         x_out[b, 2] += heading0[b] - anchor[b, 0, 2]
+        if fej:                                             # FEJ: d = prior - first estimate
+            d = x_out[b, :2] - first[b, 0]
         Phi[:2, 2] = J @ d                                  # Phi_0 = [[I, J d], [0, 1]]
         Q[:3, :3] = T @ rekf_P[b, 0] @ T.T                  # Q_0 = T(a) P_REKF T(a)'
+        d_used[b, 0], move[b, 0], first_out[b, 0] = d, True, x_out[b, :2]
         o = 3 * s[b]
         if has_msg and not m_abs[b]:
             # ii) CCFAUV s: the message's window in the SEKF frame, a = theta_s - table_s
@@ -210,8 +279,11 @@ def sekf_predict_reference(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has
             d = rot(a) @ m_jac[b]
             x_out[b, o:o + 2] += d
             x_out[b, o + 2] += wrap(m_theta[b] - table[b, s[b], 2])
+            if fej:
+                d = x_out[b, o:o + 2] - first[b, s[b]]
             Phi[o:o + 2, o + 2] = J @ d                     # Phi_s = [[I, J d], [0, 1]]
             Q[o:o + 3, o:o + 3] = T @ m_cov[b] @ T.T        # Q_s = T(a) cov T(a)'
+            d_used[b, s[b]], move[b, s[b]], first_out[b, s[b]] = d, True, x_out[b, o:o + 2]
         Pb = Phi @ P[b] @ Phi.T + Q                         # iii) P = Phi P Phi' + Q (eq. 6)
         P_out[b] = 0.5 * (Pb + Pb.T)                        # (symmetrized)
         if has_msg and m_abs[b]:  # a GPS fix: the entry is the message, no cross terms
@@ -220,7 +292,8 @@ def sekf_predict_reference(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has
             P_out[b, o:o + 3, :] = 0.0
             P_out[b, :, o:o + 3] = 0.0
             P_out[b, o:o + 3, o:o + 3] = m_cov[b]
-    return x_out, P_out
+            first_out[b, s[b]] = m_x[b], m_y[b]
+    return x_out, P_out, d_used, move, first_out
 
 
 @njit(cache=True)
@@ -290,12 +363,36 @@ def _range_row_kernel(Ha, Hb, s, H):
 
 
 class Alg2SlamEKF(Estimator):
-    """Algorithm 2: SEKF over all poses on the CAUV + an REKF on every vehicle."""
+    """Algorithm 2: SEKF over all poses on the CAUV + an REKF on every vehicle.
+
+    Parameters
+    ----------
+    fej : bool
+        First-estimates Jacobians in the SEKF (module docstring).
+    window, ranges
+        The REKF windows and the SEKF range update (:mod:`estimators.variants`).
+    **kwargs
+        As :class:`~estimators.base.Estimator`.
+
+    Attributes
+    ----------
+    x, P : (B, 3N), (B, 3N, 3N)
+        The CAUV's SEKF.
+    first : (B, N, 2)
+        The SEKF entries' first estimates (kept with ``fej`` or ``track_nullspace``).
+    track_nullspace : bool
+        Set before ``reset`` to keep ``null`` (B, 3N, 3), the SEKF's unobservable
+        directions propagated by the Jacobians it used, and ``null_info`` (B, 3),
+        the information its range updates gained along them,
+        :math:`\\sum_k (H_k N_k)^2 / R`.
+    """
 
     name = "alg2"
     uplink = ALG2_UPLINK
     downlink = POSE_COV_REPLY
     window_covs = ("cov", "rekf_P")
+    choices = ("window", "fej", "ranges")
+    track_nullspace = False
 
     # ------------------------------------------------------------------ state
     def _reset_extra(self) -> None:
@@ -310,6 +407,10 @@ class Alg2SlamEKF(Estimator):
         self.table = self.mean.copy()  # the CAUV's table: anchor it last sent each FAUV
         self.absolute = np.zeros((B, N), bool)  # GPS fix since the last observation
         self._zero_msg = (np.zeros(B), np.zeros((B, 2)), np.zeros((B, 3, 3)))
+        self.first = self.mean[..., :2].copy()  # first estimates: the priors (B, N, 2)
+        if self.track_nullspace:
+            self.null = team_nullspace(self.mean)
+            self.null_info = np.zeros((B, 3))
 
     def _propagate(self, j: int, k: int, d: np.ndarray, S: np.ndarray,
                    heading: np.ndarray) -> None:
@@ -329,43 +430,72 @@ class Alg2SlamEKF(Estimator):
 
     # ------------------------------------------------------------------ SEKF steps
     def _sekf_predict(self, s: np.ndarray, msg: dict[str, np.ndarray] | None):
-        r"""Steps i)-iii) for every run; returns the predicted (x, P).
+        r"""Steps i)-iii) for every run; returns the predicted (x, P) and the step's
+        ``(first estimates after it, Jacobian displacements, moved entries)``, kept by
+        :meth:`_keep_first` where the step is accepted.
 
         i) CAUV entry: :math:`x_0 \leftarrow x_0 + (R(\alpha_0) d_{REKF,0},
         \hat\theta_0 - \theta_{anchor,0})` with :math:`\alpha_0` = SEKF heading -
         anchor heading, noise :math:`T(\alpha_0) P_{REKF,0} T(\alpha_0)^T`;
         ii) CCFAUV ``s``: the same with the message's (theta, cov, jac) and the
         table's anchor heading (absolute message: entry replaced, cross terms zeroed);
-        iii) :math:`P \leftarrow \Phi P \Phi^T + Q_{SEKF}` (eq. 6).
+        iii) :math:`P \leftarrow \Phi P \Phi^T + Q_{SEKF}` (eq. 6), with FEJ Jacobians
+        when ``fej``.
         """
-        B = self.B
+        B, N = self.B, self.N
         s = np.ascontiguousarray(s, np.int64)
         x_out = np.empty_like(self.x)
         P_out = np.empty_like(self.P)
+        d_used = np.empty((B, N, 2))
+        move = np.empty((B, N), bool)
+        first_out = np.empty((B, N, 2))
         if msg is None:
             z1, z2, z3 = self._zero_msg
-            args = (self.x, self.P, self.anchor, self.rekf_d, self.rekf_P,
-                    f64(self.mean[:, 0, 2]), self.table, s, False, z2, z1, z3,
-                    np.zeros(B, bool), z1, z1, x_out, P_out)
+            m = (False, z2, z1, z3, np.zeros(B, bool), z1, z1)
         else:
             absolute = (np.asarray(msg["flags"]).astype(np.int64) & FLAG_ABSOLUTE) > 0
-            args = (self.x, self.P, self.anchor, self.rekf_d, self.rekf_P,
-                    f64(self.mean[:, 0, 2]), self.table, s, True, f64(msg["jac"]),
-                    f64(msg["theta"]), f64(msg["cov"]), absolute, f64(msg["x"]),
-                    f64(msg["y"]), x_out, P_out)
-        _sekf_predict_kernel(*args)
-        return x_out, P_out
+            m = (True, f64(msg["jac"]), f64(msg["theta"]), f64(msg["cov"]), absolute,
+                 f64(msg["x"]), f64(msg["y"]))
+        _sekf_predict_kernel(self.x, self.P, self.anchor, self.rekf_d, self.rekf_P,
+                             f64(self.mean[:, 0, 2]), self.table, s, *m, self.first, self.fej,
+                             x_out, P_out, d_used, move, first_out)
+        return x_out, P_out, (first_out, d_used, move)
+
+    def _keep_first(self, ok: np.ndarray, step: tuple, ev: RangeEvent | None = None,
+                    lever: np.ndarray | None = None) -> None:
+        """The SEKF step was kept where ``ok``: its first estimates too, and with
+        ``track_nullspace`` the propagated null space (and, for a range ``ev``, the
+        information gained along it)."""
+        if not (self.fej or self.track_nullspace) or not ok.any():
+            return
+        first_out, d_used, move = step
+        if self.track_nullspace:
+            null = propagate_nullspace(self.null, d_used, move)
+            if ev is not None:
+                self._record_info(ev, lever, first_out, null, ok)
+            self.null[ok] = null[ok]
+        self.first[ok] = first_out[ok]
+
+    def _record_info(self, ev: RangeEvent, lever: np.ndarray, first_out: np.ndarray,
+                     null: np.ndarray, ok: np.ndarray) -> None:
+        """null_info += (H N)^2 / R, H the SEKF's range row at the predicted entries."""
+        b = self._b
+        s = ev.sender
+        q0 = first_out[:, 0] - lever
+        qs = first_out[b, s]
+        r = q0 - qs
+        h = np.maximum(np.hypot(r[:, 0], r[:, 1]), 1e-9)
+        u = r / h[:, None]
+        Ha = np.stack([u[:, 0], u[:, 1], u[:, 0] * lever[:, 1] - u[:, 1] * lever[:, 0]], -1)
+        Hb = np.stack([-u[:, 0], -u[:, 1], np.zeros(len(b))], -1)
+        n3 = null.reshape(len(b), self.N, 3, 3)
+        hn = np.einsum("bi,bir->br", Ha, n3[:, 0]) + np.einsum("bi,bir->br", Hb, n3[b, s])
+        self.null_info += ok[:, None] * hn ** 2 / ev.r_var
 
     def _commit_cauv(self, ok: np.ndarray) -> None:
         """Step vi): CAUV local <- SEKF CAUV marginal, its REKF reset (where ``ok``)."""
         _commit_cauv_kernel(ok, self.x, self.P, self.mean, self.cov, self.anchor, self.rekf_P,
                             self.rekf_d)
-
-    def _range_terms(self, ev: RangeEvent, P: np.ndarray, s: np.ndarray, h: np.ndarray,
-                     Ha: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
-        """Hook: correction of the predicted range (B,) or None, and the range noise R
-        ((1, 1) or (B, 1, 1)) of the SEKF update at the prior ``P``. Default: none, ``r_var``."""
-        return None, np.array([[ev.r_var]])
 
     def on_range(self, ev: RangeEvent) -> None:
         """Algorithm 2, step 2a (i-vi) in every run with a valid range."""
@@ -377,13 +507,13 @@ class Alg2SlamEKF(Estimator):
         s = ev.sender
         msg = ev.message
         lever = self.cauv_lever(ev)
-        x_p, P_p = self._sekf_predict(s, msg)
+        x_p, P_p, step = self._sekf_predict(s, msg)
         xr = x_p.reshape(B, N, 3)
         x0, xs = xr[:, 0], xr[b, s]
         h, Ha, Hb = range_measurement(x0[:, :2], x0[:, 2], lever, xs[:, :2], xs[:, 2], None)
         H = np.empty((B, 1, 3 * N))
         _range_row_kernel(Ha, Hb, s, H)
-        corr, R = self._range_terms(ev, P_p, s, h, Ha)
+        corr, R = self.ranges.terms(ev, P_p, s, h, Ha)
         y = (ev.z - h if corr is None else ev.z - h - corr)[:, None]
         x_new, P_new, res = joseph_update(x_p, P_p, H, y, R, mask=valid, gate=self.gate)
         ok = res.applied
@@ -391,6 +521,7 @@ class Alg2SlamEKF(Estimator):
         self.updates += ok
         if not ok.any():
             return
+        self._keep_first(ok, step, ev, lever)
         # iv) keep the posterior where applied; v) reply to the CCFAUV with its part
         # (pose at transmission, marginal covariance); its REKF restarts at the received pose
         sent = np.empty((B, 3))
@@ -404,7 +535,9 @@ class Alg2SlamEKF(Estimator):
 
     # ------------------------------------------------------------------ GPS
     def on_gps(self, ev: GpsEvent) -> None:
-        """FAUV fixes: local update + absolute flag. CAUV fix: SEKF i), pose update, vi)."""
+        """FAUV fixes: local update + absolute flag (an absolute message replaces the
+        entry and its first estimate at the next range). CAUV fix: SEKF i), pose update,
+        vi) (the CAUV entry's first estimate <- its prediction)."""
         m0 = ev.mask[:, 0].copy()
         if not m0.any():  # FAUV fixes only (the CAUV does not surface in the paper)
             super().on_gps(ev)
@@ -416,18 +549,18 @@ class Alg2SlamEKF(Estimator):
         if fauv_mask.any():
             super().on_gps(GpsEvent(ev.index, ev.time, fauv_mask, ev.z, ev.R))
             self.absolute |= fauv_mask
-        if m0.any():
-            B, N = self.B, self.N
-            x_p, P_p = self._sekf_predict(np.ones(B, int), None)
-            H = np.zeros((B, 3, 3 * N))
-            H[:, :, :3] = np.eye(3)
-            y = ev.z[:, 0] - x_p[:, :3]
-            x_new, P_new, res = joseph_update(x_p, P_p, H, y, ev.R, mask=m0, angle_rows=(2,))
-            ok = res.applied
-            self.x = np.where(ok[:, None], x_new, self.x)
-            self.P = np.where(ok[:, None, None], P_new, self.P)
-            self._commit_cauv(ok)
-            self._fix_since_tx[:, 0] |= m0
+        B, N = self.B, self.N
+        x_p, P_p, step = self._sekf_predict(np.ones(B, int), None)
+        H = np.zeros((B, 3, 3 * N))
+        H[:, :, :3] = np.eye(3)
+        y = ev.z[:, 0] - x_p[:, :3]
+        x_new, P_new, res = joseph_update(x_p, P_p, H, y, ev.R, mask=m0, angle_rows=(2,))
+        ok = res.applied
+        self.x = np.where(ok[:, None], x_new, self.x)
+        self.P = np.where(ok[:, None, None], P_new, self.P)
+        self._keep_first(ok, step)
+        self._commit_cauv(ok)
+        self._fix_since_tx[:, 0] |= m0
 
 
 ESTIMATORS = {"alg2": Alg2SlamEKF}

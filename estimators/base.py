@@ -33,11 +33,13 @@ from numba import njit
 
 from coopnav_kernels import batch_kernel
 
+from .components import RangeUpdater, WindowPredictor
 from .ekf import chi2_threshold, joseph_update, symmetrize
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
-from .models import ALL_VEHICLES, OdometryBlock, as_q, f64, wrap
+from .models import OdometryBlock, as_q, f64, wrap
 from .validation import check_events, integer, noise_diagonal, number
+from .variants import range_updater, variant_name, window_predictor
 
 __all__ = ["Estimator", "Track", "drive_block", "POSE_COV_UPLINK", "POSE_COV_REPLY"]
 
@@ -89,15 +91,34 @@ class Estimator:
         If set, in (0, 1): reject range updates whose innovation fails a chi-square test
         at this probability (outliers, multipath). None disables gating.
 
-    Raises
-    ------
-    ValueError
-        A parameter outside the ranges above, naming it (before anything is built).
     quantize : bool
         Pass messages through their byte encoding (True) or exactly.
     frame_bytes : int
         Acoustic frame size; an uplink layout larger than this is an error or,
         with ``oversize="drop"``, every message is dropped.
+    window : str or WindowPredictor
+        How the beliefs are carried over prediction windows: ``"first_order"`` (the EKF's,
+        default) or ``"second_moment"`` (:mod:`estimators.second_order`).
+    fej : bool
+        First-estimates Jacobians (the architectures in ``choices`` with ``"fej"``:
+        :mod:`estimators.centralized_fej`). ``first_estimates`` is the same flag under
+        the name it had before.
+    ranges : str or RangeUpdater
+        The range update of the joint EKFs (``choices`` with ``"ranges"``): ``"linear"``
+        (default) or ``"second_order"`` (:mod:`estimators.range_second_order`).
+
+    Raises
+    ------
+    ValueError
+        A parameter outside the ranges above, naming it (before anything is built).
+
+    Attributes
+    ----------
+    name : str
+        The variant's name (:mod:`estimators.variants`): the architecture's, then the
+        tokens of the non-default choices (``alg2_fej_smw_sor``).
+    window, ranges
+        The window predictor and the range updater in use (:mod:`estimators.components`).
     """
 
     name = "base"
@@ -109,10 +130,16 @@ class Estimator:
     #: per-vehicle (B, N, 3, 3) covariances carried by every prediction window
     #: (P <- Phi P Phi^T + S, eq. 2): the local filters' ``cov`` and any accumulator
     window_covs: tuple[str, ...] = ("cov",)
+    #: the choices of :mod:`estimators.variants` this architecture implements (every one
+    #: has a window predictor; ``"fej"`` and ``"ranges"`` where it evaluates the Jacobians
+    #: and makes the joint range update they change)
+    choices: tuple[str, ...] = ("window",)
 
     def __init__(self, n_vehicles: int, dt: float, q, range_var: float, *,
                  gate_prob: float | None = None, quantize: bool = True, frame_bytes: int = 32,
-                 oversize: str = "error") -> None:
+                 oversize: str = "error", window: str | WindowPredictor = "first_order",
+                 fej: bool = False, ranges: str | RangeUpdater = "linear",
+                 first_estimates: bool | None = None) -> None:
         integer("n_vehicles", n_vehicles, 2)
         number("dt", dt, 0.0, lo_open=True)
         noise_diagonal("q", q, int(n_vehicles))  # 3 or (n_vehicles, 3): finite, >= 0
@@ -122,6 +149,8 @@ class Estimator:
         integer("frame_bytes", frame_bytes, 1)
         if oversize not in ("error", "drop"):
             raise ValueError(f"oversize must be 'error' or 'drop', got {oversize!r}")
+        self._choose(window, fej if first_estimates is None else first_estimates, ranges,
+                     "fej" if first_estimates is None else "first_estimates")
         self.N = int(n_vehicles)
         self.dt = float(dt)
         self.q = as_q(q, self.N)  # 3 variances, or (N, 3): vehicle v's Q in row v
@@ -142,6 +171,21 @@ class Estimator:
         self.cov: np.ndarray | None = None
         #: keep the covariance at every sub-step in ``cov_traj`` (slower; figures)
         self.record_cov = False
+
+    def _choose(self, window, fej, ranges, fej_arg: str) -> None:
+        """Check and set the variant's choices (``ValueError`` naming the argument)."""
+        base = type(self).name
+        if not isinstance(fej, (bool, np.bool_)):
+            raise ValueError(f"{fej_arg} must be True or False, got {fej!r}")
+        self.window = window_predictor(window)
+        self.ranges = range_updater(ranges)
+        self.fej = bool(fej)
+        for arg, given, default in (("fej", self.fej, False), ("ranges", self.ranges.name,
+                                                                 "linear")):
+            if given != default and arg not in self.choices:
+                raise ValueError(f"{base} has no {arg} choice: {arg} must be {default!r} "
+                                 f"(its choices: {', '.join(self.choices)})")
+        self.name = variant_name(base, self.fej, self.window.name, self.ranges.name)
 
     # ------------------------------------------------------------------ state
     def reset(self, mean0: np.ndarray, cov0: np.ndarray) -> None:
@@ -164,6 +208,7 @@ class Estimator:
         self._tx: dict | None = None
         self._fix_since_tx = np.zeros((self.B, self.N), bool)
         self._b = np.arange(self.B)
+        self.window.start(self)
         self._reset_extra()
 
     def load_runs(self, src: Estimator, runs: np.ndarray) -> None:
@@ -173,9 +218,10 @@ class Estimator:
         Look-ahead planners branch imagined futures from the episode's filters with it
         (the joint state too, e.g. Alg2's SEKF correlations), without touching ``src``.
         """
-        if type(src) is not type(self) or src.N != self.N or src.mean is None:
-            raise ValueError(f"load_runs needs a reset {type(self).__name__} with N={self.N}, "
-                             f"got {type(src).__name__}")
+        if type(src) is not type(self) or src.name != self.name or src.N != self.N \
+                or src.mean is None:
+            raise ValueError(f"load_runs needs a reset {self.name} ({type(self).__name__}) "
+                             f"with N={self.N}, got {src.name} ({type(src).__name__})")
         runs = np.asarray(runs, np.int64)
         B = src.B
 
@@ -241,11 +287,9 @@ class Estimator:
         there by the next full advance, in one window. Where a run's windows are
         split then depends on its own events only, never on the other runs of its
         batch (a window split changes the result at the 1e-13 level), so a run
-        gives the same numbers alone and in any batch, surfacing included. A
-        subclass that overrides ``_advance_window`` gets full advances instead
-        (``runs`` ignored: correct, but a fix in one run then splits every run's
-        window); one that extends ``_propagate`` must leave a run with an empty
-        window unchanged.
+        gives the same numbers alone and in any batch, surfacing included, whatever
+        the window predictor. A subclass that extends ``_propagate`` must leave a run
+        with an empty window unchanged.
         """
         j = self.k
         if self.odo is None:
@@ -257,15 +301,16 @@ class Estimator:
         if self.record_cov:  # every step is a split point: nothing depends on the batch
             for kk in range(j, k):
                 self._advance_window(kk, kk + 1)
+                self.k = kk + 1
                 self.cov_traj[:, kk] = self.cov
             return
-        if runs is not None and (runs.all() or type(self)._advance_window
-                                 is not Estimator._advance_window):
+        if runs is not None and runs.all():
             runs = None
         if self._lag is None:
             if runs is None:
                 if k > j:
                     self._advance_window(j, k)
+                    self.k = k
                 return
             if k == j or not runs.any():  # nobody moves: the others simply lag behind
                 if k > j:
@@ -274,17 +319,13 @@ class Estimator:
                 return
         self._advance_runs(k, runs)
 
-    def _advance_window(self, j: int, k: int) -> None:
+    def _advance_window(self, j, k, shared: tuple[int, int] | None = None) -> None:
+        """Carry every run from sub-step ``j`` to ``k`` (ints, or (B,) arrays: windows of
+        their own) with the window predictor, then the ``_propagate`` hook."""
         start = self.mean
-        names = self.window_covs
-        # the estimator's own arrays: already (B, N, 3[, 3]) float64 (no validation pass)
-        covs = tuple([getattr(self, n) for n in names])
-        self.mean, d, S, new = self.odo._window(start, j, k, self.q, covs, ALL_VEHICLES)
-        for name, P in zip(names, new):
-            setattr(self, name, P)
-        self.track.add(j, k, start)  # ``start`` is no longer self.mean: never mutated again
+        d, S = self.window.carry(self, j, k, shared)
         self._propagate(j, k, d, S, start[..., 2])
-        self.k = k
+        self.window.finish(self)
 
     def _advance_runs(self, k: int, runs: np.ndarray | None) -> None:
         """:meth:`advance` with per-run windows: run b goes from its own sub-step
@@ -305,17 +346,7 @@ class Estimator:
             ks = np.where(go, k, lag)
             shared = None
             new_lag = None if runs is None or bool((ks == k).all()) else ks
-        start = self.mean
-        names = self.window_covs
-        # one pass over the batch: run b from js[b] to ks[b] (an empty window: unchanged)
-        mean, d, S, new = self.odo._window_runs(start, js, ks, self.q,
-                                                tuple([getattr(self, n) for n in names]),
-                                                shared)
-        self.mean = mean
-        for name, P in zip(names, new):
-            setattr(self, name, P)
-        self.track.add(js, ks, start)
-        self._propagate(js, ks, d, S, start[..., 2])
+        self._advance_window(js, ks, shared)
         self.k = k
         self._lag = new_lag
 
@@ -418,10 +449,10 @@ class Estimator:
         # the sender only, from its transmit sub-step to now (OdometryBlock.window)
         B = self.B
         odo = self.odo
-        odo._check_window(ev.tx_index, self.k)
-        new_mean, d, S, (newP,) = odo._window(mean_tx.reshape(B, 1, 3), ev.tx_index, self.k,
-                                              self.q, (f64(cov_tx).reshape(B, 1, 3, 3),),
-                                              odo._vehicles(s))
+        odo.check_window(ev.tx_index, self.k)
+        new_mean, d, S, (newP,) = odo.window_unchecked(
+            mean_tx.reshape(B, 1, 3), ev.tx_index, self.k, self.q,
+            (f64(cov_tx).reshape(B, 1, 3, 3),), odo.vehicles(s))
         _put_vehicle_kernel(ok, s, new_mean[:, 0], newP[:, 0], self.mean, self.cov)
         return {"ok": ok, "mean_tx": mean_tx, "cov_tx": cov_tx, "d": d[:, 0], "S": S[:, 0]}
 

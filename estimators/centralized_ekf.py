@@ -33,6 +33,15 @@ compare it on the same axis as the real messages.
 
 With two vehicles, no GPS, exact messages and an instantaneous exchange,
 Alg2 gives exactly these estimates (Section III; ``tests/test_alg2_equals_cekf.py``).
+
+Variants: ``fej=True`` evaluates the window and range Jacobians at the first estimates
+(:mod:`estimators.centralized_fej`: no information gained along the team's global
+translation and rotation), ``window="second_moment"`` gives every vehicle's block its exact
+second moments and carries the cross-covariances with the statistically linearized
+:math:`\tilde\Phi_i = [[I_2, J\tilde d_i],[0, 1]]` (:mod:`estimators.second_order`; the FEJ
+Jacobian then uses :math:`\tilde d`), ``ranges="second_order"`` corrects the predicted
+range and its noise by the curvature of the range (:mod:`estimators.range_second_order`;
+the FEJ Jacobian row unchanged).
 """
 
 from __future__ import annotations
@@ -41,6 +50,7 @@ import numpy as np
 from numba import njit
 
 from .base import Estimator
+from .centralized_fej import propagate_nullspace, team_nullspace
 from .ekf import joseph_update, range_measurement
 from .events import GpsEvent, RangeEvent
 from .models import f64
@@ -128,13 +138,35 @@ def joint_propagate(P: np.ndarray, d: np.ndarray, S: np.ndarray,
 
 
 class CentralizedEKF(Estimator):
-    """Joint EKF over all vehicles fed every vehicle's odometry at every step."""
+    r"""Joint EKF over all vehicles fed every vehicle's odometry at every step.
+
+    Parameters
+    ----------
+    fej : bool
+        First-estimates Jacobians (:mod:`estimators.centralized_fej`).
+    window, ranges
+        The prediction windows and the range update (:mod:`estimators.variants`).
+    **kwargs
+        As :class:`~estimators.base.Estimator`.
+
+    Attributes
+    ----------
+    first : (B, N, 2)
+        The first estimates (the priors), kept with ``fej`` or ``track_nullspace``.
+    track_nullspace : bool
+        Set before ``reset`` to keep ``null`` (B, 3N, 3), the unobservable
+        directions propagated by the Jacobians the filter used, and
+        ``null_info`` (B, 3): the information gained along each of them,
+        :math:`\sum_k (H_k N_k)^2 / R` over the applied range updates.
+    """
 
     name = "cekf"
     uplink = None
     uses_tx_state = False  # ranges the FAUV at transmission through a lever arm instead
     downlink = None
     window_covs = ()  # the local covariances are the diagonal blocks of the joint P
+    choices = ("window", "fej", "ranges")
+    track_nullspace = False
 
     @property
     def bytes_per_second(self) -> float:
@@ -146,6 +178,11 @@ class CentralizedEKF(Estimator):
         self.P = np.zeros((self.B, 3 * N, 3 * N))
         for n in range(N):
             self.P[:, 3 * n:3 * n + 3, 3 * n:3 * n + 3] = self.cov[:, n]
+        if self.fej or self.track_nullspace:
+            self.first = self.mean[..., :2].copy()  # first estimates: the priors (B, N, 2)
+        if self.track_nullspace:
+            self.null = team_nullspace(self.mean)
+            self.null_info = np.zeros((self.B, 3))
 
     def _sync_cov(self) -> None:
         N = self.N
@@ -155,18 +192,42 @@ class CentralizedEKF(Estimator):
 
     def _propagate(self, j: int, k: int, d: np.ndarray, S: np.ndarray,
                    heading: np.ndarray) -> None:
+        keep = self.fej or self.track_nullspace
+        if keep:
+            prior = self.mean[..., :2]
+            # runs with windows of their own: those whose window is empty stay as they are
+            moving = None if not isinstance(k, np.ndarray) else (k > j)[:, None, None]
+            if self.fej:
+                # Phi N(first) = N(prior at k): the displacement from the last first estimate
+                d = prior - self.first if moving is None else \
+                    np.where(moving, prior - self.first, d)
         self.P = joint_propagate(self.P, d, S)
         self._sync_cov()
         self.bytes_sent += ODOMETRY_BYTES_PER_STEP * (self.N - 1) * (k - j)
+        if keep:
+            self.first = prior.copy() if moving is None else np.where(moving, prior, self.first)
+            if self.track_nullspace:
+                self.null = propagate_nullspace(self.null, d)
 
     def on_range(self, ev: RangeEvent) -> None:
-        """Joint range update, CAUV and FAUV ``s`` both held at the current time."""
+        """Joint range update, CAUV and FAUV ``s`` both held at the current time; with
+        ``fej`` the Jacobian is evaluated at the first estimates."""
         valid = np.asarray(ev.valid, bool)
         if not valid.any():
             return
         g = self.range_geometry(ev)
-        self.apply_range(ev, valid, g["Ha"], g["Hb"], (ev.z - g["h"])[:, None],
-                         np.array([[ev.r_var]]))
+        h, Ha, Hb = g["h"], g["Ha"], g["Hb"]
+        corr, R = self.ranges.terms(ev, self.P, ev.sender, h, Ha)
+        if self.fej:
+            b = np.arange(self.B)
+            f0, fs = self.first[:, 0], self.first[b, ev.sender]
+            _, Ha, Hb = range_measurement(f0, g["m0"][:, 2], g["lever0"], fs, g["ms"][:, 2],
+                                          g["lever_s"])
+        y = (ev.z - h if corr is None else ev.z - h - corr)[:, None]
+        H, applied = self.apply_range(ev, valid, Ha, Hb, y, R)
+        if self.track_nullspace:
+            hn = np.einsum("bmn,bnr->br", H, self.null)
+            self.null_info += applied[:, None] * hn ** 2 / ev.r_var
 
     def range_geometry(self, ev: RangeEvent) -> dict[str, np.ndarray]:
         """The predicted range ``h`` (B,) and its Jacobians ``Ha`` (CAUV) and ``Hb``

@@ -1,4 +1,4 @@
-r"""First-estimates-Jacobian centralized EKF (``cekf_fej``): no spurious information.
+r"""First-estimates Jacobians (FEJ): no spurious information along the unobservable directions.
 
 With ranges only, the team's global translation and rotation are unobservable
 (Section V). At the joint estimate :math:`\hat X` the unobservable directions are
@@ -31,19 +31,18 @@ filter gains along the global translation and rotation is zero up to round-off
 (``track_nullspace`` measures it; tested). Only the covariance changes; no
 byte is added (the centralized EKF sends none anyway).
 
-``first_estimates=False`` gives the standard centralized EKF (bit-identical to
-``cekf``; it still measures the information along N with ``track_nullspace``).
+FEJ is the ``fej`` flag of the centralized EKF (``cekf_fej``:
+:class:`~estimators.centralized_ekf.CentralizedEKF`) and of Alg2's SEKF (``alg2_fej``:
+:class:`~estimators.alg2_slam_ekf.Alg2SlamEKF`, where the same idea applies to the entries
+the SEKF moves); ``fej=False`` is the standard filter (``track_nullspace`` still measures
+the information it gains along N). This module holds the null space and its propagation.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .centralized_ekf import CentralizedEKF
-from .ekf import range_measurement
-from .events import RangeEvent
-
-__all__ = ["CentralizedFEJ", "team_nullspace", "propagate_nullspace"]
+__all__ = ["team_nullspace", "propagate_nullspace"]
 
 
 def team_nullspace(mean: np.ndarray) -> np.ndarray:
@@ -77,89 +76,3 @@ def propagate_nullspace(null: np.ndarray, d: np.ndarray, move: np.ndarray | None
         jd = jd * move[..., None]
     r[:, :, :2, :] += jd[..., None] * r[:, :, 2:3, :]
     return r.reshape(B, n3, m)
-
-
-class FirstEstimates:
-    """Mixin of the FEJ filters: the ``first_estimates`` switch, the first estimates
-    ``first`` (B, N, 2), and with ``track_nullspace`` the propagated unobservable
-    directions ``null`` (B, 3N, 3) and the information gained along them ``null_info``."""
-
-    track_nullspace = False
-
-    def __init__(self, *args, first_estimates: bool = True, **kwargs) -> None:
-        if not isinstance(first_estimates, (bool, np.bool_)):
-            raise ValueError(f"first_estimates must be True or False, got {first_estimates!r}")
-        self.first_estimates = bool(first_estimates)
-        super().__init__(*args, **kwargs)
-
-    def _reset_extra(self) -> None:
-        super()._reset_extra()
-        self.first = self.mean[..., :2].copy()  # first estimates: the priors (B, N, 2)
-        if self.track_nullspace:
-            self.null = team_nullspace(self.mean)
-            self.null_info = np.zeros((self.B, 3))
-
-
-class CentralizedFEJ(FirstEstimates, CentralizedEKF):
-    r"""Centralized EKF with first-estimates Jacobians (module docstring).
-
-    Parameters
-    ----------
-    first_estimates : bool
-        True (default): FEJ Jacobians. False: the standard centralized EKF.
-    **kwargs
-        As :class:`~estimators.base.Estimator`.
-
-    Attributes
-    ----------
-    track_nullspace : bool
-        Set before ``reset`` to keep ``null`` (B, 3N, 3), the unobservable
-        directions propagated by the Jacobians the filter used, and
-        ``null_info`` (B, 3): the information gained along each of them,
-        :math:`\sum_k (H_k N_k)^2 / R` over the applied range updates.
-    """
-
-    name = "cekf_fej"
-
-    def _propagate(self, j: int, k: int, d: np.ndarray, S: np.ndarray,
-                   heading: np.ndarray) -> None:
-        if self.first_estimates:
-            # Phi N(first) = N(prior at k): the displacement from the last first estimate
-            d = self.mean[..., :2] - self.first
-        super()._propagate(j, k, d, S, heading)
-        self.first = self.mean[..., :2].copy()
-        if self.track_nullspace:
-            self.null = propagate_nullspace(self.null, d)
-
-    def _range_terms(self, ev: RangeEvent, P: np.ndarray, s: np.ndarray, h: np.ndarray,
-                     Ha: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
-        """Hook: correction of the predicted range (B,) or None, and the range noise R
-        ((1, 1) or (B, 1, 1)), at the prior ``P``. Default: none, ``r_var``."""
-        return None, np.array([[ev.r_var]])
-
-    def on_range(self, ev: RangeEvent) -> None:
-        """Joint range update; with FEJ the Jacobian is evaluated at the first estimates."""
-        if not self.first_estimates and not self.track_nullspace \
-                and type(self)._range_terms is CentralizedFEJ._range_terms:
-            super().on_range(ev)  # the standard centralized EKF, exactly
-            return
-        valid = np.asarray(ev.valid, bool)
-        if not valid.any():
-            return
-        b = np.arange(self.B)
-        s = ev.sender
-        g = self.range_geometry(ev)
-        h, Ha, Hb = g["h"], g["Ha"], g["Hb"]
-        corr, R = self._range_terms(ev, self.P, s, h, Ha)
-        if self.first_estimates:
-            f0, fs = self.first[:, 0], self.first[b, s]
-            _, Ha, Hb = range_measurement(f0, g["m0"][:, 2], g["lever0"], fs, g["ms"][:, 2],
-                                          g["lever_s"])
-        y = (ev.z - h if corr is None else ev.z - h - corr)[:, None]
-        H, applied = self.apply_range(ev, valid, Ha, Hb, y, R)
-        if self.track_nullspace:
-            hn = np.einsum("bmn,bnr->br", H, self.null)
-            self.null_info += applied[:, None] * hn ** 2 / ev.r_var
-
-
-ESTIMATORS = {"cekf_fej": CentralizedFEJ}

@@ -605,7 +605,8 @@ class OdometryBlock:
             _aniso_kernel(self.raw, j, k, hit)
         return hit
 
-    def _check_window(self, j: int, k: int) -> None:
+    def check_window(self, j: int, k: int) -> None:
+        """``ValueError`` unless 0 <= j <= k <= T (a window of this block)."""
         if not 0 <= j <= k <= self.T:
             raise ValueError(f"window must satisfy 0 <= j <= k <= T={self.T}, got j={j}, k={k}")
 
@@ -623,7 +624,7 @@ class OdometryBlock:
         Returns the new poses and the world-frame displacement d = p_k - p_j
         (B, N, 2), the two parameters of the window's Jacobian Phi(k, j).
         """
-        self._check_window(j, k)
+        self.check_window(j, k)
         mean = f64(mean)
         if mean.shape != (self.B, self.N, 3):
             raise ValueError(f"mean must have shape {(self.B, self.N, 3)}, got {mean.shape}")
@@ -645,23 +646,23 @@ class OdometryBlock:
         without the vehicle axis (:meth:`advance_one`).
         """
         if not 0 <= j <= k <= self.T:
-            self._check_window(j, k)
+            self.check_window(j, k)
         B = self.B
         M = self.N if vehicle is None else 1
         mean = f64(mean).reshape(B, M, 3)
         covs = tuple([f64(P).reshape(B, M, 3, 3) for P in covs])
-        veh = ALL_VEHICLES if vehicle is None else self._vehicles(vehicle)
-        out, d, S, new = self._window(mean, j, k, q, covs, veh)
+        veh = ALL_VEHICLES if vehicle is None else self.vehicles(vehicle)
+        out, d, S, new = self.window_unchecked(mean, j, k, q, covs, veh)
         if vehicle is not None:
             return out[:, 0], d[:, 0], S[:, 0], tuple([P[:, 0] for P in new])
         return out, d, S, new
 
-    def _window(self, mean: np.ndarray, j: int, k: int, q, covs: tuple,
-                veh: np.ndarray) -> tuple:
+    def window_unchecked(self, mean: np.ndarray, j: int, k: int, q, covs: tuple,
+                         veh: np.ndarray) -> tuple:
         """:meth:`window` on validated inputs: mean (B, M, 3), covs (B, M, 3, 3) float64,
         ``veh`` (B,) vehicle indices for M = 1 or empty for M = N; 0 <= j <= k <= T."""
         B, M = mean.shape[0], mean.shape[1]
-        qterms, aniso = self._q_terms(q)
+        qterms, aniso = self.q_terms(q)
         out, d, S, new = _window_outputs(B, M, len(covs))
         c1, c2 = self._window_sums(j, k)
         an = self._aniso_sums(j, k) if aniso else c1
@@ -683,14 +684,14 @@ class OdometryBlock:
             raise ValueError(f"windows must satisfy 0 <= js <= ks <= T={self.T}")
         mean = f64(mean).reshape(B, self.N, 3)
         covs = tuple([f64(P).reshape(B, self.N, 3, 3) for P in covs])
-        return self._window_runs(mean, js, ks, q, covs)
+        return self.window_runs_unchecked(mean, js, ks, q, covs)
 
-    def _window_runs(self, mean: np.ndarray, js: np.ndarray, ks: np.ndarray, q,
-                     covs: tuple, shared: tuple[int, int] | None = None) -> tuple:
+    def window_runs_unchecked(self, mean: np.ndarray, js: np.ndarray, ks: np.ndarray, q,
+                              covs: tuple, shared: tuple[int, int] | None = None) -> tuple:
         """:meth:`window_runs` on validated inputs (int64 js, ks (B,)); ``shared``: the
         window (j, k) every moving run has, when the caller knows it."""
         B, M = mean.shape[0], mean.shape[1]
-        qterms, aniso = self._q_terms(q)
+        qterms, aniso = self.q_terms(q)
         out, d, S, new = _window_outputs(B, M, len(covs))
         j0, k0 = shared if shared is not None else _shared_window(js, ks)
         if j0 >= 0:
@@ -710,7 +711,7 @@ class OdometryBlock:
                             out, d, S, new or (S,))
         return out, d, S, new
 
-    def _q_terms(self, q) -> tuple[np.ndarray, bool]:
+    def q_terms(self, q) -> tuple[np.ndarray, bool]:
         """(q_a, q_b, q_theta) dt^2 of the control-noise diagonal ``q`` (default the block's)
         as rows (1, 3) for one Q of every vehicle or (N, 3) per vehicle, and whether any
         q_b = (q_x - q_y) / 2 is non-zero (the anisotropic sums are then needed)."""
@@ -745,7 +746,7 @@ class OdometryBlock:
 
         The same operations as :meth:`advance_mean` (``mean + d``): bit-identical at k.
         """
-        self._check_window(j, k)
+        self.check_window(j, k)
         mean = f64(mean)
         if mean.shape != (self.B, self.N, 3):
             raise ValueError(f"mean must have shape {(self.B, self.N, 3)}, got {mean.shape}")
@@ -779,8 +780,8 @@ class OdometryBlock:
         With ``vehicle`` (B,) only that vehicle of each run: ``heading`` (B,) and the
         result (B, 3, 3).
         """
-        self._check_window(j, k)
-        qterms, aniso = self._q_terms(q)
+        self.check_window(j, k)
+        qterms, aniso = self.q_terms(q)
         B, N = self.B, self.N
         if vehicle is None:
             head = f64(heading)
@@ -789,7 +790,7 @@ class OdometryBlock:
                 raise ValueError(f"heading must have shape {(B, N)}, got {head.shape}")
         else:
             head = f64(heading).reshape(B, 1)
-            veh = self._vehicles(vehicle)
+            veh = self.vehicles(vehicle)
         S = np.zeros((B, head.shape[1], 3, 3))
         if k > j:
             c1, c2 = self._window_sums(j, k)
@@ -797,7 +798,8 @@ class OdometryBlock:
             _noise_kernel(self.raw, c1, c2, an, head, veh, j, k, qterms, S)
         return S if vehicle is None else S[:, 0]
 
-    def _vehicles(self, vehicle) -> np.ndarray:
+    def vehicles(self, vehicle) -> np.ndarray:
+        """``vehicle`` (an index, or (B,) indices) as checked (B,) int64 vehicle indices."""
         v = as_batch(vehicle, (self.B,), np.int64, "vehicle")
         if first_outside(v, 0, self.N - 1) >= 0:
             raise ValueError(f"vehicle indices must be in [0, {self.N - 1}], got {v}")
@@ -806,13 +808,13 @@ class OdometryBlock:
     def advance_one(self, pose: np.ndarray, j: int, k: int,
                     vehicle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`advance_mean` for one vehicle per run: ``pose`` (B, 3) of ``vehicle`` (B,)."""
-        self._check_window(j, k)
+        self.check_window(j, k)
         pose = f64(pose)
         if pose.shape != (self.B, 3):
             raise ValueError(f"pose must have shape {(self.B, 3)}, got {pose.shape}")
         out = np.empty((self.B, 1, 3))
         d = np.empty((self.B, 1, 2))
-        _advance_kernel(self.raw, pose.reshape(self.B, 1, 3), self._vehicles(vehicle), j, k,
+        _advance_kernel(self.raw, pose.reshape(self.B, 1, 3), self.vehicles(vehicle), j, k,
                         out, d)
         return out[:, 0], d[:, 0]
 
@@ -825,10 +827,10 @@ class OdometryBlock:
         whose heading at ``k`` is ``heading_k`` (B,): it is the lever arm that
         carries a pose at ``k`` back to the earlier time.
         """
-        self._check_window(0, k)
+        self.check_window(0, k)
         B = self.B
         out = np.empty((B, 2))
         _displacement_kernel(self.raw, as_batch(frac_index, (B,), name="frac_index"), k,
                              as_batch(heading_k, (B,), name="heading_k"),
-                             self._vehicles(vehicle), out)
+                             self.vehicles(vehicle), out)
         return out

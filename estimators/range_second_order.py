@@ -24,14 +24,17 @@ first-order one. The heading enters the range only through the lever arms (at mo
 guard time of motion) and its second-order terms are left out. Since H is unchanged, a
 FEJ filter keeps gaining no information along the unobservable directions.
 
-:class:`SecondOrderRange` puts this into the ``_range_terms`` hook of Alg2's SEKF
-(:class:`~estimators.alg2_slam_ekf.Alg2SlamEKF`) and of
-:class:`~estimators.centralized_fej.CentralizedFEJ`.
+:class:`SecondOrderRange` is the range updater (``ranges="second_order"``) of the filters
+whose range update is one EKF update of a joint covariance (:mod:`estimators.components`):
+Alg2's SEKF (:class:`~estimators.alg2_slam_ekf.Alg2SlamEKF`), the centralized EKF and
+Alg1's augmented [CAUV, CCFAUV] covariance.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from .components import RangeUpdater
 
 __all__ = ["range_second_order_terms", "SecondOrderRange"]
 
@@ -68,10 +71,12 @@ def range_second_order_terms(P: np.ndarray, s: np.ndarray, h: np.ndarray, u: np.
     return corr, (float(r_var) + extra)[:, None, None]
 
 
-class SecondOrderRange:
-    """Mixin: the range updates of a joint EKF (Alg2's SEKF, the FEJ centralized EKF)
-    become second-order (module docstring). Put it first in the bases."""
+class SecondOrderRange(RangeUpdater):
+    """The Gaussian second-order range update (module docstring)."""
 
-    def _range_terms(self, ev, P: np.ndarray, s: np.ndarray, h: np.ndarray,
-                     Ha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    name = "second_order"
+    token = "sor"
+
+    def terms(self, ev, P: np.ndarray, s: np.ndarray, h: np.ndarray,
+              Ha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return range_second_order_terms(P, s, h, np.ascontiguousarray(Ha[:, :2]), ev.r_var)

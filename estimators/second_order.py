@@ -55,10 +55,11 @@ The window is returned as :math:`(\tilde d, \tilde S)` with
 
 which is positive semi-definite (the residual of the regression of D on the prior)
 and tends to the first-order S(j, k) as the heading variances go to zero (tested).
-:class:`SecondOrderWindow` plugs it into any estimator (prediction, Alg2, the
-centralized EKF): every carried covariance gets :math:`\tilde\Phi P \tilde\Phi^T + \tilde S`,
-the estimator's ``_propagate`` hook receives :math:`(\tilde d, \tilde S)`, and the
-shrunk means at every sub-step are recorded for the metrics.
+:class:`SecondMomentWindow` is the window predictor (``window="second_moment"``) of any
+estimator (:mod:`estimators.components`): every carried covariance gets
+:math:`\tilde\Phi P \tilde\Phi^T + \tilde S`, the estimator's ``_propagate`` hook receives
+:math:`(\tilde d, \tilde S)`, and the shrunk means at every sub-step are recorded for the
+metrics.
 
 Only the prediction windows are second order; lever arms and the reply window
 from a FAUV's transmit instant to now (<= the guard time) stay first order.
@@ -71,9 +72,10 @@ import math
 import numpy as np
 from numba import njit
 
+from .components import WindowPredictor
 from .models import OdometryBlock, apply_phi, f64
 
-__all__ = ["second_order_window", "SecondOrderWindow"]
+__all__ = ["second_order_window", "SecondMomentWindow"]
 
 
 #: accumulator layout of :func:`_so_window_kernel` (per run and vehicle)
@@ -81,18 +83,21 @@ _ACC = 11  # d (2), A, C (2), G (2), H (2), X (2)
 
 
 @njit(cache=True)
-def _so_window_kernel(raw, mean, s0, n0, acc, j, k, qterms, out, dw, S, traj):
-    """Continue the second-moment sums of every (run, vehicle) over sub-steps j .. k-1.
+def _so_window_kernel(raw, mean, s0, n0, acc, js, ks, j0, qterms, out, dw, S, traj):
+    """Continue the second-moment sums of every (run, vehicle) over sub-steps
+    ``js[b]`` .. ``ks[b]`` - 1 of each run b (``ks[b] = js[b]``: run b stays where it is).
 
     ``s0`` (B, N): heading variance at the anchor, ``n0`` (B, N): steps since the
     anchor (updated), ``acc`` (B, N, 11): running sums since the anchor (updated).
     Writes the mean at k, the window's own displacement ``dw``, the means at
-    sub-steps j+1 .. k (``traj``) and S-tilde from the anchor to k (``S``).
+    sub-steps j+1 .. k (``traj[b, i - j0]`` for sub-step i + 1) and S-tilde from the
+    anchor to k (``S``).
     ``qterms`` (1 or N, 3): the (q_a, q_b, q_theta) dt^2 rows of every vehicle or of each.
     """
     B, _, N, _ = raw.shape
     per_vehicle = qterms.shape[0] > 1
     for b in range(B):
+        j, k = js[b], ks[b]
         for v in range(N):
             row = v if per_vehicle else 0
             qa, qb, qt = qterms[row, 0], qterms[row, 1], qterms[row, 2]
@@ -135,9 +140,9 @@ def _so_window_kernel(raw, mean, s0, n0, acc, j, k, qterms, out, dw, S, traj):
                 dim += ai
                 wre += ar
                 wim += ai
-                traj[b, i - j, v, 0] = mean[b, v, 0] + wre
-                traj[b, i - j, v, 1] = mean[b, v, 1] + wim
-                traj[b, i - j, v, 2] = mean[b, v, 2] + (raw[b, i + 1, v, 2] - raw[b, j, v, 2])
+                traj[b, i - j0, v, 0] = mean[b, v, 0] + wre
+                traj[b, i - j0, v, 1] = mean[b, v, 1] + wim
+                traj[b, i - j0, v, 2] = mean[b, v, 2] + (raw[b, i + 1, v, 2] - raw[b, j, v, 2])
             n0[b, v] += k - j
             acc[b, v, 0] = dre
             acc[b, v, 1] = dim
@@ -196,52 +201,50 @@ def second_order_window(odo: OdometryBlock, mean: np.ndarray, heading_var: np.nd
         Means at sub-steps j+1 .. k.
     """
     B, N = odo.B, odo.N
-    state = _AnchorState(B, N)
+    odo.check_window(j, k)
     var_t = f64(heading_var)
     if var_t.shape != (B, N):
         raise ValueError(f"heading_var must have shape {(B, N)}, got {var_t.shape}")
     if not np.all(var_t >= 0.0):
         raise ValueError("heading_var must be >= 0 (a variance) everywhere")
-    state.s0[:] = var_t
-    out, d, S, traj = _continue(odo, state, mean, j, k, q)
-    return out, d, S, traj
-
-
-class _AnchorState:
-    """Per (run, vehicle): heading variance at the anchor, steps and sums since it."""
-
-    def __init__(self, B: int, N: int) -> None:
-        self.s0 = np.zeros((B, N))
-        self.n0 = np.zeros((B, N), np.int64)
-        self.acc = np.zeros((B, N, _ACC))
-
-    def reset(self, where: np.ndarray, heading_var: np.ndarray) -> None:
-        self.s0[where] = heading_var[where]
-        self.n0[where] = 0
-        self.acc[where] = 0.0
-
-
-def _continue(odo: OdometryBlock, state: _AnchorState, mean, j: int, k: int, q):
-    odo._check_window(j, k)
-    B, N = odo.B, odo.N
     mean = f64(mean)
     if mean.shape != (B, N, 3):
         raise ValueError(f"mean must have shape {(B, N, 3)}, got {mean.shape}")
-    qterms, _ = odo._q_terms(q)
+    state = _anchor_state(B, N)
+    state["s0"][:] = var_t
+    js = np.full(B, j, np.int64)
+    return _continue(odo, state, mean, js, np.full(B, k, np.int64), j, k, q)
+
+
+def _anchor_state(B: int, N: int) -> dict[str, np.ndarray]:
+    """Per (run, vehicle): heading variance at the anchor ``s0``, steps since it ``n0`` and
+    the running sums since it ``acc``; the covariance at the anchor ``anchor_cov``, the
+    exact second moment at the last window's end ``exact``, and the belief that window
+    produced (``snap_mean``, ``snap_cov``: a belief that differs from it has been updated)."""
+    return {"s0": np.zeros((B, N)), "n0": np.zeros((B, N), np.int64),
+            "acc": np.zeros((B, N, _ACC)), "anchor_cov": np.zeros((B, N, 3, 3)),
+            "exact": np.zeros((B, N, 3, 3)), "snap_mean": np.full((B, N, 3), np.nan),
+            "snap_cov": np.full((B, N, 3, 3), np.nan)}
+
+
+def _continue(odo: OdometryBlock, state: dict, mean: np.ndarray, js: np.ndarray,
+              ks: np.ndarray, j0: int, k1: int, q):
+    """The second-moment sums continued over run b's sub-steps js[b] .. ks[b] - 1 (the
+    union of the windows is j0 .. k1): the means at k, the windows' displacements,
+    S-tilde from the anchors and the means at sub-steps j0 + 1 .. k1."""
+    B, N = odo.B, odo.N
+    qterms, _ = odo.q_terms(q)
     out = np.empty((B, N, 3))
     d = np.empty((B, N, 2))
     S = np.empty((B, N, 3, 3))
-    traj = np.empty((B, k - j, N, 3))
-    _so_window_kernel(odo.raw, mean, state.s0, state.n0, state.acc, j, k, qterms, out, d,
-                      S, traj)
+    traj = np.empty((B, k1 - j0, N, 3))
+    _so_window_kernel(odo.raw, mean, state["s0"], state["n0"], state["acc"], js, ks, j0,
+                      qterms, out, d, S, traj)
     return out, d, S, traj
 
 
-class SecondOrderWindow:
-    r"""Mixin: an estimator's prediction windows become exact second-moment windows.
-
-    Put it first in the bases (``class X(SecondOrderWindow, Parent)``): it replaces
-    :meth:`Estimator._advance_window` (and extends ``reset``) only.
+class SecondMomentWindow(WindowPredictor):
+    r"""Window predictor: exact second-moment windows (``window="second_moment"``).
 
     Each vehicle's moments are accumulated from its *anchor*, the last instant its
     belief was changed by anything other than a prediction window (an update, a
@@ -258,61 +261,64 @@ class SecondOrderWindow:
                P^{ex}_k = \tilde\Phi_{a,k} P_a \tilde\Phi_{a,k}^T + \tilde S_{a,k}
 
     (the exact moments at k and j from the anchor), so that every carried covariance
-    (``window_covs``; the parent's ``_propagate`` gets :math:`(\tilde d_w, S_w)` for
+    (``window_covs``; the estimator's ``_propagate`` gets :math:`(\tilde d_w, S_w)` for
     joint covariances and REKF Jacobians) is
     :math:`\tilde\Phi_w P \tilde\Phi_w^T + S_w` and the vehicle's own covariance is
-    the exact one :math:`P^{ex}_k` (when the parent carries it with other Jacobians, e.g.
-    FEJ, it gets the exact increment :math:`S_w` on top of them). Each vehicle uses its
-    own filter's heading variance (``self.cov[..., 2, 2]``: the local filter, or the
+    the exact one :math:`P^{ex}_k` (when the estimator carries it with other Jacobians,
+    e.g. FEJ, it gets the exact increment :math:`S_w` on top of them). Each vehicle uses
+    its own filter's heading variance (``est.cov[..., 2, 2]``: the local filter, or the
     joint marginal for the centralized EKF). The means at every sub-step are recorded
     as marks of the track (they are no longer the odometry chain carried from the
     window start).
+
+    Windows of their own in each run (a GPS fix in some runs) are carried run by run
+    with the same operations as a window shared by the batch, so a run's numbers never
+    depend on the other runs of its batch. The state lives in ``est.window_state``.
     """
 
-    _so_state: _AnchorState | None = None
+    name = "second_moment"
+    token = "smw"
 
-    def reset(self, mean0: np.ndarray, cov0: np.ndarray) -> None:
-        self._so_state = None
-        self._so_snap = None
-        super().reset(mean0, cov0)
-
-    def advance(self, k: int, runs: np.ndarray | None = None) -> None:
-        """As :meth:`Estimator.advance`, but a GPS fix in some runs splits the window of
-        every run: the per-run split would carry those runs with the first-order window.
-        The split is exact for the second-moment sums (their anchor carries across it),
-        so only the 1e-13-level batch independence with surfacing is given up."""
-        super().advance(k, None)
-
-    def _advance_window(self, j: int, k: int) -> None:
-        start = self.mean
-        cov_j = self.cov
-        B, N = self.B, self.N
-        st = self._so_state
+    def carry(self, est, j, k, shared: tuple[int, int] | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        start = est.mean
+        cov_j = est.cov
+        B, N = est.B, est.N
+        st = est.window_state
         if st is None:
-            st = self._so_state = _AnchorState(B, N)
-            self._so_anchor_cov = np.zeros((B, N, 3, 3))
-            self._so_exact = np.zeros((B, N, 3, 3))
-            moved = np.ones((B, N), bool)
-        else:
-            m_snap, c_snap = self._so_snap
-            moved = np.any(start != m_snap, axis=2) | np.any(cov_j != c_snap, axis=(2, 3))
+            st = est.window_state = _anchor_state(B, N)
+        # an updated belief (or the first window) starts a new anchor
+        moved = np.any(start != st["snap_mean"], axis=2) \
+            | np.any(cov_j != st["snap_cov"], axis=(2, 3))
         if moved.any():
-            st.reset(moved, np.maximum(cov_j[..., 2, 2], 0.0))
-            self._so_anchor_cov[moved] = cov_j[moved]
-            self._so_exact[moved] = cov_j[moved]
-        mean, dw, S_a, traj = _continue(self.odo, st, start, j, k, self.q)
+            st["s0"][moved] = np.maximum(cov_j[..., 2, 2], 0.0)[moved]
+            st["n0"][moved] = 0
+            st["acc"][moved] = 0.0
+            st["anchor_cov"][moved] = cov_j[moved]
+            st["exact"][moved] = cov_j[moved]
+        per_run = isinstance(j, np.ndarray)
+        if per_run:
+            js, ks = j, k
+            j0, k1 = int(js.min()), int(ks.max())
+        else:
+            js, ks, j0, k1 = np.full(B, j, np.int64), np.full(B, k, np.int64), j, k
+        mean, dw, S_a, traj = _continue(est.odo, st, start, js, ks, j0, k1, est.q)
         # the exact second moment at k from the anchor, and its increment over the window
-        # (against the exact moment at j, which the parent may carry with other Jacobians)
-        P_exact = apply_phi(self._so_anchor_cov, st.acc[..., :2], S_a)
-        S_w = P_exact - apply_phi(self._so_exact, dw)
+        # (against the exact moment at j, which the estimator may carry with other Jacobians)
+        P_exact = apply_phi(st["anchor_cov"], st["acc"][..., :2], S_a)
+        S_w = P_exact - apply_phi(st["exact"], dw)
         S_w = 0.5 * (S_w + np.swapaxes(S_w, -1, -2))
-        self._so_exact = P_exact
-        for name in self.window_covs:
-            setattr(self, name, apply_phi(getattr(self, name), dw, S_w))
-        self.mean = mean
-        self.track.add(j, k, start)
-        for t in range(k - j):
-            self.track.mark(j + 1 + t, traj[:, t])
-        self._propagate(j, k, dw, S_w, start[..., 2])
-        self.k = k
-        self._so_snap = (self.mean.copy(), self.cov.copy())
+        st["exact"] = P_exact
+        for name in est.window_covs:
+            setattr(est, name, apply_phi(getattr(est, name), dw, S_w))
+        est.mean = mean
+        est.track.add(j, k, start)
+        for t in range(k1 - j0):  # sub-step j0 + 1 + t, in the runs whose window holds it
+            est.track.mark(j0 + 1 + t, traj[:, t],
+                           (js <= j0 + t) & (j0 + t < ks) if per_run else None)
+        return dw, S_w
+
+    def finish(self, est) -> None:
+        st = est.window_state  # the belief the window produced (after ``_propagate``)
+        st["snap_mean"] = est.mean.copy()
+        st["snap_cov"] = est.cov.copy()

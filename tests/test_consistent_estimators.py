@@ -1,22 +1,58 @@
-"""FEJ and second-moment variants: they reduce to their parents, and FEJ keeps the
-team's global translation and rotation unobservable (no information gained along them)."""
+"""The estimator variants: every combination of an architecture with FEJ, the second-moment
+window and the second-order range update (:mod:`estimators.variants`) is built, equals its
+parent in the limit where its choice cannot matter, keeps runs batch-independent and
+branches with ``load_runs``; FEJ gains no information along the team's global translation
+and rotation; the presets resolve under their old names."""
 
 from __future__ import annotations
+
+import functools
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
 
 from coopnav_env import preset
-from coopnav_env.runner import estimator_from_config
+from coopnav_env.runner import estimator_from_config, run_monte_carlo
 from coopnav_env.world import World
-from estimators import available, drive_block, make_estimator
+from estimators import (
+    REGISTRY,
+    available,
+    canonical_name,
+    drive_block,
+    estimator_class,
+    make_estimator,
+)
 from estimators.models import OdometryBlock, apply_phi
 from estimators.second_order import second_order_window
+from estimators.variants import ALIASES, PRESETS, RANGES, WINDOWS, Variant, variant_name
 
-NEW = ("prediction_som", "alg2_fej", "alg2_fej_som", "alg2_fej_so", "cekf_fej", "cekf_fej_som",
-       "cekf_fej_so")
 INSTANT = dict(acoustic__sound_speed=float("inf"), acoustic__guard_time=0.0,
                acoustic__quantize=False, gps__schedule="none")
+DEFAULT = {"fej": False, "window": "first_order", "ranges": "linear"}
+KW = dict(n_vehicles=3, dt=0.1, q=(0.02, 0.02, 1e-4), range_var=0.5)
+
+
+def _combinations() -> list[Variant]:
+    """Every combination the package's architectures implement."""
+    available()  # the package's files are scanned
+    out = []
+    for base in REGISTRY.scanned:
+        if not isinstance(REGISTRY.get(base), type):
+            continue
+        choices = estimator_class(base).choices
+        for fej in (False, True) if "fej" in choices else (False,):
+            for window in WINDOWS:
+                for ranges in RANGES if "ranges" in choices else ("linear",):
+                    out.append(Variant(base, fej, window, ranges))
+    return out
+
+
+COMBOS = _combinations()
+NAMES = [v.name for v in COMBOS]
+#: (child, the choice, parent): the child with that one choice back at its default
+PAIRS = [(v.name, axis, Variant(**{**v.__dict__, axis: DEFAULT[axis]}).name)
+         for v in COMBOS for axis in DEFAULT if getattr(v, axis) != DEFAULT[axis]]
 
 
 def _run(cfg, names, runs=6, seed=2, setup=None, **kw):
@@ -38,10 +74,210 @@ def _run(cfg, names, runs=6, seed=2, setup=None, **kw):
     return ests, {n: np.concatenate(t, axis=1) for n, t in trk.items()}
 
 
-def test_registered():
+#: the paper's noise, and the limit in which each choice cannot matter
+SETTINGS = {
+    "paper": {},
+    # heading variance -> 0: the second-moment window is the first-order one, and the FEJ
+    # Jacobians (they change only the J d terms, which multiply heading covariances) too
+    "window": {"odometry__var_turn": 1e-12},
+    "fej": {"odometry__var_turn": 1e-12},
+    # relative-position covariance / range -> 0: no curvature term in the range update
+    "ranges": {"odometry__var_turn": 1e-14, "odometry__var_vx": 1e-12,
+               "odometry__var_vy": 1e-12},
+}
+
+
+@functools.cache
+def _every_combination(setting: str):
+    return _run(preset("paper_table1", duration=60.0, **SETTINGS[setting]), NAMES)
+
+
+def test_every_combination_is_built_and_named_by_the_grammar():
+    assert len(COMBOS) == 28  # 2 windows x (prediction, ci, cona, cona_modified), 4 alg1,
+    assert len(set(NAMES)) == len(NAMES)  # 8 alg2, 8 cekf
+    for v in COMBOS:
+        by_args = make_estimator(v.base, **KW, **v.options())
+        by_name = make_estimator(v.name, **KW)
+        assert by_args.name == by_name.name == v.name == canonical_name(v.name)
+        assert type(by_args) is type(by_name) is estimator_class(v.name)
+        assert (by_name.fej, by_name.window.name, by_name.ranges.name) == \
+            (v.fej, v.window, v.ranges)
+    assert make_estimator("alg2", **KW, fej=True, window="second_moment",
+                          ranges="second_order").name == "alg2_fej_smw_sor"
+
+
+def test_presets_keep_their_old_names_as_aliases():
+    assert ALIASES == {"prediction_som": "prediction_smw", "alg2_fej_som": "alg2_fej_smw",
+                       "alg2_fej_so": "alg2_fej_smw_sor", "cekf_fej_som": "cekf_fej_smw",
+                       "cekf_fej_so": "cekf_fej_smw_sor"}
     have = available()
-    for n in NEW:
-        assert n in have
+    for v, old in PRESETS:
+        assert v.name in have and v.name in available(aliases=False)
+        if old is not None:  # the old name builds exactly the preset
+            assert old in have and old not in available(aliases=False)
+            e = make_estimator(old, **KW)
+            assert e.name == v.name and canonical_name(old) == v.name
+    # an argument overrides a preset's choice (the old flag's name included)
+    assert make_estimator("alg2_fej", **KW, first_estimates=False).name == "alg2"
+    assert make_estimator("alg2_fej_so", **KW, ranges="linear").name == "alg2_fej_smw"
+
+
+@pytest.mark.parametrize("name, match", [
+    ("alg2_sor_fej", "estimator must be one of"),  # tokens out of the grammar's order
+    ("alg3_fej", "estimator must be one of"),
+    ("alg1_fej", "alg1 has no fej choice"),
+    ("prediction_sor", "prediction has no ranges choice"),
+])
+def test_names_outside_the_grammar_are_refused(name, match):
+    with pytest.raises(ValueError, match=match):
+        make_estimator(name, **KW)
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"fej": "yes"}, "fej must be True or False"),
+    ({"first_estimates": "yes"}, "first_estimates must be True or False"),
+    ({"window": "third"}, "window must be one of 'first_order', 'second_moment'"),
+    ({"ranges": "cubic"}, "ranges must be one of 'linear', 'second_order'"),
+])
+def test_choices_are_validated(kw, match):
+    with pytest.raises(ValueError, match=match):
+        make_estimator("cekf", **KW, **kw)
+
+
+# ----------------------------------------------------------------------- the limits
+@pytest.mark.parametrize("child, axis, parent", PAIRS,
+                         ids=[f"{c}-{p}" for c, _, p in PAIRS])
+def test_each_choice_equals_its_parent_in_its_limit(child, axis, parent):
+    """Every combination with one choice switched back is its parent where that choice
+    cannot matter (``SETTINGS``), and differs clearly at the paper's noise."""
+    ests, trk = _every_combination(axis)
+    assert np.abs(trk[child] - trk[parent]).max() < 1e-6
+    c, p = ests[child].cov, ests[parent].cov
+    assert np.abs(c - p).max() < 1e-6 * np.abs(p).max()
+    if hasattr(ests[parent], "P"):
+        np.testing.assert_allclose(ests[child].P, ests[parent].P, rtol=0,
+                                   atol=1e-6 * np.abs(ests[parent].P).max())
+    ests, trk = _every_combination("paper")
+    assert np.abs(trk[child] - trk[parent]).max() > 0.1
+    assert np.abs(ests[child].cov - ests[parent].cov).max() > 1e-3 * np.abs(
+        ests[parent].cov).max()
+
+
+def test_every_combination_keeps_covariances_symmetric_psd():
+    cfg = preset("paper_table1", duration=300.0, acoustic__packet_loss=0.2)
+    ests, _ = _run(cfg, NAMES, runs=4)
+    for e in ests.values():
+        e.check_numerics()
+        mean, cov = e.beliefs()
+        np.testing.assert_allclose(cov, np.swapaxes(cov, -1, -2), rtol=1e-12, atol=1e-12)
+        if hasattr(e, "P"):
+            assert np.linalg.eigvalsh(e.P).min() > -1e-9
+
+
+def test_every_combination_of_alg2_is_the_cekf_with_two_vehicles():
+    """Section III's algebra survives every choice: with one FAUV Alg2 is the CEKF."""
+    cfg = preset("paper_table1", n_auvs=2, duration=120.0, **INSTANT)
+    pairs = [(v.name, variant_name("cekf", v.fej, v.window, v.ranges))
+             for v in COMBOS if v.base == "alg2"]
+    assert len(pairs) == 8
+    ests, trk = _run(cfg, [n for pair in pairs for n in pair], runs=8)
+    for a_name, c_name in pairs:
+        a, c = ests[a_name], ests[c_name]
+        assert int(a.updates.sum()) == int(c.updates.sum()) > 0
+        assert np.abs(trk[a_name] - trk[c_name]).max() < 1e-8, a_name
+        assert np.abs(a.cov - c.cov).max() < 1e-8
+        np.testing.assert_allclose(a.P, c.P, atol=1e-8)
+
+
+# ----------------------------------------------------------------------- batches
+def _surfacing(world, ests):
+    """A different FAUV surfaces in each run, at times of its own (per-run windows)."""
+    cmd = np.zeros((world.B, world.N), bool)
+    runs = np.array([int(s.spawn_key[0]) for s in world.seeds])
+    cmd[np.arange(world.B), 1 + (runs + world.slot // 3) % 3] = (world.slot + runs) % 4 < 2
+    return np.full(world.B, 1 + world.slot % 3), cmd
+
+
+class _Recording:
+    """A window predictor that notes which estimators were given per-run windows."""
+
+    def __init__(self, inner, name, seen):
+        self.inner, self.name, self.seen = inner, name, seen
+
+    def start(self, est):
+        self.inner.start(est)
+
+    def carry(self, est, j, k, shared=None):
+        if isinstance(j, np.ndarray):
+            self.seen.add(self.name)
+        return self.inner.carry(est, j, k, shared)
+
+    def finish(self, est):
+        self.inner.finish(est)
+
+
+def test_every_combination_splits_windows_run_by_run():
+    """GPS fixes in some runs split only those runs' windows, whatever the window
+    predictor: every run of a batch equals the same run computed alone, bit for bit."""
+    cfg = preset("default", duration=120.0, gps__surface_time=3.0, gps__dive_time=2.0)
+    seen: set[str] = set()
+
+    def recording(name):
+        def factory(c):
+            e = estimator_from_config(name, c)
+            e.window = _Recording(e.window, name, seen)
+            return e
+        return factory
+
+    batch = run_monte_carlo(cfg, {n: recording(n) for n in NAMES}, runs=5, seed=7,
+                            policy=_surfacing, progress=False, record=True)
+    assert seen == set(NAMES)  # every one was given windows of their own
+    for r in (0, 3):
+        alone = run_monte_carlo(cfg, NAMES, runs=1, seed=7, run_offset=r, policy=_surfacing,
+                                progress=False, record=True)
+        for n in NAMES:
+            np.testing.assert_array_equal(batch.err[n][r], alone.err[n][0], err_msg=n)
+            np.testing.assert_array_equal(batch.nees[n][r], alone.nees[n][0], err_msg=n)
+            np.testing.assert_array_equal(batch.traj[n][r], alone.traj[n][0], err_msg=n)
+
+
+def _take(ev, idx, B):
+    """Runs ``idx`` of an event (its per-run arrays)."""
+    return replace(ev, **{f.name: getattr(ev, f.name)[idx] for f in fields(ev)
+                          if isinstance(getattr(ev, f.name), np.ndarray)
+                          and getattr(ev, f.name).shape[:1] == (B,)})
+
+
+def test_every_combination_branches_with_load_runs():
+    """load_runs copies every per-run array (the window predictor's state included): the
+    copied runs continue exactly as their source runs."""
+    cfg = preset("paper_table1", duration=40.0)
+    world = World(cfg, seeds=3, batch=4)
+    mean0, cov0 = world.reset()
+    ests = {n: estimator_from_config(n, cfg) for n in NAMES}
+    for e in ests.values():
+        e.reset(mean0, cov0)
+    blocks = [world.step_slot() for _ in range(cfg.n_slots)]
+    half = len(blocks) // 2
+    for b in blocks[:half]:
+        for e in ests.values():
+            drive_block(e, b.odometry(), b.events)
+    idx = np.array([2, 0])
+    for n, src in ests.items():
+        copy = estimator_from_config(n, cfg)
+        copy.load_runs(src, idx)
+        for b in blocks[half:]:
+            odo = b.odometry()
+            full = drive_block(src, odo, b.events)
+            part = OdometryBlock(odo.u[idx], odo.dt, odo.q, raw=np.ascontiguousarray(
+                odo.raw[idx]))
+            got = drive_block(copy, part, [_take(ev, idx, 4) for ev in b.events])
+            np.testing.assert_array_equal(got, full[idx], err_msg=n)
+        # (CONA's fix covariance differs from its source's by 1 ulp with a batch of 2)
+        np.testing.assert_allclose(copy.cov, src.cov[idx], rtol=1e-15, atol=1e-17, err_msg=n)
+    other = estimator_from_config("alg2_fej", cfg)
+    with pytest.raises(ValueError, match="load_runs needs a reset alg2_fej"):
+        other.load_runs(ests["alg2"], idx)
 
 
 # ----------------------------------------------------------------------- the window itself
@@ -111,44 +347,6 @@ def test_second_order_window_rejects_bad_input():
         second_order_window(odo, mean, np.ones((odo.B, odo.N)), 5, 2)
 
 
-@pytest.mark.parametrize("name", ["alg2_fej", "cekf_fej"])
-def test_first_estimates_flag_is_validated(name):
-    with pytest.raises(ValueError, match="first_estimates"):
-        make_estimator(name, n_vehicles=3, dt=0.1, q=(0.02, 0.02, 1e-4), range_var=0.5,
-                       first_estimates="yes")
-
-
-# ----------------------------------------------------------------------- reductions
-@pytest.mark.parametrize("child,parent", [("alg2_fej", "alg2"), ("cekf_fej", "cekf")])
-def test_fej_switched_off_is_the_parent(child, parent):
-    cfg = preset("paper_table1", duration=60.0)
-    ests, trk = _run(cfg, [child, parent], **{child: {"first_estimates": False}})
-    np.testing.assert_array_equal(trk[child], trk[parent])
-    np.testing.assert_array_equal(ests[child].cov, ests[parent].cov)
-
-
-@pytest.mark.parametrize("child,parent", [("prediction_som", "prediction"),
-                                          ("alg2_fej_som", "alg2_fej"),
-                                          ("cekf_fej_som", "cekf_fej")])
-def test_second_order_variants_reduce_to_their_parent_at_small_noise(child, parent):
-    cfg = preset("paper_table1", duration=60.0, odometry__var_turn=1e-12)
-    ests, trk = _run(cfg, [child, parent])
-    assert np.abs(trk[child] - trk[parent]).max() < 1e-6
-    c, p = ests[child].cov, ests[parent].cov
-    assert np.abs(c - p).max() < 1e-6 * np.abs(p).max()
-
-
-@pytest.mark.parametrize("child,parent", [("alg2_fej_so", "alg2_fej_som"),
-                                          ("cekf_fej_so", "cekf_fej_som")])
-def test_second_order_range_reduces_to_first_order_with_small_uncertainty(child, parent):
-    cfg = preset("paper_table1", duration=60.0, odometry__var_turn=1e-14,
-                 odometry__var_vx=1e-12, odometry__var_vy=1e-12)
-    ests, trk = _run(cfg, [child, parent])
-    assert int(ests[child].updates.sum()) > 0
-    assert np.abs(trk[child] - trk[parent]).max() < 1e-8
-    assert np.abs(ests[child].cov - ests[parent].cov).max() < 1e-8
-
-
 def test_second_order_range_terms_closed_form():
     """P_r = s^2 I: correction s^2 / (2 h), extra variance s^4 / (2 h^2); zero along u."""
     from estimators.range_second_order import range_second_order_terms
@@ -169,39 +367,16 @@ def test_second_order_range_terms_closed_form():
     np.testing.assert_allclose(R[:, 0, 0], 0.5, atol=1e-15)
 
 
-def test_second_order_changes_things_at_the_paper_noise():
-    cfg = preset("paper_table1", duration=100.0)
-    ests, trk = _run(cfg, ["prediction_som", "prediction"])
-    assert np.abs(trk["prediction_som"] - trk["prediction"]).max() > 1e-3
-
-
-def test_fej_alg2_equals_fej_cekf_with_two_vehicles():
-    """Section III's algebra survives FEJ: with one FAUV Alg2 is still the CEKF."""
-    cfg = preset("paper_table1", n_auvs=2, duration=120.0, **INSTANT)
-    for pair in (("alg2_fej", "cekf_fej"), ("alg2_fej_som", "cekf_fej_som"),
-                 ("alg2_fej_so", "cekf_fej_so")):
-        ests, trk = _run(cfg, list(pair), runs=8)
-        a, c = ests[pair[0]], ests[pair[1]]
-        assert int(a.updates.sum()) == int(c.updates.sum()) > 0
-        assert np.abs(trk[pair[0]] - trk[pair[1]]).max() < 1e-8
-        assert np.abs(a.cov - c.cov).max() < 1e-8
-        np.testing.assert_allclose(a.P, c.P, atol=1e-8)
-
-
 def test_fej_changes_the_estimates_not_the_messages():
-    cfg = preset("paper_table1", duration=60.0)
-    ests, trk = _run(cfg, ["alg2_fej", "alg2", "cekf_fej", "cekf", "alg2_fej_so"])
-    assert np.abs(trk["alg2_fej"] - trk["alg2"]).max() > 1e-4
-    assert np.abs(trk["cekf_fej"] - trk["cekf"]).max() > 1e-4
-    # the paper's 2-parameter Jacobian message in the same 27-byte uplink, 18-byte reply
     from estimators.alg2_slam_ekf import ALG2_UPLINK
 
-    for n in ("alg2_fej", "alg2_fej_so"):
-        e = ests[n]
-        assert e.uplink is ALG2_UPLINK and e.uplink.size == 27 <= 32
-        assert e.downlink.size == 18
-        assert "jac" in e.uplink.names
-        np.testing.assert_array_equal(e.bytes_sent, ests["alg2"].bytes_sent)
+    ests, _ = _every_combination("paper")
+    for v in COMBOS:
+        if v.base == "alg2":  # the paper's 2-parameter Jacobian, 27-byte uplink, 18-byte reply
+            e = ests[v.name]
+            assert e.uplink is ALG2_UPLINK and e.uplink.size == 27 <= 32
+            assert e.downlink.size == 18 and "jac" in e.uplink.names
+            np.testing.assert_array_equal(e.bytes_sent, ests["alg2"].bytes_sent)
 
 
 # ----------------------------------------------------------------------- observability
@@ -209,8 +384,10 @@ def _track(e):
     e.track_nullspace = True
 
 
-@pytest.mark.parametrize("name", ["cekf_fej", "alg2_fej", "cekf_fej_som", "alg2_fej_som",
-                                  "cekf_fej_so", "alg2_fej_so"])
+FEJ = [v.name for v in COMBOS if v.fej]
+
+
+@pytest.mark.parametrize("name", FEJ)
 def test_fej_gains_no_information_along_the_unobservable_directions(name):
     """sum_k (H_k N_k)^2 / R along global x, y translation and rotation: zero with FEJ,
     clearly not without it (the standard filters' spurious information)."""
@@ -219,7 +396,7 @@ def test_fej_gains_no_information_along_the_unobservable_directions(name):
     info = ests[name].null_info
     assert int(ests[name].updates.sum()) > 8 * 20
     # the same filters without FEJ, on the same runs
-    std, _ = _run(cfg, [name], runs=8, setup=_track, **{name: {"first_estimates": False}})
+    std, _ = _run(cfg, [name], runs=8, setup=_track, **{name: {"fej": False}})
     spurious = std[name].null_info
     assert np.all(info[:, :2] < 1e-18)  # translation: invariant for both
     assert np.all(spurious[:, :2] < 1e-18)
@@ -233,29 +410,6 @@ def test_fej_gains_no_information_along_the_unobservable_directions(name):
     np.testing.assert_allclose(e.null, team_nullspace(first), atol=1e-8)
 
 
-def test_covariances_stay_symmetric_psd():
-    cfg = preset("paper_table1", duration=300.0, acoustic__packet_loss=0.2)
-    ests, _ = _run(cfg, list(NEW), runs=6)
-    for e in ests.values():
-        e.check_numerics()
-        mean, cov = e.beliefs()
-        np.testing.assert_allclose(cov, np.swapaxes(cov, -1, -2), rtol=1e-12, atol=1e-12)
-        if hasattr(e, "P"):
-            assert np.linalg.eigvalsh(e.P).min() > -1e-9
-
-
-def test_runs_are_batch_independent():
-    """A run's numbers are the same alone or in a batch (bit-identical)."""
-    from coopnav_env.rng import run_seeds
-
-    cfg = preset("paper_table1", duration=60.0)
-    names = ["alg2_fej_so", "cekf_fej_so", "alg2_fej_som", "cekf_fej_som", "prediction_som"]
-    _, full = _run(cfg, names, runs=3, seed=run_seeds(4, 3))
-    _, alone = _run(cfg, names, runs=1, seed=run_seeds(4, 1, offset=2))
-    for n in names:
-        np.testing.assert_array_equal(full[n][2:], alone[n])
-
-
 # ----------------------------------------------------------------------- reproduce, CLI
 def test_table1_extra_rows_leave_the_papers_rows_bit_identical():
     from coopnav_env.reproduce import table1, table1_estimators
@@ -264,7 +418,7 @@ def test_table1_extra_rows_leave_the_papers_rows_bit_identical():
     alone = table1(runs=16, seed=0, estimators=rows, progress=False)
     both = table1(runs=16, seed=0, progress=False)
     assert list(both["algorithms"]) == table1_estimators(variants=True)
-    assert both["algorithms"].keys() - rows >= {"alg2_fej", "cekf_fej_so"}
+    assert both["algorithms"].keys() - rows == {v.name for v, _ in PRESETS}  # no alias
     for n in rows:
         for key in ("mean_error_m", "variance", "nees_cauv", "fauv_mean_error_m"):
             assert both["algorithms"][n][key] == alone["algorithms"][n][key], (n, key)
@@ -279,15 +433,17 @@ def test_consistency_command_unobservable_nees_and_plot(tmp_path, capsys):
     cfg.write_text('preset = "paper_table1"\nduration = 60.0\n')
     png = tmp_path / "p" / "nees.png"
     rc = main(["consistency", "--config", str(cfg), "--runs", "6", "--json", "--plot", str(png),
-               "--estimators", "prediction", "alg1", "alg2", "alg2_fej", "cekf_fej_som"])
+               "--estimators", "prediction", "alg1", "alg2", "alg2_fej", "cekf_fej_smw",
+               "cekf_fej_som"])
     assert rc == 0
     rep = json.loads(capsys.readouterr().out)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     est = rep["estimators"]
     assert est["alg1"]["unobservable_anees"] is None  # no joint covariance
-    for n in ("prediction", "alg2", "alg2_fej", "cekf_fej_som"):
+    for n in ("prediction", "alg2", "alg2_fej", "cekf_fej_smw"):
         assert est[n]["unobservable_anees"] > 0 and est[n]["rotation_anees"] > 0
         assert len(est[n]["unobservable_anees_per_slot"]) == rep["slots"]
+    assert est["cekf_fej_som"] == est["cekf_fej_smw"]  # the old name: the same filter
     assert rep["bounds_95"]["rotation_1dof"][0] < 1 < rep["bounds_95"]["rotation_1dof"][1]
 
 

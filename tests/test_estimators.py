@@ -9,13 +9,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimators import available, drive_block, estimator_class, make_estimator
+from estimators import available, drive_block, make_estimator
 from estimators.alg2_slam_ekf import ALG2_UPLINK, FLAG_ABSOLUTE
 from estimators.base import POSE_COV_REPLY, POSE_COV_UPLINK
 from estimators.cona import CONA_REPLY, CONA_UPLINK, intersect_circles
 from estimators.covariance_intersection import _trace_xy
 from estimators.events import GpsEvent, RangeEvent, TxEvent
 from estimators.models import OdometryBlock
+from estimators.variants import ALIASES
 
 DT = 0.1
 R = 0.5
@@ -69,11 +70,12 @@ def test_registry_is_the_modules_estimators_dicts():
     for m in pkgutil.iter_modules(estimators.__path__):
         for name, cls in getattr(importlib.import_module(f"estimators.{m.name}"),
                                  "ESTIMATORS", {}).items():
-            assert name not in found and cls.name == name
+            # a class under its own name, or a variant preset under its name or its alias
+            assert name not in found and cls.name in (name, ALIASES.get(name))
             found[name] = cls
     assert {"prediction", "alg1", "alg2", "cekf", "ci", "cona"} <= set(found)
     # the package's files (estimators other tests register come after them)
-    assert {n: estimator_class(n) for n in estimators.REGISTRY.scanned} == found
+    assert {n: estimators.REGISTRY.get(n) for n in estimators.REGISTRY.scanned} == found
     assert available()[:len(found)] == estimators.REGISTRY.scanned
     with pytest.raises(ValueError, match="estimator must be one of"):
         make_estimator("alg3", n_vehicles=2, dt=DT, q=(0, 0, 0), range_var=R)

@@ -1,5 +1,5 @@
-"""The Joseph update and the SEKF predict kernels agree with their numpy references
-(``joseph_reference``, ``sekf_predict_reference``), unsplit and split by run (parallel
+"""The Joseph update and the SEKF predict kernels (FEJ included) agree with their numpy
+references (``joseph_reference``, ``sekf_predict_reference``), unsplit and split by run (parallel
 twins, thread pool), with shared and per-run Jacobians and noise, B = 1 included."""
 
 from __future__ import annotations
@@ -69,24 +69,38 @@ def _sekf_args(rng, B, N, has_msg):
     return (x, _spd(rng, B, n3), anchor, rng.normal(size=(B, N, 2)), _spd(rng, B, N, 3),
             angles(B), table, rng.integers(1, N, B), has_msg, rng.normal(size=(B, 2)),
             angles(B), _spd(rng, B, 3), rng.random(B) < 0.4, rng.normal(size=B),
-            rng.normal(size=B))
+            rng.normal(size=B), rng.normal(size=(B, N, 2)) * 10)
 
 
 @pytest.mark.parametrize("B", [1, 5])
 @pytest.mark.parametrize("has_msg", [False, True])
-def test_sekf_predict_kernel_matches_its_reference(split, B, has_msg):
-    rng = np.random.default_rng(B + 7 * has_msg)
+@pytest.mark.parametrize("fej", [False, True])
+def test_sekf_predict_kernel_matches_its_reference(split, B, has_msg, fej):
+    """Alg2's SEKF prediction, with and without first-estimates Jacobians."""
+    rng = np.random.default_rng(B + 7 * has_msg + 13 * fej)
     for N in (2, 4):
-        args = _sekf_args(rng, B, N, has_msg)
-        x_out, P_out = np.empty_like(args[0]), np.empty_like(args[1])
-        _sekf_predict_kernel(*args, x_out, P_out)
-        x_ref, P_ref = sekf_predict_reference(*args)
-        np.testing.assert_allclose(x_out, x_ref, **TOL)
-        np.testing.assert_allclose(P_out, P_ref, **TOL)
+        args = (*_sekf_args(rng, B, N, has_msg), fej)
+        out = (np.empty_like(args[0]), np.empty_like(args[1]), np.empty((B, N, 2)),
+               np.empty((B, N), bool), np.empty((B, N, 2)))
+        _sekf_predict_kernel(*args, *out)
+        ref = sekf_predict_reference(*args)
+        for got, want in zip(out, ref):
+            np.testing.assert_allclose(got, want, **TOL)
+        x_out, P_out, d_used, move, first_out = out
         if has_msg:  # an absolute message replaced the sender's entry: no cross terms
             for b in np.flatnonzero(args[12]):
                 o = 3 * args[7][b]
                 assert not np.any(P_out[b, o:o + 3, :o]) and not np.any(P_out[b, :o, o:o + 3])
+        # the moved entries' first estimates are their predictions; FEJ moves them by the
+        # prediction minus the old first estimate, the standard filter by the displacement
+        assert move[:, 0].all()
+        np.testing.assert_array_equal(first_out[:, 0], x_out[:, :2])
+        if fej:
+            np.testing.assert_allclose(d_used[:, 0], x_out[:, :2] - args[15][:, 0], **TOL)
+        else:
+            np.testing.assert_allclose(d_used[:, 0], x_out[:, :2] - args[0][:, :2], **TOL)
+    if split == "twins" and B > 1 and threads.twins_ready():
+        assert _sekf_predict_kernel.twin.signatures  # the generated twin did the work
 
 
 def test_a_layout_names_every_argument():

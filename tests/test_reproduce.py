@@ -44,11 +44,11 @@ def test_table1_command_writes_the_documented_json(tmp_path, capsys):
     assert data["runs"] == 12
     # every registered estimator: the paper's rows, the references, then the variants
     assert list(data["algorithms"]) == table1_estimators(variants=True)
-    assert sorted(data["algorithms"]) == sorted(available())
+    assert sorted(data["algorithms"]) == sorted(available(aliases=False))
     assert table1_estimators()[:5] == list(PAPER_TABLE1)
     assert table1_estimators() == ["prediction", "cona", "cona_modified", "alg1", "alg2", "cekf",
                                    "ci"]
-    assert table1_estimators(variants=True).index("prediction_som") == 7
+    assert table1_estimators(variants=True).index("prediction_smw") == 7
     for s in data["algorithms"].values():
         assert s["mean_error_m"] > 0 and s["variance"] >= 0
     meta = json.loads((out / "run.json").read_text())

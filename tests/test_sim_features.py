@@ -356,12 +356,9 @@ def test_monte_carlo_runs_with_their_own_surfacing_equal_runs_alone():
     assert batch.surface_seconds[:, 1:].sum(axis=0).min() > 0
 
 
-def test_subclasses_that_override_the_window_get_full_advances():
+@pytest.mark.parametrize("window", ["first_order", "second_moment"])
+def test_a_fix_in_one_run_splits_only_that_runs_window(window):
     from estimators.prediction import PredictionOnly
-
-    class Custom(PredictionOnly):
-        def _advance_window(self, j, k):
-            super()._advance_window(j, k)
 
     cfg = preset("default", duration=10.0, gps__surface_time=0.0)
     w = World(cfg, seeds=0, batch=3)
@@ -370,13 +367,15 @@ def test_subclasses_that_override_the_window_get_full_advances():
     blk = w.step_slot(np.ones(3, np.int64), surf)
     gps = [e for e in blk.events if isinstance(e, GpsEvent)]
     assert gps and not gps[0].mask[1:].any()
-    for cls, lags in ((PredictionOnly, True), (Custom, False)):
-        est = cls(n_vehicles=4, dt=0.1, q=cfg.odometry.q, range_var=0.5)
-        est.reset(*w.belief0)
-        est.begin_block(blk.odometry())
-        est.advance(gps[0].index, runs=gps[0].mask.any(axis=1))
-        assert (est._lag is not None) == lags
-        assert est.k == gps[0].index
+    est = PredictionOnly(n_vehicles=4, dt=0.1, q=cfg.odometry.q, range_var=0.5, window=window)
+    est.reset(*w.belief0)
+    before = est.mean.copy()
+    est.begin_block(blk.odometry())
+    est.advance(gps[0].index, runs=gps[0].mask.any(axis=1))
+    np.testing.assert_array_equal(est._lag, [gps[0].index, 0, 0])  # the others lag behind
+    assert est.k == gps[0].index
+    np.testing.assert_array_equal(est.mean[1:], before[1:])
+    assert np.any(est.mean[0] != before[0])
 
 
 @pytest.mark.parametrize("acq, first", [(2.5, 8.0), (3.0, 8.0), (3.1, 9.0), (0.0, 6.0)])
