@@ -41,6 +41,8 @@ __all__ = ["World", "Block", "RangeStats", "available_memory", "run_bytes", "che
 
 #: share of the available memory one batch may take (the estimate is conservative too)
 MEMORY_FRACTION = 0.8
+#: needs up to this many bytes are not checked against the machine
+SMALL_BYTES = 64 * 2**20
 
 
 def available_memory() -> int | None:
@@ -132,11 +134,13 @@ def check_memory(name: str, count: int, per_item: int, fixed: int = 0,
     scale, unit : float, str
         ``name``'s value is ``count * scale`` ``unit`` (a duration of ``count`` steps).
     """
+    need = count * per_item + fixed
+    if available is None and need <= SMALL_BYTES:
+        return  # no machine lacks this much: skip reading /proc (env resets call this)
     avail = available_memory() if available is None else available
     if avail is None:
         return
     budget = int(MEMORY_FRACTION * avail)
-    need = count * per_item + fixed
     if need <= budget:
         return
     largest = max((budget - fixed) // max(per_item, 1), 0)
