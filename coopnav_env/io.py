@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_write_text", "atomic_write_json", "OutputDir", "to_jsonable",
+__all__ = ["atomic_write_text", "atomic_write_json", "file_mode", "OutputDir", "to_jsonable",
            "check_output_dir", "check_output_file", "MARKER"]
 
 #: the file that marks a folder as published by :class:`OutputDir` (replaceable)
@@ -59,10 +59,7 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        mode = path.stat().st_mode & 0o7777 if path.is_file() else 0o666 & ~_umask()
-    except OSError:
-        mode = 0o666 & ~_umask()
+    mode = file_mode(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         os.fchmod(fd, mode)
@@ -74,6 +71,19 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def file_mode(path: str | Path) -> int:
+    """The permission bits a file written (atomically) at ``path`` should get: those of
+    the file it replaces, else ``0o666`` less the umask (what ``open(path, "w")`` gives).
+    Apply them to a ``mkstemp`` file (created 0600) before renaming it over ``path``."""
+    try:
+        p = Path(path)
+        if p.is_file():
+            return p.stat().st_mode & 0o7777
+    except OSError:
+        pass
+    return 0o666 & ~_umask()
 
 
 def atomic_write_json(path: str | Path, data: Any) -> None:
