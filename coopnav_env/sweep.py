@@ -33,6 +33,7 @@ import itertools
 import json
 import math
 import os
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,7 +47,8 @@ from .config import ScenarioConfig, load_toml, preset, read_toml
 from .io import atomic_write_json, atomic_write_text
 from .metrics import ci95, summarize
 
-__all__ = ["SweepSpec", "load_sweep", "plan_tasks", "run_task", "run_sweep"]
+__all__ = ["SweepSpec", "load_sweep", "plan_tasks", "run_task", "run_sweep", "run_chunks",
+           "check_backend"]
 
 _TOP_KEYS = {"preset", "config", "runs", "chunk_runs", "seeds", "estimators", "grid", "scenario"}
 
@@ -218,21 +220,54 @@ def _worker_init() -> None:  # keep each worker single-threaded (2 cores, many p
     set_threads(1)  # the processes already use the cores (results do not depend on it)
 
 
-def run_sweep(spec: SweepSpec, out: str | Path, backend: str = "local",
-              workers: int | None = None, progress: bool = True) -> list[dict[str, Any]]:
-    """Run (or resume) a sweep; returns the merged rows (also written to ``out``)."""
+def check_backend(backend: str) -> None:
+    """ValueError unless ``backend`` is ``"local"`` or an installed ``"ray"`` (call it before
+    anything is written)."""
     if backend not in ("local", "ray"):
         raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
-    if backend == "ray":  # before anything is written
+    if backend == "ray":
         import importlib.util
 
         if importlib.util.find_spec("ray") is None:
             raise ValueError("backend 'ray' needs the distributed extra: "
                              "pip install 'coopnav[distributed]'")
-    out = Path(out)
-    chunk_dir = out / "chunks"
+
+
+def run_chunks(tasks: list[dict[str, Any]], run: Callable[[dict[str, Any]], dict[str, Any]],
+               chunk_dir: str | Path, backend: str = "local", workers: int | None = None,
+               progress: bool = True, desc: str = "sweep") -> dict[str, dict[str, Any]]:
+    """Run (or resume) independent chunks on local processes or on Ray.
+
+    Parameters
+    ----------
+    tasks : list of dict
+        Picklable chunk descriptions, each with a stable ``"id"`` (a hash of the
+        description: the same chunk always gets the same id).
+    run : callable
+        ``run(task) -> result``, a module-level function (pickled by reference); the
+        result is a JSON-able dict with the task's ``"id"``. A result must depend on
+        its task alone, so that the backends and any chunking agree.
+    chunk_dir : str or Path
+        Finished chunks are written here atomically as ``ID.json`` as soon as they
+        come back; those already there are loaded, not recomputed (resume).
+    backend : ``"local"`` or ``"ray"``
+        Local: ``workers`` processes (1: in this process); Ray: the running cluster
+        or a local one with ``workers`` CPUs.
+    workers : int, optional
+        Worker processes / Ray CPUs (default: every core).
+    progress : bool
+        A bar over the chunks on stderr.
+    desc : str
+        The bar's label.
+
+    Returns
+    -------
+    dict
+        Chunk id -> result, for every task.
+    """
+    check_backend(backend)
+    chunk_dir = Path(chunk_dir)
     chunk_dir.mkdir(parents=True, exist_ok=True)
-    tasks = plan_tasks(spec)
     done = {}
     for t in tasks:
         f = chunk_dir / f"{t['id']}.json"
@@ -244,7 +279,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, backend: str = "local",
     todo = [t for t in tasks if t["id"] not in done]
     from .runner import progress_bar
 
-    bar = progress_bar(len(tasks), f"sweep ({backend})", progress)
+    bar = progress_bar(len(tasks), f"{desc} ({backend})", progress)
     bar.update(len(done))
 
     def keep(result):
@@ -257,10 +292,10 @@ def run_sweep(spec: SweepSpec, out: str | Path, backend: str = "local",
             workers = workers or os.cpu_count() or 1
             if workers == 1:
                 for t in todo:
-                    keep(run_task(t))
+                    keep(run(t))
             else:
                 with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init) as ex:
-                    futs = [ex.submit(run_task, t) for t in todo]
+                    futs = [ex.submit(run, t) for t in todo]
                     for f in as_completed(futs):
                         keep(f.result())
         elif todo:
@@ -272,13 +307,23 @@ def run_sweep(spec: SweepSpec, out: str | Path, backend: str = "local",
             if not ray.is_initialized():
                 ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
                          ignore_reinit_error=True)
-            remote = ray.remote(run_task)
+            remote = ray.remote(run)
             pending = [remote.remote(t) for t in todo]
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1)
                 keep(ray.get(ready[0]))
     finally:
         bar.close()
+    return done
+
+
+def run_sweep(spec: SweepSpec, out: str | Path, backend: str = "local",
+              workers: int | None = None, progress: bool = True) -> list[dict[str, Any]]:
+    """Run (or resume) a sweep; returns the merged rows (also written to ``out``)."""
+    check_backend(backend)  # before anything is written
+    out = Path(out)
+    tasks = plan_tasks(spec)
+    done = run_chunks(tasks, run_task, out / "chunks", backend, workers, progress)
     rows = _merge(spec, [done[t["id"]] for t in tasks])
     atomic_write_json(out / "sweep.json", {"spec": {
         "base": spec.base, "scenario": spec.scenario, "grid": spec.grid,
