@@ -190,14 +190,87 @@ class EvalResult:
     #: the task id (None: the v0 env of ``env_kwargs``)
     task: str | None = None
 
+    @property
+    def seeds(self) -> np.ndarray:
+        """The episodes' seeds, ``seed .. seed + episodes - 1`` (int64)."""
+        return self.seed + np.arange(self.episodes, dtype=np.int64)
+
     def mean(self, key: str) -> float:
         return float(np.mean(self.per_episode[key]))
 
     def ci(self, key: str) -> float:
         return ci95(self.per_episode[key])
 
+    def episode_rows(self) -> list[dict[str, Any]]:
+        """One dict per episode: its ``seed`` and every per-episode metric (the
+        ``per_episode`` list of ``coopnav evaluate --json``)."""
+        keys = [k for k in METRICS if k in self.per_episode] + sorted(
+            k for k in self.per_episode if k not in METRICS)
+        cols = {k: np.asarray(self.per_episode[k]).tolist() for k in keys}
+        return [{"seed": int(s), **{k: cols[k][j] for k in keys}}
+                for j, s in enumerate(self.seeds)]
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any]) -> EvalResult:
+        """Rebuild a result from its JSON: a ``coopnav evaluate --json`` / ``--out`` dict
+        (``per_episode`` a list of per-episode dicts) or a policy entry of a suite file
+        (``{"summary": {...}, "per_episode": {metric: [...]}}``).
+
+        Raises
+        ------
+        ValueError
+            The document has no per-episode results, they miss a metric of
+            :data:`METRICS` or a value, or their seeds are not consecutive.
+        """
+        if not isinstance(doc, dict) or "per_episode" not in doc:
+            raise ValueError("an evaluation JSON needs 'per_episode' (coopnav evaluate --json "
+                             "writes it)")
+        head = doc.get("summary", doc)
+        rows = doc["per_episode"]
+        if isinstance(rows, list):
+            if not rows or not all(isinstance(r, dict) for r in rows):
+                raise ValueError("per_episode must be a non-empty list of per-episode dicts")
+            keys = [k for k in rows[0] if k != "seed"]
+            try:
+                cols = {k: [r[k] for r in rows] for k in keys}
+            except KeyError as e:
+                raise ValueError(f"per_episode: an episode has no {e.args[0]!r}") from None
+            seeds = [r.get("seed") for r in rows]
+        elif isinstance(rows, dict):
+            cols = {k: v for k, v in rows.items() if k != "seed"}
+            seeds = rows.get("seed")
+        else:
+            raise ValueError(f"per_episode must be a list of dicts or a dict of lists, got "
+                             f"{type(rows).__name__}")
+        missing = [k for k in METRICS[:5] if k not in cols]
+        if missing:
+            raise ValueError(f"per_episode has no {', '.join(missing)}")
+        per = {}
+        for k, v in cols.items():
+            a = np.asarray([np.nan if x is None else x for x in v], float)
+            if a.ndim != 1 or not np.all(np.isfinite(a)):
+                raise ValueError(f"per_episode {k}: expected one finite number per episode")
+            per[k] = a
+        n = {len(v) for v in per.values()}
+        if len(n) != 1:
+            raise ValueError(f"per_episode: metrics of different lengths {sorted(n)}")
+        episodes = n.pop()
+        first = head.get("seed", seeds[0] if seeds else None)
+        if seeds is not None and first is not None and \
+                [int(x) for x in seeds] != list(range(int(first), int(first) + episodes)):
+            raise ValueError(f"per_episode seeds must be {first} .. {int(first) + episodes - 1} "
+                             f"in order (one episode per seed)")
+        if first is None:
+            raise ValueError("an evaluation JSON needs the first episode 'seed'")
+        res = cls(policy=str(head.get("policy", doc.get("policy", "?"))), episodes=episodes,
+                  seed=int(first), env_kwargs=dict(head.get("env") or {}), per_episode=per,
+                  seconds=float(head.get("wall_seconds") or 0.0),
+                  decision_ms=float(head.get("decision_ms") or 0.0), task=head.get("task"))
+        return res
+
     def summary(self) -> dict[str, Any]:
-        """The ``coopnav evaluate --json`` dict (required keys first, then CIs and extras)."""
+        """The ``coopnav evaluate --json`` dict (required keys first, then CIs and extras,
+        then ``per_episode``: :meth:`episode_rows`)."""
         out: dict[str, Any] = {
             "policy": self.policy, "episodes": self.episodes,
             "mean_cauv_error_m": self.mean("cauv_error_m"),
@@ -215,6 +288,7 @@ class EvalResult:
             "seed": self.seed, "seeds": [self.seed, self.seed + self.episodes - 1],
             "env": self.env_kwargs, "wall_seconds": self.seconds,
             "task": self.task, "decision_ms": self.decision_ms,
+            "per_episode": self.episode_rows(),
         }
         return out
 

@@ -15,7 +15,12 @@ away from depth (surfacing seconds) and number of surfacings, the episode
 reward, each with the half-width of its 95 % confidence interval. ``--json``
 prints ``{"policy", "episodes", "mean_cauv_error_m", "mean_fauv_error_m",
 "surfacing_seconds", "reward", ...}`` (plus ``ci95_*`` half-widths and
-details).
+details), ``per_episode`` (one dict per episode: its ``seed`` and every metric;
+:meth:`agents.evaluation.EvalResult.from_json` rebuilds the result) and, with
+``--task``, the normalized ``score`` (0: the task's best fixed schedule, 100: the
+privileged reference; :mod:`agents.scores`) with ``score_ci95`` and
+``score_pairing`` (``paired`` on the references' seeds, else ``unpaired``), from
+the reference values that ship with the task (nothing is rerun).
 """
 
 from __future__ import annotations
@@ -24,7 +29,12 @@ import argparse
 import json
 import math
 
-from coopnav_env.commands.common import positive_int, require_extra, show_progress
+from coopnav_env.commands.common import (
+    nonneg_int,
+    positive_int,
+    require_extra,
+    show_progress,
+)
 
 NAME = "evaluate"
 OUT_KIND = "file"
@@ -42,6 +52,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes", type=positive_int, default=100, help="episodes (default 100)")
     p.add_argument("--seed", type=int, default=None,
                    help="first episode seed (default 10**9, disjoint from training seeds)")
+    p.add_argument("--policy-seed", type=nonneg_int, default=0,
+                   help="the policy's own seed (random schedules, the planner's imagined "
+                        "futures; default 0), independent of the episode seeds")
     p.add_argument("--estimator", default=None,
                    help="env estimator (default alg2, or the model's)")
     p.add_argument("--surfacing-budget", default=None,
@@ -64,9 +77,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def env_kwargs_for(args: argparse.Namespace) -> tuple[dict, dict | None]:
     """The env arguments of this evaluation and the model's metadata (None if not a model)."""
-    from pathlib import Path
-
-    from ..training import env_arguments_of, model_meta, resolve_budget
+    from ..training import env_arguments_of, resolve_budget
 
     meta = None
     kw: dict = {}
@@ -75,17 +86,13 @@ def env_kwargs_for(args: argparse.Namespace) -> tuple[dict, dict | None]:
 
         kw["task"] = get_task(args.task).id
     if args.policy.endswith(".zip"):
-        if not Path(args.policy).is_file():
-            raise ValueError(f"--policy {args.policy!r}: no such model file")
-        meta = model_meta(Path(args.policy))
+        meta = policy_model_meta(args.policy, kw.get("task"))
         kw = env_arguments_of(meta)
     elif args.policy in ("pretrained", "pretrained-decentralized"):
-        from ..training import PRETRAINED, pretrained_path
-
         if "task" not in kw:
             raise ValueError(f"--policy {args.policy} needs --task ID (one shipped model per "
                              f"task)")
-        meta = model_meta(pretrained_path(kw["task"], PRETRAINED[args.policy]))
+        meta = policy_model_meta(args.policy, kw["task"])
     if args.estimator is not None:
         kw["estimator"] = args.estimator
     if "task" not in kw:
@@ -98,11 +105,37 @@ def env_kwargs_for(args: argparse.Namespace) -> tuple[dict, dict | None]:
     return kw, meta
 
 
+def policy_model_meta(policy: str, task: str | None) -> dict | None:
+    """The ``model.json`` of a model policy (a ``.zip`` path, or ``pretrained`` /
+    ``pretrained-decentralized`` of ``task``); None for other policies."""
+    from pathlib import Path
+
+    from ..training import PRETRAINED, model_meta, pretrained_path
+
+    if policy.endswith(".zip"):
+        if not Path(policy).is_file():
+            raise ValueError(f"--policy {policy!r}: no such model file")
+        return model_meta(Path(policy))
+    if policy in PRETRAINED and task is not None:
+        return model_meta(pretrained_path(task, PRETRAINED[policy]))
+    return None
+
+
+def check_training_seeds(meta: dict, seed: int, episodes: int) -> None:
+    """ValueError when seeds ``seed .. seed + episodes - 1`` overlap the model's training
+    seeds (``meta``: its ``model.json``)."""
+    from ..training import training_seed_range
+
+    rng = training_seed_range(meta)
+    if rng is not None and seed < rng[1] and rng[0] < seed + episodes:
+        raise ValueError(f"--seed {seed} with --episodes {episodes} overlaps the model's "
+                         f"training seeds [{rng[0]}, {rng[1]}); use seeds >= 10**9")
+
+
 def run(args: argparse.Namespace) -> int:
     from coopnav_env.io import atomic_write_json
 
     from ..evaluation import EVAL_SEED, evaluate_policy, format_table, make_policy
-    from ..training import training_seed_range
 
     if args.policy.endswith(".zip") or args.policy.startswith("pretrained"):
         require_extra("rl", "torch", "stable_baselines3", what="coopnav evaluate --policy MODEL")
@@ -111,10 +144,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--seed must be a non-negative integer, got {seed}")
     kw, meta = env_kwargs_for(args)
     if meta is not None:
-        rng = training_seed_range(meta)
-        if rng is not None and seed < rng[1] and rng[0] < seed + args.episodes:
-            raise ValueError(f"--seed {seed} with --episodes {args.episodes} overlaps the "
-                             f"model's training seeds [{rng[0]}, {rng[1]}); use seeds >= 10**9")
+        check_training_seeds(meta, seed, args.episodes)
     extra: dict = {}
     if args.policy == "periodic":
         if "task" in kw:
@@ -125,10 +155,15 @@ def run(args: argparse.Namespace) -> int:
         if args.policy != "greedy":
             raise ValueError("--threshold applies to --policy greedy only")
         extra["threshold_m"] = args.threshold
-    policy = make_policy(args.policy, kw, seed=seed, **extra)
+    policy = make_policy(args.policy, kw, seed=args.policy_seed, **extra)
     res = evaluate_policy(policy, episodes=args.episodes, seed=seed, env_kwargs=kw,
                           n_envs=args.n_envs, progress=show_progress(args), name=args.policy)
     summary = res.summary()
+    summary["policy_seed"] = args.policy_seed
+    if res.task is not None:
+        from ..scores import score_fields
+
+        summary.update(score_fields(res))
     if args.out:
         atomic_write_json(args.out, summary)
     if args.json:
@@ -140,4 +175,18 @@ def run(args: argparse.Namespace) -> int:
         settings = ", ".join(f"{k} {'inf' if v == math.inf else v}" for k, v in kw.items())
         print(f"{args.episodes} episodes, seeds {seed}..{seed + args.episodes - 1}; env: "
               f"{settings}; {res.seconds:.1f} s")
+        if res.task is not None:
+            print(score_line(summary))
     return 0
+
+
+def score_line(summary: dict) -> str:
+    """The score sentence under the table (``score_fields``'s keys of ``summary``)."""
+    ref = summary.get("score_references")
+    if summary.get("score") is None:
+        return f"score: n/a ({summary['score_pairing'].removeprefix('undefined: ')})"
+    ci = summary.get("score_ci95")
+    pm = "" if ci is None else f" ± {ci:.1f}"
+    return (f"score {summary['score']:.1f}{pm} ({summary['score_pairing']}; 0 = "
+            f"{ref['best_fixed']} {ref['e_fixed_m']:.3f} m, 100 = privileged "
+            f"{ref['e_priv_m']:.3f} m, on {ref['episodes']} episodes from seed {ref['seed']})")

@@ -13,12 +13,21 @@ all take one (``parallel_env(task="coopnav/Spread-v1")``)::
 Adding a task means adding one file to this package that defines ``TASK = Task(...)``;
 :func:`available_tasks` finds it (or call :func:`register_task` from your own code).
 ``coopnav tasks`` lists the suite.
+
+**Reference values.** Each suite task ships, under its version, the per-episode CAUV
+errors of its two score references on the suite's evaluation seeds:
+``references/<Name>-v<version>.json`` (written by ``coopnav suite
+--write-references``, with the command that made it), read by
+:func:`task_references`. The normalized score (:mod:`agents.scores`) puts 0 at the
+best fixed schedule within the budget and 100 at the privileged reference.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from estimators.registry import Registry
@@ -27,7 +36,13 @@ from estimators.validation import integer
 from ..config import ScenarioConfig
 
 __all__ = ["Task", "register_task", "get_task", "available_tasks", "suite_tasks", "task_ids",
-           "register_ids", "TASKS"]
+           "register_ids", "TASKS", "TaskReferences", "task_references", "references_path",
+           "REFERENCES_DIR", "FIXED_SCHEDULES"]
+
+#: where the reference files of the suite's tasks live (package data)
+REFERENCES_DIR = Path(__file__).resolve().parent / "references"
+#: the fixed schedules the best fixed reference is chosen from (``periodic`` at the budget)
+FIXED_SCHEDULES = ("round_robin", "fig8", "periodic")
 
 
 @dataclass(frozen=True)
@@ -190,3 +205,139 @@ def get_task(task: str | Task) -> Task:
         if key in (t.id, t.pettingzoo_id):
             return t
     raise ValueError(f"task must be one of {', '.join(task_ids())}, got {task!r}")
+
+
+@dataclass(frozen=True)
+class TaskReferences:
+    """The score references of a task, per episode, on the suite's evaluation seeds.
+
+    ``score = 100 * (e_fixed - e) / (e_fixed - e_priv)`` (:mod:`agents.scores`).
+
+    Attributes
+    ----------
+    task : str
+        The task id.
+    seeds : tuple of int
+        The episodes' seeds, in order (consecutive).
+    best_fixed : str
+        The best fixed schedule within the budget (the lowest mean CAUV error among
+        :data:`FIXED_SCHEDULES` whose every episode kept to the budget).
+    fixed_cauv_error_m, privileged_cauv_error_m : tuple of float
+        Per-episode CAUV eq. 7 errors (m) of ``best_fixed`` and of the privileged
+        reference, one per seed.
+    policy_seed : int
+        The policies' own seed.
+    command : str
+        The command that makes these values (``coopnav suite ...``).
+    coopnav_version, commit : str
+        The code that made them (``commit``: the git commit, ``+dirty`` with
+        uncommitted changes; ``"unknown"`` outside a checkout).
+    fixed_schedules : dict
+        Every fixed schedule considered: ``{name: {"mean_cauv_error_m",
+        "max_surfacing_seconds", "within_budget"}}``.
+    """
+
+    task: str
+    seeds: tuple[int, ...]
+    best_fixed: str
+    fixed_cauv_error_m: tuple[float, ...]
+    privileged_cauv_error_m: tuple[float, ...]
+    policy_seed: int = 0
+    command: str = ""
+    coopnav_version: str = ""
+    commit: str = "unknown"
+    fixed_schedules: dict[str, dict[str, Any]] = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        n = len(self.seeds)
+        if n < 1:
+            raise ValueError("references need at least one episode (seeds)")
+        if list(self.seeds) != list(range(self.seeds[0], self.seeds[0] + n)):
+            raise ValueError("references seeds must be consecutive, in order")
+        for k in ("fixed_cauv_error_m", "privileged_cauv_error_m"):
+            v = getattr(self, k)
+            if len(v) != n or not all(isinstance(x, (int, float)) and math.isfinite(x)
+                                      for x in v):
+                raise ValueError(f"references {k} must hold {n} finite numbers (one per seed)")
+
+    @property
+    def seed(self) -> int:
+        """The first seed."""
+        return self.seeds[0]
+
+    @property
+    def episodes(self) -> int:
+        return len(self.seeds)
+
+    @property
+    def e_fixed(self) -> float:
+        """The best fixed schedule's mean CAUV error (m): score 0."""
+        return math.fsum(self.fixed_cauv_error_m) / self.episodes
+
+    @property
+    def e_priv(self) -> float:
+        """The privileged reference's mean CAUV error (m): score 100."""
+        return math.fsum(self.privileged_cauv_error_m) / self.episodes
+
+    def to_json(self) -> dict[str, Any]:
+        """The reference file's content (:func:`task_references` reads it back)."""
+        return {"task": self.task, "command": self.command,
+                "coopnav_version": self.coopnav_version, "commit": self.commit,
+                "policy_seed": self.policy_seed, "seed": self.seed, "episodes": self.episodes,
+                "best_fixed": self.best_fixed, "e_fixed_m": self.e_fixed,
+                "e_priv_m": self.e_priv, "fixed_schedules": self.fixed_schedules,
+                "per_episode": {"seed": list(self.seeds),
+                                "fixed_cauv_error_m": list(self.fixed_cauv_error_m),
+                                "privileged_cauv_error_m": list(self.privileged_cauv_error_m)}}
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any], where: str = "references") -> TaskReferences:
+        """Read a reference file's content; ValueError naming ``where`` and the field."""
+        if not isinstance(doc, dict):
+            raise ValueError(f"{where}: expected a JSON object")
+        try:
+            per = doc["per_episode"]
+            return cls(task=str(doc["task"]), seeds=tuple(int(x) for x in per["seed"]),
+                       best_fixed=str(doc["best_fixed"]),
+                       fixed_cauv_error_m=tuple(per["fixed_cauv_error_m"]),
+                       privileged_cauv_error_m=tuple(per["privileged_cauv_error_m"]),
+                       policy_seed=int(doc.get("policy_seed", 0)),
+                       command=str(doc.get("command", "")),
+                       coopnav_version=str(doc.get("coopnav_version", "")),
+                       commit=str(doc.get("commit", "unknown")),
+                       fixed_schedules=dict(doc.get("fixed_schedules", {})))
+        except KeyError as e:
+            raise ValueError(f"{where}: no {e.args[0]!r} field") from None
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"{where}: {e}") from None
+
+
+def references_path(task: str | Task, folder: str | Path | None = None) -> Path:
+    """Where the reference file of ``task`` goes: ``FOLDER/<Name>-v<version>.json``
+    (default folder: :data:`REFERENCES_DIR`, the package's)."""
+    t = get_task(task)
+    return Path(REFERENCES_DIR if folder is None else folder) / f"{t.name}-v{t.version}.json"
+
+
+def task_references(task: str | Task, folder: str | Path | None = None
+                    ) -> TaskReferences | None:
+    """The reference values that ship with ``task`` (None when none ship, e.g. for a task
+    registered from user code).
+
+    Raises
+    ------
+    ValueError
+        The file exists but is malformed, or holds another task's values.
+    """
+    t = get_task(task)
+    path = references_path(t, folder)
+    if not path.is_file():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not valid JSON ({e})") from None
+    ref = TaskReferences.from_json(doc, str(path))
+    if ref.task != t.id:
+        raise ValueError(f"{path}: holds the references of {ref.task!r}, not {t.id!r}")
+    return ref
