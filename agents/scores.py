@@ -211,15 +211,16 @@ def score_fields(result: EvalResult, refs: TaskReferences | None = None) -> dict
         return {"score": None, "score_ci95": None, "score_pairing": why,
                 "score_references": None}
 
+    task = refs.task if refs is not None else result.task
+    if task is None:
+        return none("undefined: no task (coopnav evaluate --task ID)")
+    if result.env_kwargs and not references_apply(task, result.env_kwargs):
+        return none(f"undefined: the env differs from {task}'s (the references hold for the "
+                    f"task's own settings only)")
     if refs is None:
-        if result.task is None:
-            return none("undefined: no task (coopnav evaluate --task ID)")
-        refs = task_references(result.task)
+        refs = task_references(task)
         if refs is None:
-            return none(f"undefined: no references ship for {result.task}")
-    if result.env_kwargs and not references_apply(refs.task, result.env_kwargs):
-        return none(f"undefined: the env differs from {refs.task}'s (the references hold for "
-                    f"the task's own settings only)")
+            return none(f"undefined: no references ship for {task}")
     s = score_of(result, refs)
     return {"score": s.score, "score_ci95": s.ci95, "score_pairing": s.pairing,
             "score_references": {"task": refs.task, "e_fixed_m": refs.e_fixed,
