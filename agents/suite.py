@@ -256,6 +256,7 @@ def run_suite(spec: SuiteSpec, out: str | Path, backend: str = "local",
 
     check_backend(backend)
     _validate(spec)
+    code_commit()  # the commit the run starts from (cached: what the files will record)
     out = Path(out)
     chunks = plan_chunks(spec)
     if redo:

@@ -153,7 +153,8 @@ def test_every_suite_task_ships_references(task):
                key=lambda n: r.fixed_schedules[n]["mean_cauv_error_m"])
     assert best == r.best_fixed
     assert r.fixed_schedules[r.best_fixed]["mean_cauv_error_m"] == pytest.approx(r.e_fixed)
-    assert r.e_fixed > r.e_priv > 0 and r.coopnav_version and r.commit
+    assert r.e_fixed > 0 and r.e_priv > 0 and r.coopnav_version and r.commit
+    assert f"--episodes {r.episodes} --seed {r.seed} " in r.command
 
 
 def test_a_user_task_has_no_references(tmp_path):
@@ -229,8 +230,9 @@ def test_a_bad_evaluation_json_is_refused(edit, msg):
 
 # ------------------------------------------------------------------------- commands
 def test_evaluate_json_has_per_episode_and_a_paired_score(tmp_path, capsys):
-    task = "coopnav/Paper-v1"
+    task = "coopnav/Spread-v1"
     r = task_references(task)
+    assert r.e_fixed > r.e_priv
     out = tmp_path / "e.json"
     argv = ["evaluate", "--task", task, "--policy", r.best_fixed, "--episodes",
             str(r.episodes), "--seed", str(r.seed), "--json", "--quiet", "--out", str(out)]

@@ -241,7 +241,8 @@ def test_the_recorded_command_makes_the_shipped_references(task, tmp_path):
     n = min(REPRO_EPISODES, refs.episodes)
     argv[argv.index("--episodes") + 1] = str(n)
     out = tmp_path / "out"
-    assert main([*argv[1:], str(tmp_path / "refs"), "--out", str(out), "--workers", "1",
+    # two workers: the two privileged episodes (the cost) run side by side
+    assert main([*argv[1:], str(tmp_path / "refs"), "--out", str(out), "--workers", "2",
                  "--quiet"]) == 0
     t = get_task(task)
     doc = json.loads((out / f"{t.name}-v{t.version}.json").read_text())

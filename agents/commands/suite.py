@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -158,4 +159,9 @@ def run(args: argparse.Namespace) -> int:
           f"{Path(args.out) / 'suite.md'}")
     for p in written:
         print(f"wrote {p}")
+    for tid, r in refs.items():
+        if args.write_references is not None and r is not None and not r.e_fixed > r.e_priv:
+            print(f"coopnav: warning: {tid}: the privileged reference ({r.e_priv:.3f} m) does "
+                  f"not beat {r.best_fixed} ({r.e_fixed:.3f} m) on these {r.episodes} episodes: "
+                  f"its scores are undefined (more episodes?)", file=sys.stderr)
     return 0
