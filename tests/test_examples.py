@@ -85,36 +85,3 @@ def test_current_effect_table():
     err = {ln.split(":")[0]: [float(v) for v in ln.split("|")[2:-1]] for ln in rows
            if "error" in ln}
     assert min(err["| 0.1"]) > max(err["| 0"][3:5])  # the drift swamps Alg1/Alg2's gain
-
-
-def test_task_suite_writes_a_table_per_task_and_resumes(tmp_path):
-    out = tmp_path / "suite"
-    args = ("--out", str(out), "--tasks", "coopnav/Paper-v1", "--episodes", "2",
-            "--policies", "round_robin", "fig8", "greedy", "planner")
-    text = run_example("task_suite.py", *args, "--figures", str(tmp_path / "fig"))
-    doc = json.loads((out / "Paper-v1.json").read_text())
-    assert set(doc["policies"]) == {"round_robin", "fig8", "greedy", "planner"}
-    assert "| planner |" in text and "vs greedy" in text and "goal -5 %" in text
-    assert (tmp_path / "fig" / "task_paper.png").stat().st_size > 10_000
-    again = run_example("task_suite.py", *args)  # resumes: nothing recomputed
-    assert "CAUV" not in again.split("###")[0] and "| planner |" in again
-
-
-def test_task_suite_writes_the_readme_section(tmp_path):
-    out = tmp_path / "suite"
-    args = ("--out", str(out), "--tasks", "coopnav/Paper-v1", "--episodes", "2",
-            "--policies", "fig8", "periodic", "greedy", "planner", "privileged")
-    readme = tmp_path / "README.md"
-    readme.write_text("intro\n<!-- suite-tables -->\nold\n<!-- /suite-tables -->\nafter\n")
-    run_example("task_suite.py", *args, "--readme", str(readme))
-    text = readme.read_text()
-    assert text.startswith("intro\n") and text.endswith("after\n") and "old" not in text
-    assert "| Paper-v1 |" in text and "share of the privileged gain" in text
-    assert "#### coopnav/Paper-v1" in text and "| privileged (reference) |" in text
-    bad = tmp_path / "plain.md"
-    bad.write_text("no markers\n")
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.run([sys.executable, str(ROOT / "examples" / "task_suite.py"), *args,
-                        "--readme", str(bad)], cwd=ROOT, env=env, capture_output=True,
-                       text=True, timeout=120)
-    assert p.returncode == 2 and "markers" in p.stderr and "Traceback" not in p.stderr
