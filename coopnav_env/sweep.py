@@ -24,6 +24,9 @@ so the local and the Ray backend give identical numbers and any chunking gives
 the same per-run errors. Finished chunks are written atomically to
 ``OUT/chunks/``; an interrupted sweep resumes without recomputing them. The
 merged table goes to ``OUT/sweep.csv`` and ``OUT/sweep.json``.
+
+:func:`run_chunks` is that machinery on its own (chunk files, resume, local processes or
+Ray) for any picklable chunk function: the task suite (``coopnav suite``) runs on it too.
 """
 
 from __future__ import annotations
