@@ -32,14 +32,15 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(to_jsonable({"tasks": tasks}), indent=2))
         return 0
     print("| id | AUVs | slot (s) | mission (s) | budget (veh-s) | e_fixed (m) | e_priv (m) | "
-          "description |")
-    print("|---|---|---|---|---|---|---|---|")
+          "ref. episodes | description |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for t in tasks:
         r = t["references"]
         fixed = "-" if r is None else f"{r['e_fixed_m']:.3f} ({r['best_fixed']})"
         priv = "-" if r is None else f"{r['e_priv_m']:.3f}"
+        n = "-" if r is None else f"{r['episodes']}"
         print(f"| {t['id']} | {t['n_auvs']} | {t['observation_time']:g} | "
-              f"{t['mission_time']:g} | {t['surfacing_budget']:g} | {fixed} | {priv} | "
+              f"{t['mission_time']:g} | {t['surfacing_budget']:g} | {fixed} | {priv} | {n} | "
               f"{t['description']} |")
     if any(t["references"] is not None for t in tasks):
         print("\ne_fixed: the best fixed schedule within the budget (score 0), e_priv: the "
