@@ -8,7 +8,8 @@ heuristic (``greedy``), the look-ahead planner (``planner``), a trained model
 or, with ``--task``, the task's shipped model (``pretrained``: central,
 ``pretrained-decentralized``: one actor per agent). Episodes use seeds
 ``--seed .. --seed + episodes - 1`` (default start ``10**9``: training seeds
-are below it; a model evaluated on seeds it was trained on is refused).
+are below it; a model evaluated on seeds it was trained on is refused). The policy
+has a seed of its own (``--policy-seed``, default 0), never an episode seed.
 
 Printed per policy: the mean CAUV and FAUV eq. 7 errors, the team's seconds
 away from depth (surfacing seconds) and number of surfacings, the episode
@@ -29,12 +30,7 @@ import argparse
 import json
 import math
 
-from coopnav_env.commands.common import (
-    nonneg_int,
-    positive_int,
-    require_extra,
-    show_progress,
-)
+from coopnav_env.commands.common import positive_int, require_extra, show_progress
 
 NAME = "evaluate"
 OUT_KIND = "file"
@@ -52,9 +48,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes", type=positive_int, default=100, help="episodes (default 100)")
     p.add_argument("--seed", type=int, default=None,
                    help="first episode seed (default 10**9, disjoint from training seeds)")
-    p.add_argument("--policy-seed", type=nonneg_int, default=0,
-                   help="the policy's own seed (random schedules, the planner's imagined "
-                        "futures; default 0), independent of the episode seeds")
     p.add_argument("--estimator", default=None,
                    help="env estimator (default alg2, or the model's)")
     p.add_argument("--surfacing-budget", default=None,
@@ -66,6 +59,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="budget of --policy periodic in vehicle-seconds per hour (default 750)")
     p.add_argument("--threshold", type=float, default=None,
                    help="--policy greedy: FAUV position std (m) that triggers surfacing")
+    p.add_argument("--policy-seed", type=int, default=0, metavar="SEED",
+                   help="the policy's own seed (fig8's picks, the planner's imagined "
+                        "futures; default 0), never an episode seed")
     p.add_argument("--n-envs", type=positive_int, default=100,
                    help="episodes simulated at once (default 100; does not change results, "
                         "except the planner's and the privileged reference's: they draw "
@@ -142,6 +138,9 @@ def run(args: argparse.Namespace) -> int:
     seed = EVAL_SEED if args.seed is None else args.seed
     if seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, got {seed}")
+    if args.policy_seed < 0:
+        raise ValueError(f"--policy-seed must be a non-negative integer, got "
+                         f"{args.policy_seed}")
     kw, meta = env_kwargs_for(args)
     if meta is not None:
         check_training_seeds(meta, seed, args.episodes)
