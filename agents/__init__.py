@@ -6,11 +6,12 @@
 * :mod:`agents.schedules`: the paper's fixed schedules (Table I round robin,
   Fig. 7, Fig. 8) and periodic round-robin surfacing at a budget,
 * :mod:`agents.heuristic`: the information-greedy scheduler,
-* :mod:`agents.training`: SB3 PPO training (checkpoints, resume; per-task configs in
-  ``agents/train_configs/``, shipped models in ``agents/pretrained/``) and loading
-  a trained model as a policy (torch is imported only there, inside functions),
-* :mod:`agents.decentralized`: the decentralized scheduler (a CAUV actor and one FAUV
-  actor shared by every FAUV, each reading only its own observation),
+* :mod:`agents.budget`: the surfacing budget as users write it (seconds or a marker),
+* :mod:`agents.learned`: learned schedulers, one concept per module: the training
+  config declared once, the training env, PPO, behaviour cloning and DAgger
+  distillation, checkpoints and checked model files, the decentralized scheduler
+  (per-task configs in ``agents/train_configs/``, shipped models in
+  ``agents/pretrained/``; torch is imported inside functions only),
 * :mod:`agents.evaluation`: the policy registry and batched evaluation with 95 %
   confidence intervals,
 * :mod:`agents.commands`: the ``coopnav evaluate`` and ``coopnav train`` sub-commands.
@@ -20,7 +21,9 @@ Policies see observations only (estimator beliefs), never the truth.
 
 from __future__ import annotations
 
+from . import learned  # registers the shipped models and model files with make_policy
 from .base import Policy, PolicySpec, SurfacingEvents, shield_surfacing, spec_of
+from .budget import Budget
 from .evaluation import EVAL_SEED, EvalResult, evaluate_policy, make_policy
 from .heuristic import InformationGreedy
 from .schedules import (
@@ -33,7 +36,7 @@ from .schedules import (
 )
 
 __all__ = ["Policy", "PolicySpec", "shield_surfacing", "spec_of", "SurfacingEvents",
-           "RoundRobin",
+           "Budget", "learned", "RoundRobin",
            "Fig7Schedule", "Fig8Schedule", "PeriodicSurfacing", "fig8_surface_seconds",
            "fig8_budget",
            "InformationGreedy", "evaluate_policy", "make_policy", "EvalResult", "EVAL_SEED"]

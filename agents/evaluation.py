@@ -19,7 +19,7 @@ confidence interval (:func:`coopnav_env.metrics.ci95`).
 
 **Seeds.** Episode ``j`` uses seed ``seed + j`` (its own generator: the
 result of an episode does not depend on the batch). Training
-(:mod:`agents.training`) only uses seeds in ``[0, TRAIN_SEED_LIMIT)`` =
+(:mod:`agents.learned`) only uses seeds in ``[0, TRAIN_SEED_LIMIT)`` =
 ``[0, 10**9)``; the evaluation default ``EVAL_SEED = 10**9`` keeps the two
 disjoint, and evaluating a trained model on a range that overlaps its
 recorded training seeds raises ``ValueError``.
@@ -44,7 +44,7 @@ from estimators.validation import integer
 from .base import Policy
 
 __all__ = ["EvalResult", "evaluate_policy", "make_policy", "register_policy", "policy_names",
-           "POLICY_FACTORIES", "EVAL_SEED",
+           "POLICY_FACTORIES", "MODEL_LOADERS", "EVAL_SEED",
            "TRAIN_SEED_LIMIT", "METRICS"]
 
 #: first evaluation seed by default; training seeds stay below TRAIN_SEED_LIMIT
@@ -75,13 +75,15 @@ def _periodic(env: Any, seed: int | None, **kwargs: Any) -> Policy:
     if "every" in kwargs:
         return PeriodicSurfacing(env, **kwargs)
     rate = kwargs.pop("surfacing_seconds_per_hour", 750.0)
-    if rate == "budget":  # the env's budget spread evenly over the mission
+    if isinstance(rate, str):  # a budget spread evenly over the mission
         from .base import spec_of
+        from .budget import MARKERS, Budget
 
+        budget = Budget.parse(rate, "surfacing_seconds_per_hour", tuple(MARKERS)).resolve(env)
+        if not math.isfinite(budget):
+            raise ValueError(f"periodic at {rate!r} needs a finite surfacing budget")
         s = spec_of(env)
-        if not math.isfinite(s.surfacing_budget):
-            raise ValueError("periodic at 'budget' needs a finite surfacing_budget")
-        rate = s.surfacing_budget * 3600.0 / (s.max_steps * s.observation_time)
+        rate = budget * 3600.0 / (s.max_steps * s.observation_time)
     return PeriodicSurfacing.from_budget(env, rate, **kwargs)
 
 
@@ -106,20 +108,6 @@ def _lookahead(privileged: bool) -> Callable[..., Policy]:
     return make
 
 
-def _pretrained(which: str) -> Callable[..., Policy]:
-    def make(env: Any, seed: int | None, **kwargs: Any) -> Policy:
-        from .training import PRETRAINED, load_policy, pretrained_path
-
-        task = task_of(env)
-        if task is None:
-            raise ValueError(f"policy {which!r} needs a task (the shipped models are per task; "
-                             f"coopnav evaluate --task ID)")
-        pol = load_policy(pretrained_path(task, PRETRAINED[which]), env=env)
-        pol.name = which
-        return pol
-    return make
-
-
 def _schedule(cls_name: str, seeded: bool = False) -> Callable[..., Policy]:
     def make(env: Any, seed: int | None, **kwargs: Any) -> Policy:
         from . import schedules
@@ -140,10 +128,11 @@ POLICY_FACTORIES = Registry("policy", check=_check)
 for _name, _factory in {
         "round_robin": _schedule("RoundRobin"), "fig7": _schedule("Fig7Schedule"),
         "fig8": _schedule("Fig8Schedule", seeded=True), "periodic": _periodic,
-        "greedy": _greedy, "planner": _lookahead(False), "privileged": _lookahead(True),
-        "pretrained": _pretrained("pretrained"),
-        "pretrained-decentralized": _pretrained("pretrained-decentralized")}.items():
+        "greedy": _greedy, "planner": _lookahead(False), "privileged": _lookahead(True)}.items():
     POLICY_FACTORIES.register(_name, _factory)
+#: file suffix -> loader(path, env=...) of trained models (:mod:`agents.learned` registers
+#: ``.zip`` and the shipped models' names ``pretrained``, ``pretrained-decentralized``)
+MODEL_LOADERS: dict[str, Callable[..., Policy]] = {}
 
 
 def register_policy(name: str, factory: Callable[..., Policy], replace: bool = False) -> None:
@@ -168,10 +157,9 @@ def make_policy(name: str, env: Any, seed: int | None = 0, **kwargs: Any) -> Pol
     ``env``: the env, its EnvConfig or a dict of env arguments. ``kwargs`` go to
     the policy's constructor (e.g. ``threshold_m`` for ``greedy``).
     """
-    if isinstance(name, str) and name.endswith(".zip"):
-        from .training import load_policy
-
-        return load_policy(name, env=env)
+    for suffix, load in MODEL_LOADERS.items():
+        if isinstance(name, str) and name.endswith(suffix):
+            return load(name, env=env)
     return POLICY_FACTORIES.get(name, " or a path to a model .zip")(env, seed, **kwargs)
 
 

@@ -45,8 +45,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--estimator", default=None,
                    help="env estimator (default alg2, or the model's)")
     p.add_argument("--surfacing-budget", default=None,
-                   help="team vehicle-seconds away from depth per episode: a number, 'inf' or "
-                        "'fig8' (default inf, or the model's)")
+                   help="team vehicle-seconds away from depth per episode: a number, 'inf', "
+                        "'fig8' or 'task' (default inf, or the model's)")
     p.add_argument("--mission-time", type=float, default=None, metavar="SECONDS",
                    help="episode length in s (default: the env's 600 s, or the model's)")
     p.add_argument("--surfacing-per-hour", type=float, default=750.0,
@@ -66,7 +66,8 @@ def env_kwargs_for(args: argparse.Namespace) -> tuple[dict, dict | None]:
     """The env arguments of this evaluation and the model's metadata (None if not a model)."""
     from pathlib import Path
 
-    from ..training import env_arguments_of, model_meta, resolve_budget
+    from ..budget import Budget
+    from ..learned.artifacts import PRETRAINED, env_arguments_of, model_meta, pretrained_path
 
     meta = None
     kw: dict = {}
@@ -78,10 +79,12 @@ def env_kwargs_for(args: argparse.Namespace) -> tuple[dict, dict | None]:
         if not Path(args.policy).is_file():
             raise ValueError(f"--policy {args.policy!r}: no such model file")
         meta = model_meta(Path(args.policy))
+        if "task" in kw and kw["task"] != meta.get("task", kw["task"]):
+            raise ValueError(f"--task {kw['task']}: the model {args.policy} was trained on "
+                             f"{meta['task'] or 'the v0 env'} (its metadata); evaluate it on "
+                             f"its own task")
         kw = env_arguments_of(meta)
-    elif args.policy in ("pretrained", "pretrained-decentralized"):
-        from ..training import PRETRAINED, pretrained_path
-
+    elif args.policy in PRETRAINED:
         if "task" not in kw:
             raise ValueError(f"--policy {args.policy} needs --task ID (one shipped model per "
                              f"task)")
@@ -93,8 +96,8 @@ def env_kwargs_for(args: argparse.Namespace) -> tuple[dict, dict | None]:
     if args.mission_time is not None:
         kw["mission_time"] = args.mission_time
     if args.surfacing_budget is not None:
-        b = args.surfacing_budget
-        kw["surfacing_budget"] = math.inf if b == "inf" else resolve_budget(b, kw)
+        kw["surfacing_budget"] = Budget.parse(args.surfacing_budget, "--surfacing-budget"
+                                              ).resolve(kw)
     return kw, meta
 
 
@@ -102,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     from coopnav_env.io import atomic_write_json
 
     from ..evaluation import EVAL_SEED, evaluate_policy, format_table, make_policy
-    from ..training import training_seed_range
+    from ..learned.artifacts import training_seed_range
 
     if args.policy.endswith(".zip") or args.policy.startswith("pretrained"):
         require_extra("rl", "torch", "stable_baselines3", what="coopnav evaluate --policy MODEL")
