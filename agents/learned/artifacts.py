@@ -7,8 +7,9 @@ carries
 
 * ``weights_sha256``: the SHA-256 of the zip's ``policy.pth`` (the network's weights),
 * ``task`` and ``obs_fingerprint``: the task id and the SHA-256 of the observation layout
-  (version, team size and the ordered feature names; not the scales, which follow the env
-  settings such as the mission time),
+  (version, team size, the ordered feature names and the task's units of position,
+  heading, time and range; not the mission time and budget, which the fractions
+  ``time_remaining`` and ``budget_remaining`` follow),
 
 and :func:`load_policy` checks both: damaged or swapped weights, and a model run in an env
 whose task or observation layout is not the one it was trained in, are refused with one
@@ -74,10 +75,11 @@ def weights_checksum(path: str | Path) -> str:
 
 def obs_fingerprint(env: Any) -> str:
     """SHA-256 (hex) of the observation layout of ``env`` (anything :func:`spec_of` takes):
-    the spec's version, team size and ordered feature names."""
+    the spec's version, team size, ordered feature names and units (module docstring)."""
     lay = spec_of(env).layout
     layout = {"version": lay.version, "n_fauvs": lay.n,
-              "features": [f.name for f in lay.features]}
+              "features": [f.name for f in lay.features],
+              "scales": {k: lay.scales[k] for k in ("pos", "head", "time", "range")}}
     return hashlib.sha256(json.dumps(layout).encode()).hexdigest()
 
 
