@@ -31,7 +31,9 @@ import numpy as np
 import coopnav_env  # noqa: F401  (registers the tasks)
 from agents.base import Policy
 from agents.evaluation import EVAL_SEED, evaluate_policy, make_policy, paired_change
-from agents.training import TrainingVectorEnv, load_policy, teacher_policy
+from agents.learned.artifacts import load_policy
+from agents.learned.env import TrainingVectorEnv
+from agents.learned.teacher import teacher_policy
 from coopnav_env.metrics import ci95
 
 

@@ -26,8 +26,8 @@ import time
 from pathlib import Path
 
 from agents import EVAL_SEED, evaluate_policy, make_policy
+from agents.budget import Budget
 from agents.evaluation import format_table, paired_change
-from agents.training import resolve_budget
 from coopnav_env.io import OutputDir, to_jsonable
 
 
@@ -70,7 +70,7 @@ def main() -> None:
     args = ap.parse_args()
 
     kw = {"estimator": args.estimator}
-    kw["surfacing_budget"] = resolve_budget(args.surfacing_budget, kw)
+    kw["surfacing_budget"] = Budget.parse(args.surfacing_budget, "--surfacing-budget").resolve(kw)
     # periodic round-robin surfacing at Fig. 8's rate: one event every 100 s
     per_hour = 36 * 25.0
     policies = [("round_robin", {}), ("fig7", {}), ("fig8", {}),

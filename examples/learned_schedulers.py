@@ -37,7 +37,7 @@ import numpy as np
 import coopnav_env  # noqa: F401  (registers the tasks)
 from agents import EVAL_SEED, evaluate_policy, make_policy
 from agents.evaluation import EvalResult, paired_change
-from agents.training import PRETRAINED_DIR, load_policy, pretrained_path
+from agents.learned.artifacts import PRETRAINED_DIR, load_policy, pretrained_path
 from coopnav_env.io import atomic_write_json, atomic_write_text, to_jsonable
 from coopnav_env.metrics import ci95
 from coopnav_env.tasks import get_task, suite_tasks

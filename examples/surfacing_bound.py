@@ -24,9 +24,9 @@ import argparse
 import numpy as np
 
 from agents import EVAL_SEED, evaluate_policy, make_policy
+from agents.budget import Budget
 from agents.evaluation import paired_change
 from agents.schedules import RoundRobin
-from agents.training import resolve_budget
 
 
 class AllSurfaced(RoundRobin):
@@ -46,7 +46,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=EVAL_SEED)
     args = ap.parse_args()
     plain = {"estimator": "alg2"}
-    budget = resolve_budget("fig8", plain)
+    budget = Budget.parse("fig8").resolve(plain)
     runs = [("fig8", make_policy("fig8", plain, seed=args.seed), plain),
             ("all_surfaced", AllSurfaced(plain), plain),
             ("fig7", make_policy("fig7", plain), plain)]

@@ -29,7 +29,8 @@ import os
 
 from agents import EVAL_SEED, evaluate_policy, make_policy
 from agents.evaluation import format_table, paired_change
-from agents.training import TrainConfig, train
+from agents.learned.config import TrainConfig
+from agents.learned.run import train
 
 
 def main() -> None:

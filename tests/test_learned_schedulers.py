@@ -9,17 +9,12 @@ import numpy as np
 import pytest
 
 from agents.evaluation import EVAL_SEED, evaluate_policy, make_policy
-from agents.training import (
-    PRETRAINED_DIR,
-    TrainConfig,
-    load_policy,
-    pretrained_path,
-    task_train_config,
-    train_config_path,
-)
+from agents.learned.artifacts import PRETRAINED_DIR, load_policy, pretrained_path
+from agents.learned.config import TrainConfig
+from agents.learned.config_files import task_train_config, train_config_path
 from coopnav_env import parallel_env
 from coopnav_env.cli import main
-from coopnav_env.tasks import suite_tasks
+from coopnav_env.tasks import get_task, suite_tasks
 
 TASK = "coopnav/Spread-v1"
 SHORT = {"mission_time": 100.0}  # 10 slots of 10 s
@@ -66,7 +61,7 @@ def test_decentralized_actors_read_only_their_own_observation(tiny):
         pytest.skip("central actor")
     import torch
 
-    from agents.decentralized import agent_columns
+    from agents.learned.decentralized import agent_columns
 
     pol = load_policy(out / "model.zip")
     net = pol.model.policy
@@ -105,19 +100,31 @@ def test_cli_flags_override_the_task_config(tmp_path):
     assert file_cfg["timesteps"] > 0 and file_cfg["warm_start"] == "greedy"
     args = p.parse_args(["--task", "Spread-v1", "--out", str(tmp_path), "--n-envs", "4",
                          "--learning-rate", "0.5"])
-    cfg = config_from_args(args)
+    cfg, origins = config_from_args(args)
     assert isinstance(cfg, TrainConfig) and cfg.task == TASK
     assert cfg.n_envs == 4 and cfg.learning_rate == 0.5  # flags win
     assert cfg.timesteps == file_cfg["timesteps"] and cfg.reference == file_cfg["reference"]
+    # where each value came from, for the messages
+    assert origins["n_envs"] == "--n-envs"
+    assert origins["timesteps"].endswith("Spread-v1.toml: [central] timesteps")
+    assert origins["teacher_search"].endswith("Spread-v1.toml: [central.teacher_search]")
+    cfg.validate(origins)
     assert cfg.surfacing_budget == "task"
     assert "--n-envs 4" in cfg.command
     with pytest.raises(ValueError, match="scheduler must be one of central, decentralized"):
         task_train_config(TASK, "swarm")
     with pytest.raises(ValueError, match="task must be one of"):
         TrainConfig(timesteps=10, out=str(tmp_path), task="coopnav/Nope-v1").validate()
-    with pytest.raises(ValueError, match="surfacing_budget 'fig8' is the v0 env's"):
-        TrainConfig(timesteps=10, out=str(tmp_path), task=TASK,
-                    surfacing_budget="fig8").env_arguments()
+    # the Fig. 8 bound works on a task too: the bound in the task's env
+    from agents.schedules import fig8_budget
+
+    fig8 = TrainConfig(timesteps=10, out=str(tmp_path), task=TASK, surfacing_budget="fig8")
+    assert fig8.env_arguments()["surfacing_budget"] == fig8_budget({"task": TASK}) > 0
+    # the library default is the task's budget with a task, Fig. 8's without
+    assert TrainConfig(timesteps=10, out="x", task=TASK).env_arguments()["surfacing_budget"] \
+        == get_task(TASK).surfacing_budget
+    assert TrainConfig(timesteps=10, out="x").env_arguments()["surfacing_budget"] == \
+        fig8_budget({"estimator": "alg2"})
 
 
 def test_every_task_has_a_training_config():
@@ -164,12 +171,15 @@ def test_pretrained_needs_a_task_and_a_shipped_model():
 
 
 def test_advice_features_and_the_teacher_data_cache(tmp_path):
-    from agents.training import TrainingVectorEnv, advice_features, teacher_data, teacher_policy
+    from agents.learned.distill import teacher_data
+    from agents.learned.env import TrainingVectorEnv
+    from agents.learned.features import advice_features
+    from agents.learned.teacher import teacher_policy
 
     kw = {"task": TASK, "mission_time": 30.0}  # 3 slots
     venv = TrainingVectorEnv(num_envs=2, train_seed=7, reference="greedy", advice=True, **kw)
     obs, _ = venv.reset()
-    D = venv.spec.obs_dim
+    D = venv.policy_spec.obs_dim
     n = venv.n_fauvs
     assert obs.shape == (2, D + 2 * n + 1)
     assert venv.single_observation_space.contains(obs[0])
@@ -264,7 +274,10 @@ def test_tiny_distillation_of_the_planner(tmp_path, scheduler):
 def test_distillation_learns_a_deterministic_teacher():
     """With greedy as the teacher (a function of the observation) the student's deterministic
     actions come to agree with the teacher's on the slots the student itself plays."""
-    from agents.training import TrainingVectorEnv, _new_model, distill, teacher_policy
+    from agents.learned.distill import distill
+    from agents.learned.env import TrainingVectorEnv
+    from agents.learned.model import new_model
+    from agents.learned.teacher import teacher_policy
 
     cfg = TrainConfig(timesteps=0, out="x", method="distill", task=TASK, n_envs=16,
                       n_steps=10, advice=True, surfacing_budget="task")
@@ -278,7 +291,7 @@ def test_distillation_learns_a_deterministic_teacher():
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        model = _new_model(cfg, SB3VecEnv(vector_env=venv), venv)
+        model = new_model(cfg, SB3VecEnv(vector_env=venv), venv)
         info = distill(model, venv, teacher_policy("greedy", venv.config), iterations=3,
                        first_episodes=2, episodes=2, beta=0.5, epochs=15, lr=3e-3, batch=128,
                        weight_cap=20.0)
@@ -313,13 +326,14 @@ def test_distill_config_and_its_errors(tmp_path):
 def test_advice_candidates_are_the_planners_choice_set():
     """advice_candidates: the greedy's normalized line-of-sight gains and its surfacing
     eligibility follow the proposal in the policy's input (4 n + 1 features)."""
-    from agents.training import TrainingVectorEnv, advice_features, advice_size
+    from agents.learned.env import TrainingVectorEnv
+    from agents.learned.features import advice_features, advice_size
 
     kw = {"task": TASK, "mission_time": 200.0}
     venv = TrainingVectorEnv(num_envs=4, train_seed=7, advice=True, advice_candidates=True,
                              **kw)
     obs, _ = venv.reset()
-    D, n = venv.spec.obs_dim, venv.n_fauvs
+    D, n = venv.policy_spec.obs_dim, venv.n_fauvs
     assert advice_size(n, True) == 4 * n + 1 and advice_size(n) == 2 * n + 1
     greedy = make_policy("greedy", kw)
     seen_eligible = False
@@ -348,7 +362,9 @@ def test_surfacing_is_taught_only_where_the_planner_weighs_it():
     """distill_surface_slots="teacher": the FAUVs' commands count only in the slots where the
     planner compares surfacing events (every surface_stride slots); the range target counts
     in every slot."""
-    from agents.training import TrainingVectorEnv, _relevant, teacher_policy
+    from agents.learned.distill import relevant
+    from agents.learned.env import TrainingVectorEnv
+    from agents.learned.teacher import teacher_policy
 
     venv = TrainingVectorEnv(num_envs=3, train_seed=2, task="coopnav/DeepSurfacing-v1",
                              mission_time=400.0)
@@ -359,8 +375,8 @@ def test_surfacing_is_taught_only_where_the_planner_weighs_it():
     n = venv.n_fauvs
     for slot in range(2 * stride + 1):
         raw = venv.raw_obs
-        every = _relevant(venv, raw)
-        taught = _relevant(venv, raw, planner)
+        every = relevant(venv, raw)
+        taught = relevant(venv, raw, planner)
         assert venv.core.steps == slot
         assert taught[:, 0].all()
         if slot % stride == 0:
@@ -369,7 +385,7 @@ def test_surfacing_is_taught_only_where_the_planner_weighs_it():
         else:
             assert not taught[:, 1:].any()
         venv.step(np.zeros((3, 1 + n), np.int64))
-    with pytest.raises(ValueError, match="distill_surface_slots must be 'all' or 'teacher'"):
+    with pytest.raises(ValueError, match="distill_surface_slots must be one of all, teacher"):
         TrainConfig(timesteps=0, out="x", task=TASK, method="distill",
                     distill_surface_slots="stride").validate()
 
@@ -380,8 +396,9 @@ def test_decentralized_candidates_give_each_fauv_only_its_own_grant(tmp_path):
     actor reads only its own observation. Without advice, advice_candidates is refused."""
     import torch
 
-    from agents.decentralized import agent_columns
-    from agents.training import TrainingVectorEnv, _new_model
+    from agents.learned.decentralized import agent_columns
+    from agents.learned.env import TrainingVectorEnv
+    from agents.learned.model import new_model
     from coopnav_env.vector_env import SB3VecEnv
 
     cfg = TrainConfig(timesteps=0, out=str(tmp_path), method="distill", task=TASK,
@@ -390,10 +407,10 @@ def test_decentralized_candidates_give_each_fauv_only_its_own_grant(tmp_path):
     cfg.validate()
     venv = TrainingVectorEnv(num_envs=2, train_seed=3, advice=True, advice_candidates=True,
                              **{**cfg.env_arguments(), "mission_time": 100.0})
-    model = _new_model(cfg, SB3VecEnv(vector_env=venv), venv)
+    model = new_model(cfg, SB3VecEnv(vector_env=venv), venv)
     net = model.policy
-    cauv, fauvs = agent_columns(venv.spec.layout)
-    D, n = venv.spec.obs_dim, venv.n_fauvs
+    cauv, fauvs = agent_columns(venv.policy_spec.layout)
+    D, n = venv.policy_spec.obs_dim, venv.n_fauvs
     assert net.cauv_cols == cauv
     assert net.fauv_cols == [f + [D + 3 * n + 1 + i] for i, f in enumerate(fauvs)]
     x = torch.rand(3, D + 4 * n + 1)
@@ -415,7 +432,8 @@ def test_decentralized_candidates_give_each_fauv_only_its_own_grant(tmp_path):
 def test_planner_start_values_agree_with_its_choice():
     """LookaheadPlanner.start_values: the start it chose has the largest value (>= 0); when
     it chose none, no candidate start has a positive value; a FAUV it did not weigh has 0."""
-    from agents.training import TrainingVectorEnv, teacher_policy
+    from agents.learned.env import TrainingVectorEnv
+    from agents.learned.teacher import teacher_policy
 
     venv = TrainingVectorEnv(num_envs=8, train_seed=4, task=TASK, mission_time=400.0)
     planner = teacher_policy("planner", venv.config)
@@ -455,7 +473,7 @@ def test_value_labels_train_and_are_recorded(tmp_path):
     scales = [it["temperature_scale"] for it in meta["distill"]["iterations"]]
     assert all(s is not None and s > 0 for s in scales), scales
     _check_loads_acts_masks_budget(out / "model.zip", TASK, SHORT)
-    with pytest.raises(ValueError, match="distill_surface_labels must be 'action' or 'value'"):
+    with pytest.raises(ValueError, match="distill_surface_labels must be one of action, value"):
         TrainConfig(timesteps=0, out=str(tmp_path), task=TASK, method="distill",
                     distill_surface_labels="soft").validate()
     with pytest.raises(ValueError, match="distill_surface_labels 'value' needs distill_teacher"):

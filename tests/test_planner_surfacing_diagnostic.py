@@ -45,7 +45,7 @@ def test_hybrid_takes_each_component_from_its_source(diag, source):
     import numpy as np
 
     from agents.evaluation import make_policy
-    from agents.training import load_policy, pretrained_path
+    from agents.learned.artifacts import load_policy, pretrained_path
     from coopnav_env.env import Core, make_env_config
 
     task = "coopnav/Spread-v1"

@@ -9,7 +9,10 @@ import numpy as np
 import pytest
 
 from agents.evaluation import EVAL_SEED, evaluate_policy, make_policy
-from agents.training import TrainConfig, TrainingVectorEnv, latest_checkpoint, load_policy, train
+from agents.learned.artifacts import latest_checkpoint, load_policy
+from agents.learned.config import TrainConfig
+from agents.learned.env import TrainingVectorEnv
+from agents.learned.run import train
 from coopnav_env import parallel_env
 from coopnav_env.cli import main
 from coopnav_env.wrappers import SchedulingEnv
@@ -140,7 +143,7 @@ def test_resume_continues_from_the_latest_checkpoint(tmp_path):
 def test_bad_training_arguments(tmp_path):
     with pytest.raises(ValueError, match="seed must be an integer in \\[0, 99\\]"):
         train(small_config(tmp_path / "a", seed=100), progress=False)
-    with pytest.raises(ValueError, match="algo must be 'ppo'"):
+    with pytest.raises(ValueError, match="algo must be one of ppo, got 'dqn'"):
         train(small_config(tmp_path / "a", algo="dqn"), progress=False)
     with pytest.raises(ValueError, match="surfacing_budget must be a positive number"):
         train(small_config(tmp_path / "a", surfacing_budget=-1.0), progress=False)
@@ -206,7 +209,7 @@ def test_evaluate_bad_arguments(capsys):
     assert "policy must be one of" in capsys.readouterr().err
     assert main(["evaluate", "--policy", "fig8", "--threshold", "1"]) == 2
     assert main(["evaluate", "--policy", "fig8", "--surfacing-budget", "-3"]) == 2
-    assert "surfacing_budget must be a positive number" in capsys.readouterr().err
+    assert "--surfacing-budget must be a positive number" in capsys.readouterr().err
 
 
 def test_difference_reward_cancels_for_the_reference_policy():
