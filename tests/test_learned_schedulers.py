@@ -479,3 +479,34 @@ def test_value_labels_train_and_are_recorded(tmp_path):
     with pytest.raises(ValueError, match="distill_surface_labels 'value' needs distill_teacher"):
         TrainConfig(timesteps=0, out=str(tmp_path), task=TASK, method="distill",
                     distill_surface_labels="value", distill_teacher="greedy").validate()
+
+
+def test_the_teacher_search_refines_its_finalists_on_more_episodes():
+    """top/refine: the `top` best of the first round play `refine` more episodes (the next
+    seeds) and the lowest mean over all of a finalist's episodes wins."""
+    from agents.learned.teacher import search_teacher
+    from coopnav_env.env import make_env_config
+
+    task = "coopnav/Paper-v1"
+    grid = {"threshold_m": [0.3, 1.0, 3.0]}
+    seed, episodes, refine = 5 * 10**7, 3, 4
+    out = search_teacher(make_env_config(task=task), grid, seed, episodes, top=2,
+                         refine=refine)
+    assert out["seeds"] == [seed, seed + episodes + refine]
+    res = out["results"]
+    assert [r["kwargs"] for r in res] == [{"threshold_m": t} for t in grid["threshold_m"]]
+    ranked = sorted(res, key=lambda r: r["cauv_error_m"])
+    finalists, rest = ranked[:2], ranked[2:]
+    assert all("refined_cauv_error_m" in r for r in finalists)
+    assert not any("refined_cauv_error_m" in r for r in rest)
+    kw = {"task": task}
+    for r in finalists:  # the refined mean, recomputed on the refinement's own seeds
+        more = evaluate_policy(make_policy("greedy", kw, **r["kwargs"]), episodes=refine,
+                               seed=seed + episodes, env_kwargs=kw)
+        assert r["refined_cauv_error_m"] == pytest.approx(
+            (r["cauv_error_m"] * episodes + more.mean("cauv_error_m") * refine)
+            / (episodes + refine), rel=1e-12)
+    assert out["best"] == min(finalists, key=lambda r: r["refined_cauv_error_m"])["kwargs"]
+    plain = search_teacher(make_env_config(task=task), grid, seed, episodes)
+    assert plain["seeds"] == [seed, seed + episodes]
+    assert plain["best"] == ranked[0]["kwargs"]

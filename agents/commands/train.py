@@ -139,12 +139,10 @@ def config_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, str]]:
         train_config_path(task) if task is not None else None
     fields: dict[str, Any] = {}
     if path is not None and (args.config is not None or path.is_file()):
-        fields, file_origins, file_task = read_config_file(path, scheduler, flags.get("method"))
+        fields, file_origins, file_task = read_config_file(path, scheduler, flags.get("method"),
+                                                           task)
         if task is None and file_task is not None:
-            try:
-                task = get_task(file_task).id
-            except ValueError as e:
-                raise ValueError(f"{path}: {e}") from None
+            task = get_task(file_task).id  # checked by read_config_file
         origins = {**file_origins, **origins}
     env_kwargs = dict(fields.pop("env_kwargs", {}))
     fields.update(flags)

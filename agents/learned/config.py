@@ -10,16 +10,18 @@ the env it describes and the greedy teacher's parameters, before any output exis
 
 from __future__ import annotations
 
+import inspect
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
 from ..budget import Budget
+from ..evaluation import make_policy
 from .schema import check, metas, opt
 
-__all__ = ["TrainConfig", "SEED_STRIDE", "MAX_TRAIN_SEED", "REFERENCES", "TEACHERS",
-           "SCHEDULERS", "METHODS"]
+__all__ = ["TrainConfig", "check_greedy_kwargs", "check_teacher_search", "SEED_STRIDE",
+           "MAX_TRAIN_SEED", "REFERENCES", "TEACHERS", "SCHEDULERS", "METHODS"]
 
 #: seeds per training seed (episode copies); training seeds stay below 100 * SEED_STRIDE
 SEED_STRIDE = 10**7
@@ -46,15 +48,17 @@ class TrainConfig:
 
     timesteps: int = opt(help="total env steps (slots) of PPO; 0 with method distill",
                          kind="int", lo=0)
-    out: str = opt(help="output folder", kind="str", resume=False, flag=False, toml=False)
+    out: str = opt(help="output folder", kind="str", resume=False, flag=False, toml=False,
+                   words="a folder path")
     algo: str = opt("ppo", help="RL algorithm", kind="choice", choices=("ppo",))
     task: str | None = opt(None, help="a registered task id (its scenario, budget, reward and "
                            "v1 observations); none: the v0 env", kind="str", nullable=True,
-                           flag=False, toml=False)
+                           flag=False, toml=False, words="a registered task id")
     scheduler: str = opt("central", help="central (one MultiDiscrete actor) or decentralized "
                          "(a CAUV actor and one FAUV actor shared by every FAUV)",
                          kind="choice", choices=SCHEDULERS, flag=False, toml=False)
-    estimator: str = opt("alg2", help="estimator of the env", kind="str")
+    estimator: str = opt("alg2", help="estimator of the env", kind="str",
+                         words="a registered estimator name")
     seed: int = opt(0, help="training seed: episode seeds seed * 10**7 + e, all below 10**9",
                     kind="int", lo=0, hi=MAX_TRAIN_SEED)
     n_envs: int = opt(64, help="copies in the batched vector env", kind="int", lo=1)
@@ -75,7 +79,7 @@ class TrainConfig:
                                    "the warm start's teacher", kind="int", lo=1)
     env_kwargs: dict[str, Any] = opt({}, help="further env arguments (mission_time, "
                                      "reward_mode, surfacing_cost, scenario fields)",
-                                     kind="table", flag=False)
+                                     kind="table", flag=False, words="a table of env arguments")
     checkpoint_every: int = opt(0, help="timesteps between checkpoints; 0: about 10 per run",
                                 kind="int", lo=0, resume=False, metavar="STEPS")
     n_steps: int = opt(120, help="PPO rollout length per copy", kind="int", lo=1)
@@ -102,7 +106,8 @@ class TrainConfig:
                                  kind="int", lo=1)
     warm_start_cache: str | None = opt(None, help="an .npz file caching the teacher's data: "
                                        "read when it matches, else written", kind="str",
-                                       nullable=True, resume=False, metavar="FILE.npz")
+                                       nullable=True, resume=False, metavar="FILE.npz",
+                                       words="a file path")
     advice: bool = opt(False, help="the greedy heuristic's proposal appended to the policy's "
                        "input", kind="bool")
     advice_candidates: bool = opt(False, help="with advice: also the gains and surfacing "
@@ -110,10 +115,12 @@ class TrainConfig:
                                   kind="bool")
     teacher_kwargs: dict[str, Any] = opt({}, help="parameters of the greedy teacher and "
                                          "advice (GeometricGreedy on v1 observations)",
-                                         kind="table", flag=False)
+                                         kind="table", flag=False,
+                                         words="a table of greedy parameters")
     teacher_search: dict[str, list] | None = opt(
         None, help="a grid of greedy parameters searched on the first training episodes; "
-        "the best replaces teacher_kwargs", kind="grid", nullable=True, flag=False)
+        "the best replaces teacher_kwargs", kind="grid", nullable=True, flag=False,
+        words="a table of lists of greedy parameters")
     teacher_search_episodes: int = opt(64, help="training episodes per candidate of the "
                                        "teacher search", kind="int", lo=1)
     teacher_search_top: int = opt(0, help="finalists of the teacher search (0: none)",
@@ -195,6 +202,9 @@ class TrainConfig:
         if self.advice_candidates and not self.advice:
             raise ValueError("advice_candidates needs advice = true (the candidates follow "
                              "the greedy's proposal in the policy's input)")
+        if self.advice_candidates and self.task is None:
+            raise ValueError("advice_candidates needs a task (the planner's candidates come "
+                             "from GeometricGreedy on v1 observations)")
         rollout = self.n_steps * self.n_envs
         if self.batch_size == 0:
             self.batch_size = next(d for d in range(max(1, rollout // 4), 0, -1)
@@ -203,8 +213,6 @@ class TrainConfig:
             raise ValueError(f"{label('batch_size')} must divide n_steps * n_envs = {rollout}, "
                              f"got {self.batch_size}")
         env = self._check_env(label)
-        from .teacher import check_greedy_kwargs, check_teacher_search
-
         check_greedy_kwargs(env, self.teacher_kwargs, label("teacher_kwargs"))
         if self.teacher_search is not None:
             check_teacher_search(env, self.teacher_search, self.teacher_kwargs,
@@ -291,6 +299,46 @@ class TrainConfig:
         d = asdict(self)
         d["net_arch"] = list(self.net_arch)
         return d
+
+
+def _greedy_parameters(env: Any) -> tuple[str, list[str]]:
+    """The env's greedy heuristic's class name and keyword parameters."""
+    cls = type(make_policy("greedy", env))
+    sig = inspect.signature(cls.__init__)
+    names = [p.name for p in list(sig.parameters.values())[2:]
+             if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    return cls.__name__, names
+
+
+def check_greedy_kwargs(env: Any, kwargs: dict[str, Any], label: str = "teacher_kwargs"
+                        ) -> None:
+    """``ValueError`` (one line naming ``label``) unless ``kwargs`` are parameters the env's
+    greedy heuristic takes, with values it accepts."""
+    cls, names = _greedy_parameters(env)
+    unknown = sorted(set(kwargs) - set(names))
+    if unknown:
+        raise ValueError(f"{label}: unknown {cls} parameter{'s' if len(unknown) > 1 else ''} "
+                         f"{', '.join(unknown)}; allowed: {', '.join(names)}")
+    try:
+        make_policy("greedy", env, **kwargs)
+    except ValueError as e:
+        raise ValueError(f"{label}: {e}") from None
+
+
+def check_teacher_search(env: Any, grid: dict[str, list], base: dict[str, Any],
+                         label: str = "teacher_search") -> None:
+    """``ValueError`` (one line naming ``label``) unless ``grid`` maps greedy parameters to
+    non-empty lists of values the heuristic accepts (on top of ``base``), on a task."""
+    if getattr(env, "task", None) is None:
+        raise ValueError(f"{label} needs a task (GeometricGreedy runs on v1 observations)")
+    if not isinstance(grid, dict) or not grid or not all(
+            isinstance(v, list) and v for v in grid.values()):
+        raise ValueError(f"{label} must be a table of non-empty lists of GeometricGreedy "
+                         f"parameters, got {grid!r}")
+    check_greedy_kwargs(env, {k: v[0] for k, v in grid.items()}, label)
+    for key, values in grid.items():
+        for v in values:
+            check_greedy_kwargs(env, {**base, key: v}, f"{label} {key}")
 
 
 def available_memory() -> float | None:

@@ -64,13 +64,34 @@ def _checked(table: dict[str, Any], where: str) -> tuple[dict[str, Any], dict[st
     return values, origins
 
 
-def read_config_file(path: str | Path, scheduler: str = "central", method: str | None = None
+def _check_nested(fields: dict[str, Any], origins: dict[str, str], task: str | None) -> None:
+    """The greedy parameters and env arguments inside an (unused) table, in ``task``'s env."""
+    from coopnav_env.env import make_env_config
+
+    from .config import check_greedy_kwargs, check_teacher_search
+
+    kw = {"task": task} if task is not None else {}
+    try:
+        env = make_env_config(**{**kw, **fields.get("env_kwargs", {})})
+    except ValueError as e:
+        raise ValueError(f"{origins.get('env_kwargs', 'env_kwargs')}: {e}") from None
+    if "teacher_kwargs" in fields:
+        check_greedy_kwargs(env, fields["teacher_kwargs"], origins["teacher_kwargs"])
+    if fields.get("teacher_search") is not None:
+        check_teacher_search(env, fields["teacher_search"], fields.get("teacher_kwargs", {}),
+                             origins["teacher_search"])
+
+
+def read_config_file(path: str | Path, scheduler: str = "central", method: str | None = None,
+                     task: str | None = None
                      ) -> tuple[dict[str, Any], dict[str, str], str | None]:
     """The fields a config file sets for ``scheduler``, where each came from, and its task.
 
     ``method`` (default: the table's ``method``, else ``"ppo"``): with ``"distill"`` the
     table's ``[scheduler.distill]`` sub-table overrides its keys; with ``"ppo"`` the
-    sub-table is left out. Every table of the file is checked, the unused ones too.
+    sub-table is left out. Every table of the file is checked, the unused ones too (their
+    greedy parameters and env arguments in the env of ``task``, else the file's task;
+    :meth:`TrainConfig.validate` checks the used one's).
 
     Raises
     ------
@@ -88,9 +109,16 @@ def read_config_file(path: str | Path, scheduler: str = "central", method: str |
         raise ValueError(f"{path}: unknown top-level key{'s' if len(unknown) > 1 else ''} "
                          f"{', '.join(unknown)}; allowed: task and the tables "
                          f"{', '.join(f'[{s}]' for s in SCHEDULERS)} of training fields")
-    task = doc.get("task")
-    if task is not None and not isinstance(task, str):
-        raise ValueError(f"{path}: task must be a task id string, got {task!r}")
+    file_task = doc.get("task")
+    if file_task is not None and not isinstance(file_task, str):
+        raise ValueError(f"{path}: task must be a task id string, got {file_task!r}")
+    if task is None and file_task is not None:
+        from coopnav_env.tasks import get_task
+
+        try:
+            task = get_task(file_task).id
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
     chosen: tuple[dict, dict, dict, dict] | None = None
     for s in SCHEDULERS:
         table = _table(doc, s, f"{path}: {s}")
@@ -99,6 +127,9 @@ def read_config_file(path: str | Path, scheduler: str = "central", method: str |
         dfields, dorigins = _checked(sub, f"{path}: [{s}.distill]")
         if s == scheduler:
             chosen = fields, origins, dfields, dorigins
+        else:
+            _check_nested(fields, origins, task)
+            _check_nested({**fields, **dfields}, {**origins, **dorigins}, task)
     fields, origins, dfields, dorigins = chosen
     if method is None:
         method = fields.get("method", "ppo")
@@ -106,7 +137,7 @@ def read_config_file(path: str | Path, scheduler: str = "central", method: str |
         fields.update(dfields)
         origins.update(dorigins)
     fields["method"] = method
-    return fields, origins, task
+    return fields, origins, file_task
 
 
 def task_train_config(task: Any, scheduler: str = "central",
@@ -127,4 +158,6 @@ def task_train_config(task: Any, scheduler: str = "central",
     p = train_config_path(task)
     if not p.is_file():
         return {} if method is None else {"method": method}
-    return read_config_file(p, scheduler, method)[0]
+    from coopnav_env.tasks import get_task
+
+    return read_config_file(p, scheduler, method, get_task(task).id)[0]

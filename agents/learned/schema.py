@@ -58,6 +58,8 @@ class Meta:
     flag: bool = True
     toml: bool = True
     metavar: str | None = None
+    #: the allowed values in words, where the kind alone does not say them
+    words: str | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -66,6 +68,8 @@ class Meta:
     def allowed(self) -> str:
         """The allowed values, in words (for messages and help)."""
         none = " or none" if self.nullable else ""
+        if self.words:
+            return self.words + none
         if self.kind == "choice":
             return "one of " + ", ".join(self.choices) + none
         if self.kind == "bool":
@@ -74,6 +78,10 @@ class Meta:
             return "a positive number of vehicle-seconds, inf, fig8 or task"
         if self.kind == "ints":
             return "one or more positive integers"
+        if self.kind == "table":
+            return "a table of names and values"
+        if self.kind == "grid":
+            return "a table of non-empty lists of values"
         if self.kind in ("int", "float"):
             word = "an integer" if self.kind == "int" else "a finite number"
             lo = -math.inf if self.lo is None else self.lo
@@ -263,3 +271,31 @@ def table_fields(cls: Any, table: Mapping[str, Any], where: str,
 def resume_fields(cls: Any) -> tuple[str, ...]:
     """The fields whose change between a run and its resumption is refused."""
     return tuple(n for n, m in metas(cls).items() if m.resume)
+
+
+def markdown_table(cls: Any) -> str:
+    """A Markdown table of every field of ``cls``: its flag, default, allowed values,
+    whether a config file may set it and whether a change blocks ``--resume``."""
+    rows = ["| field | flag | default | allowed | in a file | blocks resume | meaning |",
+            "|---|---|---|---|---|---|---|"]
+    for f in dataclasses.fields(cls):
+        meta = f.metadata.get("meta")
+        if meta is None:
+            continue
+        if f.default is not dataclasses.MISSING:
+            d = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            d = f.default_factory()
+        else:
+            d = "required"
+        default = "none" if d is None else str(d).lower() if isinstance(d, bool) else \
+            " ".join(map(str, d)) if isinstance(d, (tuple, list)) else \
+            "{}" if isinstance(d, dict) and not d else str(d)
+        flag = ""
+        if meta.flag:
+            flag = f"`{flag_of(f.name)}`" if meta.kind != "bool" else \
+                f"`{flag_of(f.name)}`, `--no-{f.name.replace('_', '-')}`"
+        rows.append(f"| `{f.name}` | {flag} | {default} | {meta.allowed()} | "
+                    f"{'yes' if meta.toml else 'no'} | {'yes' if meta.resume else 'no'} | "
+                    f"{meta.help.replace('|', '/')} |")
+    return "\n".join(rows)

@@ -4,10 +4,7 @@
   heuristic or the look-ahead planner, both deciding from beliefs, never the truth);
 * :func:`search_teacher`: a grid search of the greedy heuristic's parameters on the
   run's first training episodes (the best becomes the teacher and the advice);
-* :func:`reference_policy`: the schedule of the difference reward;
-* :func:`check_greedy_kwargs`, :func:`check_teacher_search`: the greedy's parameters and
-  a search grid checked against the heuristic's own signature and checks, before any
-  output exists.
+* :func:`reference_policy`: the schedule of the difference reward.
 
 The greedy heuristics themselves are :mod:`agents.planner` (GeometricGreedy, v1
 observations) and :mod:`agents.heuristic` (InformationGreedy, v0).
@@ -15,16 +12,14 @@ observations) and :mod:`agents.heuristic` (InformationGreedy, v0).
 
 from __future__ import annotations
 
-import inspect
 import itertools
 from typing import Any
 
 from ..base import Policy
 from ..evaluation import evaluate_policy, make_policy
-from .config import REFERENCES, TEACHERS
+from .config import REFERENCES, TEACHERS, check_teacher_search
 
-__all__ = ["teacher_policy", "reference_policy", "search_teacher", "check_greedy_kwargs",
-           "check_teacher_search"]
+__all__ = ["teacher_policy", "reference_policy", "search_teacher"]
 
 
 def teacher_policy(name: str, config: Any, **kwargs: Any) -> Policy:
@@ -56,46 +51,6 @@ def reference_policy(name: str, config: Any) -> Policy:
             return PeriodicSurfacing(config, every=20)
         return make_policy("periodic", config, surfacing_seconds_per_hour="budget")
     return make_policy(name, config)
-
-
-def _greedy_parameters(env: Any) -> tuple[str, list[str]]:
-    """The env's greedy heuristic's class name and keyword parameters."""
-    cls = type(make_policy("greedy", env))
-    sig = inspect.signature(cls.__init__)
-    names = [p.name for p in list(sig.parameters.values())[2:]
-             if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
-    return cls.__name__, names
-
-
-def check_greedy_kwargs(env: Any, kwargs: dict[str, Any], label: str = "teacher_kwargs"
-                        ) -> None:
-    """``ValueError`` (one line naming ``label``) unless ``kwargs`` are parameters the env's
-    greedy heuristic takes, with values it accepts."""
-    cls, names = _greedy_parameters(env)
-    unknown = sorted(set(kwargs) - set(names))
-    if unknown:
-        raise ValueError(f"{label}: unknown {cls} parameter{'s' if len(unknown) > 1 else ''} "
-                         f"{', '.join(unknown)}; allowed: {', '.join(names)}")
-    try:
-        make_policy("greedy", env, **kwargs)
-    except ValueError as e:
-        raise ValueError(f"{label}: {e}") from None
-
-
-def check_teacher_search(env: Any, grid: dict[str, list], base: dict[str, Any],
-                         label: str = "teacher_search") -> None:
-    """``ValueError`` (one line naming ``label``) unless ``grid`` maps greedy parameters to
-    non-empty lists of values the heuristic accepts (on top of ``base``), on a task."""
-    if getattr(env, "task", None) is None:
-        raise ValueError(f"{label} needs a task (GeometricGreedy runs on v1 observations)")
-    if not isinstance(grid, dict) or not grid or not all(
-            isinstance(v, list) and v for v in grid.values()):
-        raise ValueError(f"{label} must be a table of non-empty lists of GeometricGreedy "
-                         f"parameters, got {grid!r}")
-    check_greedy_kwargs(env, {k: v[0] for k, v in grid.items()}, label)
-    for key, values in grid.items():
-        for v in values:
-            check_greedy_kwargs(env, {**base, key: v}, f"{label} {key}")
 
 
 def search_teacher(config: Any, grid: dict[str, list], seed: int, episodes: int,
