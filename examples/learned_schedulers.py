@@ -37,7 +37,12 @@ import numpy as np
 import coopnav_env  # noqa: F401  (registers the tasks)
 from agents import EVAL_SEED, evaluate_policy, make_policy
 from agents.evaluation import EvalResult, paired_change
-from agents.learned.artifacts import PRETRAINED_DIR, load_policy, pretrained_path
+from agents.learned.artifacts import (
+    PRETRAINED_DIR,
+    load_policy,
+    pretrained_path,
+    weights_checksum,
+)
 from coopnav_env.io import atomic_write_json, atomic_write_text, to_jsonable
 from coopnav_env.metrics import ci95
 from coopnav_env.tasks import get_task, suite_tasks
@@ -264,6 +269,7 @@ def ship(args: argparse.Namespace) -> None:
         "validation_cauv_error_m": float(best["cauv_error_m"]),
         "validation_vs_greedy_pct": float(best["vs_greedy_pct"]),
         "trained_timesteps": meta["timesteps"]}
+    meta["weights_sha256"] = weights_checksum(src)  # the checkpoint's weights, not model.zip's
     name = "model" if args.scheduler == "central" else "decentralized"
     dst = PRETRAINED_DIR / task.split("/")[1]
     dst.mkdir(parents=True, exist_ok=True)

@@ -140,8 +140,8 @@ class DifferenceReward(VectorWrapper):
 
 
 class SurfacingActions(VectorWrapper):
-    """The actions through :meth:`ActionPipeline.apply` (surfacing events, budget shield)
-    in the observations they answer."""
+    """The actions through :meth:`ActionPipeline.apply` (surfacing events, budget shield;
+    unchanged without either) in the observations they answer (``obs``: the latest)."""
 
     def __init__(self, env: VectorWrapper, pipeline: ActionPipeline) -> None:
         super().__init__(env)
@@ -226,8 +226,7 @@ class TrainingVectorEnv(VectorWrapper):
         self.seeds = env = TrainingSeeds(base, train_seed)
         if reference is not None:
             env = DifferenceReward(env, self.seeds, reference)
-        self.raw = env = SurfacingActions(env, self.pipeline) if self.pipeline.changes_actions \
-            else _Observed(env)
+        self.raw = env = SurfacingActions(env, self.pipeline)
         if advice:
             env = AdviceObservations(env, self.pipeline)
         super().__init__(env)
@@ -295,19 +294,3 @@ class TrainingVectorEnv(VectorWrapper):
         finally:
             self.env_seconds += time.perf_counter() - t0
 
-
-class _Observed(VectorWrapper):
-    """Keeps the latest observations (``obs``) when no wrapper changes the actions."""
-
-    def __init__(self, env: VectorWrapper) -> None:
-        super().__init__(env)
-        self.obs: np.ndarray | None = None
-
-    def reset(self, *, seed: Any = None, options: dict | None = None):
-        self.obs, infos = self.env.reset(seed=seed, options=options)
-        return self.obs, infos
-
-    def step(self, actions):
-        out = self.env.step(actions)
-        self.obs = out[0]
-        return out

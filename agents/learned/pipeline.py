@@ -95,11 +95,6 @@ class ActionPipeline:
         self.shield = bool(shield)
         self.events = SurfacingEvents(spec) if events else None
 
-    @property
-    def changes_actions(self) -> bool:
-        """Whether :meth:`apply` can change an action (events or the shield are on)."""
-        return self.shield or self.events is not None
-
     def augment(self, obs: np.ndarray) -> np.ndarray:
         """(B, D + extra) the network's input for observations ``obs`` (B, D)."""
         if self.advisor is None:
