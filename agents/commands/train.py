@@ -47,11 +47,11 @@ def _defaults() -> dict[str, str]:
 
     out = {}
     for f in dataclasses.fields(TrainConfig):
-        if f.default is dataclasses.MISSING or isinstance(f.default, bool):
+        if f.default is dataclasses.MISSING:
             continue
         v = f.default
-        out[f.name] = "none" if v is None else " ".join(map(str, v)) \
-            if isinstance(v, tuple) else str(v)
+        out[f.name] = "none" if v is None else ("on" if v else "off") if isinstance(v, bool) \
+            else " ".join(map(str, v)) if isinstance(v, tuple) else str(v)
     return out
 
 

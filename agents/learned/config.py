@@ -58,7 +58,7 @@ class TrainConfig:
                          "(a CAUV actor and one FAUV actor shared by every FAUV)",
                          kind="choice", choices=SCHEDULERS, flag=False, toml=False)
     estimator: str = opt("alg2", help="estimator of the env", kind="str",
-                         words="a registered estimator name")
+                         words="a registered estimator name", metavar="NAME")
     seed: int = opt(0, help="training seed: episode seeds seed * 10**7 + e, all below 10**9",
                     kind="int", lo=0, hi=MAX_TRAIN_SEED)
     n_envs: int = opt(64, help="copies in the batched vector env", kind="int", lo=1)
