@@ -96,10 +96,18 @@ class Budget:
         Raises
         ------
         ValueError
-            ``task`` without a task, or ``budget`` of an env without a configured one.
+            ``task`` without a task, or a marker that comes to no time in this env (a
+            mission too short for one Fig. 8 event).
         """
         if self.marker is None:
             return float(self.seconds)
+        seconds = self._seconds(env)
+        if not seconds > 0:
+            raise ValueError(f"surfacing_budget {self.marker!r} is {seconds:g} vehicle-seconds "
+                             f"in this env (no surfacing event fits): give a number or 'inf'")
+        return seconds
+
+    def _seconds(self, env: Any) -> float:
         if self.marker == "budget":
             from .base import spec_of
 

@@ -223,6 +223,11 @@ def test_nested_tables_are_checked_before_any_output(tmp_path, table, words, no_
     (["--advice-candidates"], ["advice_candidates needs a task"]),
     (["--timesteps", "100000000000"], ["training episodes"]),
     (["--method", "distill", "--timesteps", "5"], ["--timesteps", "must be 0"]),
+    (["--method", "distill", "--timesteps", "0", "--mission-time", "200"],
+     ["distill_teacher 'planner'", "v1"]),
+    (["--mission-time", "20"], ["'fig8' is 0 vehicle-seconds"]),
+    (["--task", TASK, "--surfacing-budget", "inf", "--reference", "periodic",
+      "--no-teacher-search"], ["--reference 'periodic'", "finite surfacing budget"]),
 ])
 def test_bad_flags_one_line_nothing_left_behind(tmp_path, argv, words, no_training):
     out = tmp_path / "run"

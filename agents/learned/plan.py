@@ -80,6 +80,7 @@ def prepare(cfg: TrainConfig, resume: bool = False,
         One line naming the field (as ``origins`` says where it came from) or the file.
     """
     cfg.validate(origins)
+    _check_policies(cfg, origins or {})
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: is an existing file, expected a folder")
@@ -110,6 +111,30 @@ def prepare(cfg: TrainConfig, resume: bool = False,
         raise ValueError("--resume is not supported with method 'distill' (start a new run; "
                          "its checkpoints are per iteration)")
     return plan
+
+
+def _check_policies(cfg: TrainConfig, origins: Mapping[str, str]) -> None:
+    """The run's teacher and reference build in its env (a planner needs v1 observations,
+    periodic surfacing at the budget a finite budget)."""
+    from coopnav_env.env import make_env_config
+
+    from .teacher import reference_policy, teacher_policy
+
+    env = make_env_config(**cfg.env_arguments())
+    greedy_kw = dict(cfg.teacher_kwargs)
+    wanted = [("distill_teacher", lambda: teacher_policy(
+        cfg.distill_teacher, env, **(greedy_kw if cfg.distill_teacher == "greedy" else {})))] \
+        if cfg.method == "distill" else []
+    if cfg.method == "ppo" and cfg.warm_start is not None:
+        wanted.append(("warm_start", lambda: teacher_policy(
+            cfg.warm_start, env, **(greedy_kw if cfg.warm_start == "greedy" else {}))))
+    if cfg.method == "ppo" and cfg.reference is not None:
+        wanted.append(("reference", lambda: reference_policy(cfg.reference, env)))
+    for name, build in wanted:
+        try:
+            build()
+        except ValueError as e:
+            raise ValueError(f"{origins.get(name, name)} {getattr(cfg, name)!r}: {e}") from None
 
 
 def saved_config(plan: Plan, advice_kwargs: dict[str, Any]) -> None:
