@@ -13,8 +13,8 @@ One call, three observation formats (:meth:`Policy.act`):
 observations                           actions
 =====================================  =======================================
 PettingZoo dict ``{agent: obs}``       ``{agent: int}`` (``cauv``, ``fauv_i``)
-(ParallelEnv; ``action_masks=          for every agent in the dict
-"observation"`` dicts are unwrapped)
+(ParallelEnv; the dicts of             for every agent in the dict
+``action_masks`` are unwrapped)
 flat ``(D,)`` (``SchedulingEnv``)      ``(1 + n,)`` int64 MultiDiscrete action
 batched ``(B, D)`` (vector env)        ``(B, 1 + n)`` int64
 =====================================  =======================================

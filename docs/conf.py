@@ -36,7 +36,7 @@ extensions = [
 
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 root_doc = "index"
-exclude_patterns = ["_build", "_generated", "_inventories", "README.md", "tutorials_src/README.md", "**/*.ipynb",
+exclude_patterns = ["_build", "_generated", "_inventories", "tutorials_src", "**/*.ipynb",
                     "tutorials/*.py", "tutorials/*.json", "tutorials/*.zip",
                     "tutorials/*.md5", "tutorials/*.codeobj.json"]
 templates_path: list[str] = []
@@ -47,7 +47,6 @@ html_static_path: list[str] = []
 
 myst_enable_extensions = ["dollarmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3
-suppress_warnings = ["toc.empty_glob"]  # globs name pages that other branches add
 
 # numpy-style docstrings; parameter types as text, not cross-references (they are shapes
 # such as "(B, N, 3) array", which no inventory can resolve)
@@ -61,6 +60,8 @@ autodoc_member_order = "bysource"
 autodoc_typehints = "signature"
 autodoc_typehints_format = "short"
 autodoc_preserve_defaults = True
+# an override without a docstring of its own gets none (not Gymnasium's, Google style)
+autodoc_inherit_docstrings = False
 
 # -- cross-references -------------------------------------------------------------------
 # No network here: the inventories are local files. Python's comes with Debian's
@@ -76,14 +77,19 @@ intersphinx_mapping = {
 }
 intersphinx_timeout = 5
 
+# an ambiguous short name in a type field ("(mean, cov)") links to one of its targets
+suppress_warnings = ["ref.python"]
 nitpicky = True
 nitpick_ignore_regex = [
-    # third-party classes without a reachable inventory (PettingZoo, SB3, numba, torch)
-    (r"py:.*", r"(pettingzoo|stable_baselines3|sb3_contrib|torch|numba|tqdm|ray)(\..*)?"),
-    # names that annotations spell through module aliases (np., npt.) or typing internals
-    (r"py:.*", r"(np|npt|NDArray|ArrayLike)(\..*)?"),
-    # type variables and names local to a module's annotations
-    (r"py:.*", r"[A-Z]"),
+    # third-party packages without a reachable inventory
+    (r"py:.*", r"(pettingzoo|stable_baselines3|sb3_contrib|torch|numba|tqdm|ray|sympy)(\..*)?"),
+    # annotations spelled through module aliases (np., npt.)
+    (r"py:.*", r"(np|npt)\..*"),
+    # numpy-style type fields are prose and shapes ("(B, N, 3) array", "length 3n",
+    # "T+1"): what napoleon turns into cross-references but is no Python name
+    (r"py:class", r".*[^\w.].*|\d.*|\.+|[A-Z]|[a-z]|[a-z]+\d"),
+    # private helpers and base classes named in docstrings are not in the reference
+    (r"py:.*", r"(.*\.)?_[A-Za-z]\w*(\..*)?"),
 ]
 
 # -- tutorials (sphinx-gallery: each script runs during the build) ------------------------

@@ -89,15 +89,16 @@ class Estimator:
         If set, in (0, 1): reject range updates whose innovation fails a chi-square test
         at this probability (outliers, multipath). None disables gating.
 
-    Raises
-    ------
-    ValueError
-        A parameter outside the ranges above, naming it (before anything is built).
     quantize : bool
         Pass messages through their byte encoding (True) or exactly.
     frame_bytes : int
         Acoustic frame size; an uplink layout larger than this is an error or,
         with ``oversize="drop"``, every message is dropped.
+
+    Raises
+    ------
+    ValueError
+        A parameter outside the ranges above, naming it (before anything is built).
     """
 
     name = "base"

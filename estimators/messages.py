@@ -8,20 +8,20 @@ larger than the frame (32 bytes for the WHOI Micro-Modem FSK frame).
 
 Field kinds and their quantization
 ----------------------------------
-========  =====  =============================================================
-kind      bytes  encoding
-========  =====  =============================================================
-``id``    1      uint8 vehicle index
-``time``  2      uint16, 0.1 s units modulo 6553.6 s
-``flags`` 1      uint8 bit field
-``pos``   3      int24, 1 cm (range +-83.9 km): one coordinate (x or y)
-``angle`` 2      uint16, 2 pi / 65536 rad
-``vec2``  6      two int24 at 1 cm (e.g. the 2 Jacobian parameters)
-``cov3``  9      3x3 pose covariance as 3 float16 standard deviations (rounded
-                 up) + 3 int8 correlations (rounded toward zero, |rho|<=0.99)
-``f16``   2      IEEE half float
-``f32``   4      IEEE single float
-========  =====  =============================================================
+=========  =====  =============================================================
+kind       bytes  encoding
+=========  =====  =============================================================
+``id``     1      uint8 vehicle index
+``time``   2      uint16, 0.1 s units modulo 6553.6 s
+``flags``  1      uint8 bit field
+``pos``    3      int24, 1 cm (range +-83.9 km): one coordinate (x or y)
+``angle``  2      uint16, 2 pi / 65536 rad
+``vec2``   6      two int24 at 1 cm (e.g. the 2 Jacobian parameters)
+``cov3``   9      3x3 pose covariance as 3 float16 standard deviations (rounded
+                  up) + 3 int8 correlations (rounded toward zero, |rho|<=0.99)
+``f16``    2      IEEE half float
+``f32``    4      IEEE single float
+=========  =====  =============================================================
 
 Quantization error is accounted for: a decoded ``cov3`` is inflated by the
 variance of the rounding of the position (``(0.01 m)^2/12`` per axis) and angle

@@ -564,7 +564,9 @@ def rref(M: np.ndarray, tol: float = 1e-9) -> np.ndarray:
 
 
 def paper_rref_two_auvs(state: np.ndarray) -> np.ndarray:
-    """The RREF printed in Section V for two AUVs, ranges only, at ``state`` (6,)::
+    """The RREF printed in Section V for two AUVs, ranges only, at ``state`` (6,):
+
+    ::
 
         [[1, 0, 0, -1,  0, y1 - y2],
          [0, 1, 0,  0, -1, x2 - x1],

@@ -68,8 +68,12 @@ def first_line(doc: str | None) -> str:
 
 
 def rst_block(text: str) -> str:
-    """A MyST ``eval-rst`` block holding reStructuredText (a docstring)."""
-    body = inspect.cleandoc(text or "")
+    """A MyST ``eval-rst`` block holding reStructuredText (a docstring). Its section
+    titles become bold paragraphs: the API page shows the same docstring with its
+    sections, and one section title in two pages would be a duplicate label."""
+    body = "\n".join(escape_stars(x) for x in aligned_tables_to_definitions(
+        inspect.cleandoc(text or "").splitlines()))
+    body = re.sub(r"(?m)^(\S[^\n]*)\n([-=~^])\2{2,}$", r"**\1**", body)
     return "```{eval-rst}\n" + body + "\n```\n"
 
 
@@ -265,7 +269,8 @@ def task_page(task: Any, all_tasks: list[Any]) -> str:
         f"{task.description}.", "",
         "| | |", "|---|---|",
         f"| Gymnasium id | `{task.id}` (`gymnasium.make(\"{task.id}\")`, central scheduler) |",
-        f"| PettingZoo id | `{task.pettingzoo_id}` (`coopnav_env.parallel_env(task=\"{task.id}\")`) |",
+        f"| PettingZoo id | `{task.pettingzoo_id}` "
+        f"(`coopnav_env.parallel_env(task=\"{task.id}\")`) |",
         f"| AUVs | {task.n_auvs} (CAUV + {n} FAUVs) |",
         f"| slot (one step) | {task.observation_time:g} s |",
         f"| episode | {task.mission_time:g} s = {steps} steps |",
@@ -377,10 +382,12 @@ def estimator_page(name: str) -> str:
         f"| paper equations | {', '.join(f'eq. {e}' for e in eqs) or '-'} |", "",
         "## The algorithm", "",
         f"From the docstring of {{mod}}`{mod.__name__}`:", "",
-        rst_block(mod.__doc__ or ""),
+        rst_block(f".. currentmodule:: {mod.__name__}\n\n" + inspect.cleandoc(mod.__doc__ or "")),
     ]
     if cls.__doc__ and cls.__module__ == mod.__name__:
-        lines += ["## The class", "", rst_block(cls.__doc__)]
+        lines += ["## The class", "", "```{eval-rst}",
+                  f".. autoclass:: {cls.__module__}.{cls.__qualname__}", "   :no-index:",
+                  "```", ""]
     return "\n".join(lines) + "\n"
 
 
@@ -397,21 +404,124 @@ def write_estimator_pages() -> list[str]:
         cls = estimator_class(n)
         mod = inspect.getmodule(cls)
         eqs = ", ".join(str(e) for e in paper_equations(mod.__doc__, cls.__doc__)) or "-"
-        rows.append(f"| [`{n}`](/estimators/filters/{n}.md) | `{family(n)}` | {first_line(mod.__doc__)} | "
-                    f"{eqs} |")
+        rows.append(f"| [`{n}`](/estimators/filters/{n}.md) | `{family(n)}` | "
+                    f"{first_line(mod.__doc__)} | {eqs} |")
     write_if_changed(DOCS / "_generated" / "estimator_table.md", "\n".join(rows) + "\n")
-    toc = "```{toctree}\n:hidden:\n\n" + "\n".join(f"/estimators/filters/{n}" for n in names) + "\n```\n"
+    toc = ("```{toctree}\n:hidden:\n\n" + "\n".join(f"/estimators/filters/{n}" for n in names)
+           + "\n```\n")
     write_if_changed(DOCS / "_generated" / "estimator_toctree.md", toc)
     return names
 
 
 # ---------------------------------------------------------------------------- API, layers
+def defined_names(module: str) -> list[str]:
+    """Public names a module defines (classes and functions whose home it is, and names
+    assigned at its top level), in source order: what its API page documents."""
+    import ast
+
+    mod = importlib.import_module(module)
+    src = Path(inspect.getsourcefile(mod)).read_text()
+    out = []
+    for node in ast.parse(src).body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            names = [node.name]
+        elif isinstance(node, ast.Assign):
+            names = [tg.id for tg in node.targets if isinstance(tg, ast.Name)]
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            names = [node.target.id]
+        else:
+            continue
+        for n in names:
+            if not n.startswith("_") and n not in out and hasattr(mod, n):
+                out.append(n)
+    for n in getattr(mod, "__all__", ()):  # made on first access (a module __getattr__)
+        obj = getattr(mod, n, None)
+        if n not in out and inspect.isclass(obj) and obj.__module__ == module:
+            out.append(n)
+            LAZY.add(f"{module}.{n}")
+    return out
+
+
+#: classes a module makes on first access (autodoc's module scan does not see them)
+LAZY: set[str] = set()
+
+
+def attr_docs(module: str) -> set[str]:
+    """Module-level names with a ``#:`` doc comment (autodoc documents those itself)."""
+    try:
+        from sphinx.pycode import ModuleAnalyzer
+    except ImportError:  # generating without Sphinx
+        return set()
+    return {name for (scope, name) in ModuleAnalyzer.for_module(module).find_attr_docs()
+            if scope == ""}
+
+
+def type_name(obj: Any) -> str:
+    t = type(obj)
+    return t.__qualname__ if t.__module__ == "builtins" else f"{t.__module__}.{t.__qualname__}"
+
+
+def defining_module(package: str, name: str, obj: Any) -> str | None:
+    """Where a package's export is defined (its documented home), or None."""
+    mod = getattr(obj, "__module__", None)
+    if isinstance(mod, str) and mod.startswith(package) and (inspect.isclass(obj)
+                                                            or inspect.isfunction(obj)):
+        return mod
+    pkg = importlib.import_module(package)
+    for info in pkgutil.iter_modules(pkg.__path__, prefix=package + "."):
+        if info.name.rpartition(".")[2].startswith("_"):
+            continue  # private modules, and __main__ (which runs the CLI)
+        sub = importlib.import_module(info.name)
+        if getattr(sub, name, None) is obj and name in getattr(sub, "__all__", ()):
+            return info.name
+    return None
+
+
+def api_page(module: str) -> str:
+    """A module's API page: autodoc of what it defines. A package's page holds its
+    docstring and links to its exports' documented homes (no second copy of them)."""
+    mod = importlib.import_module(module)
+    own = defined_names(module)
+    code = [n for n in own if inspect.isclass(getattr(mod, n)) or callable(getattr(mod, n))]
+    data = [n for n in own if n not in code]
+    # constants without a ``#:`` comment get a bare entry (a link target): autodoc takes an
+    # instance of an imported class (a MessageLayout, a dict) for an imported name
+    commented = attr_docs(module)
+    lazy = [n for n in code if f"{module}.{n}" in LAZY]
+    listed = [n for n in own if (n in code or n in commented) and n not in lazy]
+    members = (f"   :members: {', '.join(listed)}\n   :undoc-members:\n"
+               "   :ignore-module-all:\n" if listed else "   :no-members:\n")
+    consts = "".join(f"\n.. py:data:: {n}\n   :type: {type_name(getattr(mod, n))}\n"
+                     for n in data if n not in commented)
+    consts += "".join(f"\n.. autoclass:: {n}\n   :members:\n   :show-inheritance:\n"
+                      for n in lazy)
+    head = (f"# `{module}`\n\n```{{eval-rst}}\n.. automodule:: {module}\n{members}"
+            f"   :show-inheritance:\n   :member-order: bysource\n{consts}```\n")
+    if not hasattr(mod, "__path__"):
+        return head
+    rows = []
+    for name in getattr(mod, "__all__", ()):
+        obj = getattr(mod, name)
+        home = defining_module(module, name, obj)
+        if home is None or home == module:
+            rows.append(f"| `{name}` | defined here |")
+        else:
+            role = "class" if inspect.isclass(obj) else "func" if callable(obj) else "data"
+            rows.append(f"| `{name}` | {{py:{role}}}`{home}.{name}` |")
+    subs = [f"[`{s}`](/api/{s}.md)" for s in public_modules()
+            if s.startswith(module + ".") and s.count(".") == module.count(".") + 1]
+    out = head
+    if rows:
+        out += "\n## Exports\n\n| name | documented at |\n|---|---|\n" + "\n".join(rows) + "\n"
+    if subs:
+        out += "\n## Modules\n\n" + "\n".join(f"* {s}" for s in subs) + "\n"
+    return out
+
+
 def write_api_pages() -> list[str]:
     mods = public_modules()
     for m in mods:
-        text = (f"# `{m}`\n\n```{{eval-rst}}\n.. automodule:: {m}\n   :members:\n"
-                "   :show-inheritance:\n```\n")
-        write_if_changed(DOCS / "api" / f"{m}.md", text)
+        write_if_changed(DOCS / "api" / f"{m}.md", api_page(m))
     _remove_stale(DOCS / "api", mods, keep={"index"})
     rows = []
     for layer in ("kernels", "estimators", "simulator and envs", "agents",
@@ -441,6 +551,23 @@ def _remove_stale(folder: Path, names: list[str], keep: set[str]) -> None:
             p.unlink()
 
 
+#: pages other branches write, wired into the toctrees once they exist (in this order)
+GUIDE_PAGES = ("environments", "tasks", "scheduling", "planner", "scores", "suite",
+               "training", "marl", "calibration", "extending", "simulator-features", "sweeps")
+ESTIMATOR_PAGES = ("consistency", "observability", "mrclam", "variants")
+
+
+def toctree_of(folder: str, order: tuple[str, ...], caption: str | None = None,
+               skip: tuple[str, ...] = ("index",)) -> str:
+    """A toctree of the pages of ``docs/folder`` that exist: ``order`` first, then any
+    other page of the folder (so a page added by someone else is never left out)."""
+    have = {p.stem for p in (DOCS / folder).glob("*.md")} - set(skip)
+    names = [n for n in order if n in have] + sorted(have - set(order))
+    opts = f":caption: {caption}\n" if caption else ""
+    return ("```{toctree}\n" + opts + ":maxdepth: 1\n\n"
+            + "\n".join(f"/{folder}/{n}" for n in names) + "\n```\n")
+
+
 def generate() -> dict[str, list[str]]:
     """Write every generated page; returns the names per kind."""
     if str(ROOT) not in sys.path:
@@ -449,6 +576,10 @@ def generate() -> dict[str, list[str]]:
     out = {"tasks": write_task_pages(), "estimators": write_estimator_pages(),
            "api": write_api_pages()}
     write_env_manual()
+    write_if_changed(DOCS / "_generated" / "guide_toctree.md",
+                     toctree_of("guide", GUIDE_PAGES, caption="User guide"))
+    write_if_changed(DOCS / "_generated" / "estimators_toctree.md",
+                     toctree_of("estimators", ESTIMATOR_PAGES))
     return out
 
 
@@ -460,7 +591,187 @@ def _docstring(app: Any, what: str, name: str, obj: Any, options: Any, lines: li
                     "The module's docstring is the env manual: :doc:`/guide/environments`."]
 
 
+ALIGNED = re.compile(r"^(\s*)(``[^`]+``|\S+)( {2,})(\S.*)$")
+BORDER = re.compile(r"^\s*=+( +=+)+\s*$")
+STAR = re.compile(r"(?<![\w*\\`])(\*\*?)([A-Za-z_]\w*)\b(?![*`])")
+
+
+def aligned_tables_to_definitions(lines: list[str]) -> list[str]:
+    """Plain-text two-column tables of the docstrings (``key``, spaces, text, and
+    continuation lines indented to the text) as reStructuredText definition lists."""
+    out: list[str] = []
+    keep = set()  # paragraphs with a reST table border or a doctest stay as they are
+    start = 0
+    for k in range(len(lines) + 1):
+        if k == len(lines) or not lines[k].strip():
+            para = lines[start:k]
+            if any(BORDER.match(x) or x.lstrip().startswith(">>>") for x in para):
+                keep.update(range(start, k))
+            start = k + 1
+    i = 0
+    literal = None  # indent of the line that opened a literal block (``::``)
+    while i < len(lines):
+        line = lines[i]
+        indent = len(line) - len(line.lstrip())
+        if literal is not None and (not line.strip() or indent > literal):
+            out.append(line)
+            i += 1
+            continue
+        literal = indent if line.rstrip().endswith("::") else None
+        m = None if i in keep else ALIGNED.match(lines[i])
+        col = m and len(m.group(1)) + len(m.group(2)) + len(m.group(3))
+        block = []
+        j = i
+        while m is not None and len(m.group(1) + m.group(2) + m.group(3)) == col:
+            ind = m.group(1)
+            entry = [ind + m.group(2), ind + "    " + m.group(4)]
+            j += 1
+            while j < len(lines) and lines[j].startswith(" " * col) and lines[j].strip():
+                entry.append(ind + "    " + lines[j][col:])
+                j += 1
+            block.append(entry)
+            m = ALIGNED.match(lines[j]) if j < len(lines) and j not in keep else None
+        if len(block) >= 2:
+            if out and out[-1].strip():
+                out.append("")
+            for entry in block:
+                out += entry
+            out.append("")
+            i = j
+        else:
+            out.append(lines[i])
+            i += 1
+    return out
+
+
+def escape_stars(line: str) -> str:
+    """``*args``, ``**kwargs`` and ``(B, *shape)`` outside literals are no emphasis."""
+    parts = line.split("``")
+    for k in range(0, len(parts), 2):
+        parts[k] = STAR.sub(lambda m: m.group(1).replace("*", "\\*") + m.group(2), parts[k])
+    return "``".join(parts)
+
+
+def _clean_docstring(app: Any, what: str, name: str, obj: Any, options: Any,
+                     lines: list[str]) -> None:
+    lines[:] = [escape_stars(x) for x in aligned_tables_to_definitions(lines)]
+
+
+def locate(path: str) -> tuple[Any, str] | None:
+    """The object at a dotted ``path`` and its documented name, or None: a class or
+    function is documented in the module that defines it, a class attribute in the first
+    public class of the owner's MRO that defines it (not a private base)."""
+    parts = path.split(".")
+    for k in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:k]))
+        except Exception:
+            continue
+        home = ".".join(parts[:k])
+        for name in parts[k:]:
+            if not hasattr(obj, name):
+                return None
+            owner, obj = obj, getattr(obj, name)
+            if inspect.isclass(owner):
+                base = next((c for c in owner.__mro__ if name in vars(c)
+                             and not c.__name__.startswith("_")), None)
+                if base is not None:
+                    home = f"{base.__module__}.{base.__qualname__}.{name}"
+                    continue
+            mod = getattr(obj, "__module__", None)
+            if (inspect.isclass(obj) or inspect.isfunction(obj)) and isinstance(mod, str) \
+                    and mod.split(".")[0] in PACKAGES and "<locals>" not in obj.__qualname__:
+                home = f"{mod}.{obj.__qualname__}"
+            else:
+                home = f"{home}.{name}"
+        return obj, home
+    return None
+
+
+PACKAGES = {pkg for _, pkg, _ in LAYERS}
+
+
+def _data_homes() -> dict[str, list[str]]:
+    """Module-level names assigned in each public module (where a constant is documented)."""
+    import ast
+
+    out: dict[str, list[str]] = {}
+    for m in public_modules():
+        src = inspect.getsourcefile(importlib.import_module(m))
+        for node in ast.parse(Path(src).read_text()).body:
+            targets = node.targets if isinstance(node, ast.Assign) else \
+                [node.target] if isinstance(node, ast.AnnAssign) else []
+            for tg in targets:
+                if isinstance(tg, ast.Name):
+                    out.setdefault(tg.id, []).append(m)
+    return out
+
+
+_DATA: dict[str, list[str]] = {}
+_CLASSES: dict[str, str] = {}
+
+
+def _class_homes() -> dict[str, str]:
+    """Class name -> its module, for the classes the packages define (unique names only)."""
+    seen: dict[str, set[str]] = {}
+    for m in public_modules():
+        mod = importlib.import_module(m)
+        for n in defined_names(m):
+            if inspect.isclass(getattr(mod, n)):
+                seen.setdefault(n, set()).add(f"{m}.{n}")
+    return {n: next(iter(h)) for n, h in seen.items() if len(h) == 1}
+
+
+def _resolve_alias(app: Any, env: Any, node: Any, contnode: Any) -> Any:
+    """Resolve a Python reference that names an object through a re-export
+    (``estimators.drive_block``) or by a name short for the current module's context
+    (``Core`` in :mod:`coopnav_env.vector_env`) to where the object is documented."""
+    if node.get("refdomain") != "py":
+        return None
+    target = node["reftarget"].lstrip("~.")
+    module, cls = node.get("py:module"), node.get("py:class")
+    tries = [target]
+    if module:
+        tries += [f"{module}.{cls}.{target}" if cls else "", f"{module}.{target}"]
+    head = target.split(".")[0]
+    if not _CLASSES:
+        _CLASSES.update(_class_homes())
+    if head in _CLASSES:
+        tries.append(_CLASSES[head] + target[len(head):])
+    dom = env.get_domain("py")
+    for path in filter(None, tries):
+        hit = locate(path)
+        if hit is None:
+            continue
+        homes = [hit[1]]
+        if not (inspect.isclass(hit[0]) or callable(hit[0])):  # a constant: where assigned
+            if not _DATA:
+                _DATA.update(_data_homes())
+            homes += [f"{m}.{target.rpartition('.')[2]}" for m in
+                      _DATA.get(target.rpartition(".")[2], [])]
+        for home in homes:
+            if home == path and home == node["reftarget"]:
+                continue
+            for role in (node["reftype"], "obj"):
+                ref = dom.resolve_xref(env, node["refdoc"], app.builder, role, home, node,
+                                       contnode)
+                if ref is not None:
+                    return ref
+    return None
+
+
+def _napoleon_plain_attributes() -> None:
+    """napoleon reads an attribute's ``#:`` comment "x: y" as "type: description"
+    (Google style); in this code base it is prose (``#: acc_P: the covariance ...``)."""
+    from sphinx.ext.napoleon.docstring import GoogleDocstring
+
+    GoogleDocstring._parse_attribute_docstring = lambda self: self._consume_to_end()
+
+
 def setup(app: Any) -> dict[str, Any]:
+    _napoleon_plain_attributes()
+    app.connect("missing-reference", _resolve_alias)
+    app.connect("autodoc-process-docstring", _clean_docstring, priority=400)
     app.connect("config-inited", lambda app, config: generate())
     app.connect("autodoc-process-docstring", _docstring)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
