@@ -104,4 +104,5 @@ sphinx_gallery_conf = {
     "show_memory": False,
     "min_reported_time": 1,
     "matplotlib_animations": False,
+    "write_computation_times": False,
 }

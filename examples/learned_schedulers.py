@@ -11,6 +11,9 @@ PPO steps/s and the env's share of it (from its ``model.json``). Writes
     python examples/learned_schedulers.py table --out results/learned \\
         --suite results/task_suite          # planner rows from the suite's TASK.json
 
+``--readme docs/results/learned.md --headline README.md`` also writes the tables into the
+docs' page and one row per task into the README (between their markers).
+
 ``ship``: copy the checkpoint of a run with the lowest validation error (from
 its ``curve`` CSV) to ``agents/pretrained/<task>/`` with its config.
 
@@ -133,12 +136,15 @@ def table(args: argparse.Namespace) -> None:
     atomic_write_text(out / "learned.md", "\n".join(md))
     print("\n".join(md))
     if args.readme:
-        write_readme_tables(Path(args.readme), "\n".join(md).rstrip("\n") + "\n", tasks)
+        write_readme_tables(Path(args.readme), "\n".join(md).rstrip("\n") + "\n", tasks,
+                            Path(args.headline) if args.headline else None)
 
 
-def write_readme_tables(readme: Path, md: str, tasks) -> None:
-    """Put the tables of ``tasks`` between the README's ``<!-- learned-tables -->`` markers:
-    a task's block (from its ``**id**`` line to the next) is replaced, other tasks' kept."""
+def write_readme_tables(readme: Path, md: str, tasks, headline: Path | None = None) -> None:
+    """Put the tables of ``tasks`` between the ``<!-- learned-tables -->`` markers of
+    ``readme`` (the docs' page ``docs/results/learned.md``): a task's block (from its
+    ``**id**`` line to the next) is replaced, other tasks' kept; then, with ``headline``
+    (the README), one row per task between its ``<!-- learned-headline -->`` markers."""
     begin, end = "<!-- learned-tables -->\n", "<!-- /learned-tables -->"
     text = readme.read_text()
     if begin not in text or end not in text:
@@ -157,9 +163,34 @@ def write_readme_tables(readme: Path, md: str, tasks) -> None:
     old, new = blocks(body), blocks(md)
     merged = {**old, **new}
     order = sorted(merged)
-    readme.write_text(head + begin + "".join(merged[k] for k in order).rstrip("\n") + "\n"
-                      + end + tail)
+    atomic_write_text(readme, head + begin + "".join(merged[k] for k in order).rstrip("\n")
+                      + "\n" + end + tail)
     print(f"updated {', '.join(t.id for t in tasks)} in {readme}")
+    if headline is not None:
+        write_headline(headline, [merged[k] for k in order])
+
+
+HEADLINE_HEAD = ("| task | shipped central scheduler: CAUV error (m) | vs greedy | vs planner |\n"
+                 "|---|---|---|---|")
+
+
+def write_headline(readme: Path, task_blocks: list[str]) -> None:
+    """One row per task (its shipped central scheduler's row of the tables) between the
+    README's ``<!-- learned-headline -->`` markers."""
+    begin, end = "<!-- learned-headline -->\n", "<!-- /learned-headline -->"
+    text = readme.read_text()
+    if begin not in text or end not in text:
+        raise SystemExit(f"{readme} has no {begin.strip()} ... {end} markers")
+    rows = []
+    for block in task_blocks:
+        task = re.match(r"\*\*(\S+)\*\*", block).group(1)
+        row = next((r for r in block.splitlines() if r.startswith("| pretrained |")), None)
+        if row is not None:
+            cells = [c.strip() for c in row.strip("|").split("|")]
+            rows.append(f"| {task} | {cells[1]} | {cells[4]} | {cells[5]} |")
+    head, rest = text.split(begin, 1)
+    atomic_write_text(readme, head + begin + HEADLINE_HEAD + "\n" + "\n".join(rows) + "\n"
+                      + end + rest.split(end, 1)[1])
 
 
 def curve(args: argparse.Namespace) -> None:
@@ -284,9 +315,12 @@ def main() -> None:
     t.add_argument("--planner", action="store_true",
                    help="evaluate the planner where the suite has no result (slow)")
     t.add_argument("--out", default="results/learned")
-    t.add_argument("--readme", default=None, metavar="README.md",
-                   help="also replace these tasks' tables between the README's "
-                        "<!-- learned-tables --> markers")
+    t.add_argument("--readme", default=None, metavar="FILE",
+                   help="also replace these tasks' tables between FILE's "
+                        "<!-- learned-tables --> markers (docs/results/learned.md)")
+    t.add_argument("--headline", default=None, metavar="FILE",
+                   help="with --readme, also write one row per task between FILE's "
+                        "<!-- learned-headline --> markers (README.md)")
     c = sub.add_parser("curve", help="learning curve of a training run's checkpoints")
     c.add_argument("run", help="the training run folder (coopnav train --out)")
     c.add_argument("--task", required=True)

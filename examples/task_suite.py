@@ -1,4 +1,4 @@
-"""Every reference policy on every task: the suite table of the README and one picture a task.
+"""Every reference policy on every task: the suite tables of the docs and one picture a task.
 
 For each registered task (``coopnav tasks``) the policies round robin (no
 surfacing), Fig. 8 (a random FAUV every 100 s, at its own rate), periodic
@@ -13,9 +13,11 @@ cancels) against Fig. 8, greedy and the planner, with 95 % CIs, and a table
 of where the planner goal stands on each task. With ``--figures DIR`` it also
 draws each task's layout and one greedy episode; with ``--readme FILE`` it
 writes the tables and pictures into FILE between its ``<!-- suite-tables -->``
-markers (the README's suite section)::
+markers (the docs' suite page), and with ``--headline FILE`` the goal table between
+FILE's ``<!-- suite-headline -->`` markers (the README)::
 
-    python examples/task_suite.py --out results/task_suite --figures docs/figures --readme README.md
+    python examples/task_suite.py --out results/task_suite --figures docs/figures \
+        --readme docs/results/suite.md --headline README.md
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import sys
 import time
@@ -35,6 +38,8 @@ from agents import EVAL_SEED, evaluate_policy, make_policy
 from agents.evaluation import EvalResult, paired_change
 from coopnav_env.io import atomic_write_json, atomic_write_text, to_jsonable
 from coopnav_env.tasks import get_task, suite_tasks
+
+ROOT = Path(__file__).resolve().parents[1]
 
 POLICIES = ("round_robin", "fig8", "periodic", "greedy", "planner", "privileged")
 #: fixed schedules: the "best fixed schedule" is the best of those within the budget
@@ -126,20 +131,35 @@ GOAL_HEAD = ("| task | planner vs best fixed | privileged vs best fixed | planne
              "greedy) | goal met |\n|---|---|---|---|---|---|---|")
 
 
-def write_readme(path: Path, parts: list[tuple], rows: list[str]) -> None:
-    """Replace the text between ``<!-- suite-tables -->`` and ``<!-- /suite-tables -->``
-    in ``path`` with the goal table and the per-task tables and pictures."""
-    start, end = "<!-- suite-tables -->", "<!-- /suite-tables -->"
+def replace_block(path: Path, name: str, body: str) -> None:
+    """Replace the text between ``<!-- name -->`` and ``<!-- /name -->`` in ``path``."""
+    start, end = f"<!-- {name} -->", f"<!-- /{name} -->"
     text = path.read_text()
     if start not in text or end not in text:
-        raise SystemExit(f"--readme: {path} has no {start} ... {end} markers")
+        raise SystemExit(f"{path} has no {start} ... {end} markers")
+    atomic_write_text(path, re.sub(re.escape(start) + ".*?" + re.escape(end),
+                                   lambda m: start + "\n" + body + end, text, flags=re.S))
+
+
+def figure_link(page: Path, name: str) -> str:
+    """The path of ``docs/figures/name`` as a link from ``page`` (README, a docs page)."""
+    fig = ROOT / "docs" / "figures" / name
+    try:
+        page.resolve().parent.relative_to(ROOT)
+    except ValueError:  # a page outside the checkout: the README's form
+        return f"docs/figures/{name}"
+    return os.path.relpath(fig, page.resolve().parent)
+
+
+def write_readme(path: Path, parts: list[tuple], rows: list[str]) -> None:
+    """Replace the text between ``<!-- suite-tables -->`` and ``<!-- /suite-tables -->``
+    in ``path`` (the docs' suite page) with the goal table and the per-task tables and
+    pictures."""
     blocks = [GOAL_HEAD + "\n" + "\n".join(rows) + "\n"] if rows else []
     for task, head, tab in parts:
-        blocks.append(f"#### {task.id}\n{head}\n\n{tab}\n\n"
-                      f"![{task.id}](docs/figures/task_{task.name.lower()}.png)\n")
-    body = start + "\n" + "\n".join(blocks) + end
-    atomic_write_text(path, re.sub(re.escape(start) + ".*?" + re.escape(end),
-                                   lambda m: body, text, flags=re.S))
+        link = figure_link(path, f"task_{task.name.lower()}.png")
+        blocks.append(f"#### {task.id}\n{head}\n\n{tab}\n\n![{task.id}]({link})\n")
+    replace_block(path, "suite-tables", "\n".join(blocks))
 
 
 def picture(task, path: Path, seed: int) -> None:
@@ -184,15 +204,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--figures", default=None, metavar="DIR",
                    help="also draw task_<name>.png for each task here")
     p.add_argument("--readme", default=None, metavar="FILE",
-                   help="write the tables into FILE between its suite-tables markers")
+                   help="write the tables into FILE between its suite-tables markers "
+                        "(docs/results/suite.md)")
+    p.add_argument("--headline", default=None, metavar="FILE",
+                   help="write the goal table into FILE between its suite-headline markers "
+                        "(README.md)")
     p.add_argument("--redo", action="store_true",
                    help="recompute --policies of tasks already done (the others keep theirs)")
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be a positive integer, got {args.episodes}")
     tasks = [get_task(t) for t in args.tasks] if args.tasks else suite_tasks()
-    if args.readme and "suite-tables -->" not in Path(args.readme).read_text():
-        p.error(f"--readme {args.readme}: no <!-- suite-tables --> markers in it")
+    for flag, name in (("readme", "suite-tables"), ("headline", "suite-headline")):
+        f = getattr(args, flag)
+        if f and f"<!-- {name} -->" not in Path(f).read_text():
+            p.error(f"--{flag} {f}: no <!-- {name} --> markers in it")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -230,6 +256,9 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_text(out / "suite.md", "\n".join(parts))
     if args.readme:
         write_readme(Path(args.readme), readme, rows)
+    if args.headline and rows:
+        replace_block(Path(args.headline), "suite-headline", GOAL_HEAD + "\n" + "\n".join(rows)
+                      + "\n")
     print("\n".join(parts))
     print(f"{len(tasks)} tasks in {time.perf_counter() - t0:.0f} s; tables in {out / 'suite.md'}")
     return 0
