@@ -18,7 +18,7 @@ kind       bytes  encoding
 ``angle``  2      uint16, 2 pi / 65536 rad
 ``vec2``   6      two int24 at 1 cm (e.g. the 2 Jacobian parameters)
 ``cov3``   9      3x3 pose covariance as 3 float16 standard deviations (rounded
-                  up) + 3 int8 correlations (rounded toward zero, |rho|<=0.99)
+                  up) + 3 int8 correlations (rounded toward zero, ``|rho| <= 0.99``)
 ``f16``    2      IEEE half float
 ``f32``    4      IEEE single float
 =========  =====  =============================================================

@@ -447,13 +447,21 @@ LAZY: set[str] = set()
 
 
 def attr_docs(module: str) -> set[str]:
-    """Module-level names with a ``#:`` doc comment (autodoc documents those itself)."""
-    try:
-        from sphinx.pycode import ModuleAnalyzer
-    except ImportError:  # generating without Sphinx
-        return set()
-    return {name for (scope, name) in ModuleAnalyzer.for_module(module).find_attr_docs()
-            if scope == ""}
+    """Module-level names with a ``#:`` doc comment (autodoc documents those itself), read
+    from the source as Sphinx's analyzer does: a ``#:`` line right above the assignment or
+    a trailing ``#:`` comment on it."""
+    import ast
+
+    src = Path(inspect.getsourcefile(importlib.import_module(module))).read_text()
+    lines = src.splitlines()
+    out = set()
+    for node in ast.parse(src).body:
+        targets = node.targets if isinstance(node, ast.Assign) else \
+            [node.target] if isinstance(node, ast.AnnAssign) else []
+        above = lines[node.lineno - 2].strip() if node.lineno > 1 else ""
+        if above.startswith("#:") or "#:" in lines[node.lineno - 1]:
+            out.update(tg.id for tg in targets if isinstance(tg, ast.Name))
+    return out
 
 
 def type_name(obj: Any) -> str:
