@@ -78,7 +78,7 @@ def test_references_show_when_the_accessor_returns_them(monkeypatch):
     assert "| best_fixed | 0.974 |" in text and "| privileged.error | 0.812 |" in text
 
 
-@pytest.mark.parametrize("name", estimators.available())
+@pytest.mark.parametrize("name", PAGES.estimator_names())
 def test_every_estimator_page_carries_its_docstring_and_equations(name):
     text = PAGES.estimator_page(name)
     cls = estimators.estimator_class(name)
@@ -89,6 +89,14 @@ def test_every_estimator_page_carries_its_docstring_and_equations(name):
     for eq in PAGES.paper_equations(mod.__doc__, cls.__doc__):
         assert f"eq. {eq}" in text
     assert f"`{estimators.family(name)}`" in text
+    for what, module in PAGES.choices_of(name):  # a variant's choices, described
+        assert what in text and module.__name__ in text
+
+
+def test_every_registered_estimator_name_has_a_page():
+    names = set(PAGES.estimator_names())
+    for name in estimators.available():  # an old name is listed on its variant's page
+        assert name in names or any(name in PAGES.aliases_of(n) for n in names), name
 
 
 def test_paper_equations_are_read_from_the_docstrings():

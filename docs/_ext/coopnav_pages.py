@@ -17,6 +17,7 @@ A file is rewritten only when its text changes. The generated files are not comm
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import inspect
 import json
 import math
@@ -354,6 +355,47 @@ def paper_equations(*docs: str | None) -> list[int]:
     return sorted(out)
 
 
+def estimator_names() -> list[str]:
+    """One page per registered estimator; the old names of variants are listed on their
+    variant's page (``available(aliases=False)`` where the registry has aliases)."""
+    import estimators
+
+    try:
+        return estimators.available(aliases=False)
+    except TypeError:  # a registry without aliases
+        return estimators.available()
+
+
+def aliases_of(name: str) -> list[str]:
+    import estimators
+
+    return [n for n in estimators.available() if n != name and n not in estimator_names()
+            and _canonical(n) == name]
+
+
+def _canonical(name: str) -> str:
+    import estimators
+
+    f = getattr(estimators, "canonical_name", None)
+    return f(name) if callable(f) else name
+
+
+def choices_of(name: str) -> list[tuple[str, Any]]:
+    """The modules that describe a variant's non-default choices, as (what, module)."""
+    import estimators
+
+    obj = estimators.REGISTRY.get(name)
+    out = []
+    if getattr(obj, "fej", False):
+        out.append(("first-estimates Jacobians (`fej`)", "estimators.centralized_fej"))
+    if getattr(obj, "window", "first_order") != "first_order":
+        out.append((f"window predictor `{obj.window}`", "estimators.second_order"))
+    if getattr(obj, "ranges", "linear") != "linear":
+        out.append((f"range updater `{obj.ranges}`", "estimators.range_second_order"))
+    return [(what, importlib.import_module(m)) for what, m in out
+            if importlib.util.find_spec(m) is not None]
+
+
 def estimator_page(name: str) -> str:
     import estimators
     from estimators import estimator_class, family, make_estimator
@@ -361,20 +403,32 @@ def estimator_page(name: str) -> str:
     cls = estimator_class(name)
     mod = inspect.getmodule(cls)
     fam = family(name)
-    variants = [v for v in estimators.available() if v != name and family(v) == name]
+    variants = [v for v in estimator_names() if v != name and family(v) == name]
     est = make_estimator(name, n_vehicles=4, dt=0.1, q=(0.02, 0.02, 1e-4), range_var=0.5)
     up = getattr(est, "uplink", None)
     down = getattr(est, "downlink", None)
-    eqs = paper_equations(mod.__doc__, cls.__doc__)
-    base = next(b for b in cls.__mro__[1:] if b.__module__.startswith("estimators"))
+    choices = choices_of(name)
+    eqs = paper_equations(mod.__doc__, cls.__doc__, *(m.__doc__ for _, m in choices))
+    base = next((b for b in cls.__mro__[1:] if b.__module__.startswith("estimators")),
+                None)
+    derives = (f" (derives from {{class}}`~{base.__module__}.{base.__qualname__}`)"
+               if base is not None else "")
+    aliases = aliases_of(name)
+    obj = estimators.REGISTRY.get(name)
+    built = (f"`make_estimator(\"{obj.base}\", " + ", ".join(
+        f"{k}={v!r}" for k, v in obj.options().items()) + ", ...)`"
+        if hasattr(obj, "options") else f"`make_estimator(\"{name}\", ...)`")
+    summary = first_line(mod.__doc__) if not choices else (
+        f"{first_line(mod.__doc__)}, with " + ", ".join(w for w, _ in choices))
     lines = [
         f"# `{name}`", "",
-        f"{first_line(mod.__doc__)}.", "",
+        f"{summary}.", "",
         "| | |", "|---|---|",
         f"| registry name | `{name}` (`make_estimator(\"{name}\", ...)`, "
         f"`parallel_env(estimator=\"{name}\")`) |",
-        f"| class | {{class}}`~{cls.__module__}.{cls.__qualname__}` (derives from "
-        f"{{class}}`~{base.__module__}.{base.__qualname__}`) |",
+        f"| built as | {built} |",
+        f"| also registered as | {', '.join(f'`{a}`' for a in aliases) or '-'} |",
+        f"| class | {{class}}`~{cls.__module__}.{cls.__qualname__}`{derives} |",
         f"| family | `{fam}`" + (" (a variant)" if fam != name else "") + " |",
         f"| variants of it | {', '.join(f'[`{v}`]({v}.md)' for v in variants) or '-'} |",
         f"| uplink (FAUV to CAUV) | {f'`{up.name}`, {up.size} bytes' if up else 'none'} |",
@@ -384,6 +438,11 @@ def estimator_page(name: str) -> str:
         f"From the docstring of {{mod}}`{mod.__name__}`:", "",
         rst_block(f".. currentmodule:: {mod.__name__}\n\n" + inspect.cleandoc(mod.__doc__ or "")),
     ]
+    for what, m in choices:
+        lines += [f"## {what[0].upper()}{what[1:]}", "",
+                  f"From the docstring of {{mod}}`{m.__name__}`:", "",
+                  rst_block(f".. currentmodule:: {m.__name__}\n\n"
+                            + inspect.cleandoc(m.__doc__ or ""))]
     if cls.__doc__ and cls.__module__ == mod.__name__:
         lines += ["## The class", "", "```{eval-rst}",
                   f".. autoclass:: {cls.__module__}.{cls.__qualname__}", "   :no-index:",
@@ -392,10 +451,9 @@ def estimator_page(name: str) -> str:
 
 
 def write_estimator_pages() -> list[str]:
-    import estimators
     from estimators import estimator_class, family
 
-    names = estimators.available()
+    names = estimator_names()
     for n in names:
         write_if_changed(DOCS / "estimators" / "filters" / f"{n}.md", estimator_page(n))
     _remove_stale(DOCS / "estimators" / "filters", names, keep=set())
@@ -403,9 +461,12 @@ def write_estimator_pages() -> list[str]:
     for n in names:
         cls = estimator_class(n)
         mod = inspect.getmodule(cls)
-        eqs = ", ".join(str(e) for e in paper_equations(mod.__doc__, cls.__doc__)) or "-"
+        choices = choices_of(n)
+        eqs = ", ".join(str(e) for e in paper_equations(
+            mod.__doc__, cls.__doc__, *(m.__doc__ for _, m in choices))) or "-"
+        what = first_line(mod.__doc__) + "".join(f", {w}" for w, _ in choices)
         rows.append(f"| [`{n}`](/estimators/filters/{n}.md) | `{family(n)}` | "
-                    f"{first_line(mod.__doc__)} | {eqs} |")
+                    f"{md_cell(what)} | {eqs} |")
     write_if_changed(DOCS / "_generated" / "estimator_table.md", "\n".join(rows) + "\n")
     toc = ("```{toctree}\n:hidden:\n\n" + "\n".join(f"/estimators/filters/{n}" for n in names)
            + "\n```\n")
