@@ -342,6 +342,12 @@ def main() -> None:
     h.add_argument("--validation-seed", type=int, default=VALIDATION_SEED)
     h.add_argument("--validation-episodes", type=int, default=50)
     args = ap.parse_args()
+    if getattr(args, "headline", None) and not args.readme:
+        ap.error("--headline needs --readme (its rows come from the tables --readme writes)")
+    for flag, name in (("readme", "learned-tables"), ("headline", "learned-headline")):
+        f = getattr(args, flag, None)  # checked before any evaluation runs
+        if f and (not Path(f).is_file() or f"<!-- {name} -->" not in Path(f).read_text()):
+            ap.error(f"--{flag} {f}: no <!-- {name} --> markers in it")
     if getattr(args, "episodes", 1) < 1 or math.isnan(float(getattr(args, "episodes", 1))):
         raise SystemExit("--episodes must be a positive integer")
     {"table": table, "curve": curve, "ship": ship, "replot": replot}[args.cmd](args)

@@ -217,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     tasks = [get_task(t) for t in args.tasks] if args.tasks else suite_tasks()
     for flag, name in (("readme", "suite-tables"), ("headline", "suite-headline")):
         f = getattr(args, flag)
-        if f and f"<!-- {name} -->" not in Path(f).read_text():
+        if f and (not Path(f).is_file() or f"<!-- {name} -->" not in Path(f).read_text()):
             p.error(f"--{flag} {f}: no <!-- {name} --> markers in it")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -166,3 +166,41 @@ def test_readme_ten_line_example_runs():
     scope: dict = {}
     exec(compile(code, "README", "exec"), scope)
     assert scope["env"].agents == [] and scope["infos"]["cauv"]["cauv_error_m"] > 0
+
+
+def _example(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_suite_writer_links_figures_from_the_page_it_writes(tmp_path):
+    suite = _example("task_suite")
+    assert suite.figure_link(DOCS / "results" / "suite.md", "task_paper.png") == \
+        "../figures/task_paper.png"
+    assert suite.figure_link(ROOT / "README.md", "task_paper.png") == \
+        "docs/figures/task_paper.png"
+    page = tmp_path / "page.md"
+    page.write_text("a\n<!-- suite-headline -->\nold\n<!-- /suite-headline -->\nb\n")
+    suite.replace_block(page, "suite-headline", "| new |\n")
+    assert page.read_text() == "a\n<!-- suite-headline -->\n| new |\n<!-- /suite-headline -->\nb\n"
+    with pytest.raises(SystemExit, match="markers"):
+        suite.replace_block(page, "suite-tables", "x")
+
+
+def test_learned_writer_fills_the_page_and_the_readme_headline(tmp_path):
+    learned = _example("learned_schedulers")
+    page, readme = tmp_path / "learned.md", tmp_path / "README.md"
+    page.write_text("<!-- learned-tables -->\n<!-- /learned-tables -->\n")
+    readme.write_text("x\n<!-- learned-headline -->\n<!-- /learned-headline -->\ny\n")
+    md = ("**coopnav/Paper-v1** (budget 125 veh-s)\n\n| policy | CAUV error (m) | surfacing "
+          "(veh-s) | decision (ms) | vs greedy | vs planner | training |\n|---|---|---|---|"
+          "---|---|---|\n| pretrained | 0.952 ± 0.086 | 125 | 0.023 | -1.6 ± 5.7 % | "
+          "+4.5 ± 6.6 % | distill |\n| greedy | 0.968 ± 0.079 | 124 | 0.005 |  | +6.2 ± 5.7 % "
+          "|  |\n")
+    learned.write_readme_tables(page, md, [], headline=readme)
+    assert "| pretrained | 0.952 ± 0.086 |" in page.read_text()
+    text = readme.read_text()
+    assert text.startswith("x\n") and text.endswith("y\n")
+    assert "| coopnav/Paper-v1 | 0.952 ± 0.086 | -1.6 ± 5.7 % | +4.5 ± 6.6 % |" in text
