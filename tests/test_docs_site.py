@@ -80,7 +80,7 @@ class _QuietHandler(http.server.SimpleHTTPRequestHandler):
 
 
 @pytest.fixture(scope="module")
-def browser(tmp_path_factory):
+def browser(site_url, tmp_path_factory):  # site_url first: its checks skip
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
