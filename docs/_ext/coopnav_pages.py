@@ -715,9 +715,15 @@ def aligned_tables_to_definitions(lines: list[str]) -> list[str]:
 
 def escape_stars(line: str) -> str:
     """``*args``, ``**kwargs`` and ``(B, *shape)`` outside literals are no emphasis."""
+    def esc(m: re.Match) -> str:
+        stars = len(m.group(1))  # *emphasis* or **strong**: closed later on the line
+        if re.compile(r"[^\s*]" + r"\*" * stars + r"(?!\*)").search(m.string, m.end()):
+            return m.group(0)
+        return m.group(1).replace("*", "\\*") + m.group(2)
+
     parts = line.split("``")
     for k in range(0, len(parts), 2):
-        parts[k] = STAR.sub(lambda m: m.group(1).replace("*", "\\*") + m.group(2), parts[k])
+        parts[k] = STAR.sub(esc, parts[k])
     return "``".join(parts)
 
 
