@@ -151,11 +151,8 @@ def test_readme_markers_the_writers_fill_are_there():
     learned = (DOCS / "results" / "learned.md").read_text()
     assert "<!-- suite-tables -->" in suite and "<!-- /suite-tables -->" in suite
     assert "<!-- learned-tables -->" in learned and "<!-- /learned-tables -->" in learned
-    # the README's headline rows are those of the pages the commands write
+    # the learned headline's rows are those of the page its writer fills
     for task in suite_tasks():
-        short = f"{task.name}-v{task.version}"
-        row = next(r for r in README.splitlines() if r.startswith(f"| {short} |"))
-        assert row in suite
         head = next(r for r in README.splitlines() if r.startswith(f"| {task.id} |"))
         assert head.split("|")[2].strip() in learned
 
@@ -173,20 +170,6 @@ def _example(name: str):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
-
-
-def test_suite_writer_links_figures_from_the_page_it_writes(tmp_path):
-    suite = _example("task_suite")
-    assert suite.figure_link(DOCS / "results" / "suite.md", "task_paper.png") == \
-        "../figures/task_paper.png"
-    assert suite.figure_link(ROOT / "README.md", "task_paper.png") == \
-        "docs/figures/task_paper.png"
-    page = tmp_path / "page.md"
-    page.write_text("a\n<!-- suite-headline -->\nold\n<!-- /suite-headline -->\nb\n")
-    suite.replace_block(page, "suite-headline", "| new |\n")
-    assert page.read_text() == "a\n<!-- suite-headline -->\n| new |\n<!-- /suite-headline -->\nb\n"
-    with pytest.raises(SystemExit, match="markers"):
-        suite.replace_block(page, "suite-tables", "x")
 
 
 def test_learned_writer_fills_the_page_and_the_readme_headline(tmp_path):

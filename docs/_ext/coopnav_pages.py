@@ -16,6 +16,7 @@ A file is rewritten only when its text changes. The generated files are not comm
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import importlib.util
 import inspect
@@ -149,6 +150,9 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 def _fmt(v: Any) -> str:
     if isinstance(v, float):
         return "unlimited" if math.isinf(v) else f"{v:g}"
+    if isinstance(v, (list, tuple)) and len(v) > 4 and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        return f"{len(v)} values from {_fmt(v[0])}, mean {sum(v) / len(v):.4g}"
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
     if isinstance(v, dict):
@@ -196,6 +200,8 @@ def references_section(task_id: str) -> str:
         return f"Reference values: {NOT_MEASURED}.\n"
     if hasattr(refs, "to_dict"):
         refs = refs.to_dict()
+    elif dataclasses.is_dataclass(refs):
+        refs = dataclasses.asdict(refs)
     if not isinstance(refs, dict):
         return f"Reference values: `{md_cell(refs)}`\n"
     rows = ["| reference | value |", "|---|---|"]
@@ -313,8 +319,7 @@ def task_page(task: Any, all_tasks: list[Any]) -> str:
         f"({steps} steps); the `agents` list is then empty.", "",
         "## Reference values and scores", "",
         references_section(task.id), "",
-        "The suite run (`python examples/task_suite.py`, see {doc}`../results/suite`) on "
-        "100 held-out seeds:", "",
+        "The task's tables on {doc}`../results/suite` (the latest run written there):", "",
         suite if suite else f"Suite results: {NOT_MEASURED}.\n", "",
         "## Learned schedulers", "", shipped_models(task),
         "## Version history", "", history, "",
