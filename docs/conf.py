@@ -45,7 +45,6 @@ html_theme = "furo"
 html_title = "coopnav"
 html_static_path = ["_static"]
 html_favicon = "_static/coopnav.svg"
-html_logo = "_static/coopnav.svg"
 
 myst_enable_extensions = ["dollarmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3
