@@ -23,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 import pettingzoo
 import pytest
-from cli_fuzz import run_cli
+from cli_fuzz import error_line, run_cli
 
 import coopnav_env
 from coopnav_env.env import env as aec_env
@@ -36,11 +36,9 @@ from coopnav_env.world import World, check_memory, run_bytes
 TASKS = task_ids()
 
 
-def _one_line(case) -> str:
-    lines = [ln for ln in case.err.splitlines() if ln.strip()]
-    assert case.status == 2 and len(lines) == 1 and "Traceback" not in case.err, case.err
-    assert lines[0].startswith("coopnav: error: ")
-    return lines[0]
+def _one_line(result: tuple[int, str, str]) -> str:
+    code, _, err = result
+    return error_line(code, err)
 
 
 # ------------------------------------------------------------ a registered id's task
@@ -73,17 +71,17 @@ def test_rerunning_a_command_replaces_its_output_file(tmp_path):
     out = tmp_path / "r.json"
     argv = ["evaluate", "--policy", "round_robin", "--episodes", "2", "--mission-time", "10",
             "--estimator", "prediction", "--quiet", "--out", str(out)]
-    assert run_cli(argv).status == 0
+    assert run_cli(argv)[0] == 0
     out.write_text("stale")
-    case = run_cli(argv)
-    assert case.status == 0, case.err
+    code, _, err = run_cli(argv)
+    assert code == 0, err
     assert json.loads(out.read_text())["episodes"] == 2
     cons = tmp_path / "c.json"
     argv = ["consistency", "--runs", "2", "--estimators", "prediction", "--quiet", "--config",
             str(_short_config(tmp_path)), "--out", str(cons)]
     for _ in range(2):
-        case = run_cli(argv)
-        assert case.status == 0, case.err
+        code, _, err = run_cli(argv)
+        assert code == 0, err
     assert json.loads(cons.read_text())["runs"] == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.json", "r.json", "short.toml"]
 
@@ -205,7 +203,7 @@ def test_the_cli_runs_a_commands_check_first_and_removes_folders_a_failure_left_
     assert calls == ["check"] and not (tmp_path / "x").exists()
     assert "refused by run" in _one_line(run_cli(["probe", "--out", str(out), "--fail", "run"]))
     assert calls == ["check", "check", "run"] and not (tmp_path / "x").exists()
-    assert run_cli(["probe", "--out", str(out)]).status == 0
+    assert run_cli(["probe", "--out", str(out)])[0] == 0
     assert (out / "logs" / "deep").is_dir()  # a success keeps what it made
     mine = tmp_path / "mine"
     mine.mkdir()
