@@ -219,9 +219,9 @@ True
 
 Registered as ``"coopnav/coopnav_v0"`` in PettingZoo's registries
 (``pettingzoo.make("parallel", "coopnav/coopnav_v0")``; ``"aec"`` gives the AEC view
-:func:`env`, PettingZoo's ``parallel_to_aec`` conversion whose ``step`` checks each
-agent's action at its own turn, before anything changes). The single-agent central
-scheduler for SB3 is
+:func:`coopnav_env.env.env`, PettingZoo's ``parallel_to_aec`` conversion whose ``step``
+checks each agent's action at its own turn, before anything changes). The single-agent
+central scheduler for SB3 is
 :class:`coopnav_env.wrappers.SchedulingEnv` (``gymnasium.make("coopnav/Scheduling-v0")``)
 and the batched version :class:`coopnav_env.vector_env.CoopNavVectorEnv`.
 
