@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["filterpy_table1_run", "bench_table1", "bench_filterpy", "bench_env", "bench_mpe",
-           "bench_vector", "bench_ppo", "bench_noise_floor", "run_all", "machine",
+           "bench_vector", "bench_torchrl", "bench_ppo", "bench_noise_floor", "run_all", "machine",
            "random_actions"]
 
 
@@ -232,6 +232,50 @@ def bench_vector(B: int, seconds: float = 3.0, estimator: str = "alg2",
     for a in acts[:3]:
         venv.step(a)
     return B * _rate(lambda i: venv.step(acts[i % len(acts)]), seconds, steps)
+
+
+def bench_torchrl(B: int = 1024, steps: int = 30, rounds: int = 3,
+                  task: str | None = "coopnav/Paper-v1") -> dict[str, Any] | None:
+    """The native TorchRL env (:mod:`coopnav_env.torchrl_env`) against the raw vector env it
+    wraps, side by side: ``rounds`` alternations of ``steps`` random-action steps at ``B``
+    copies each (TorchRL: ``env.rollout``, which also stacks the steps' TensorDicts).
+
+    Returns copies x steps / wall s of both (best round) and their ratio; None when torchrl
+    is not importable."""
+    try:
+        from .torchrl_env import CoopNavTorchRLEnv
+    except ImportError:
+        return None
+    from .vector_env import CoopNavVectorEnv
+
+    venv = CoopNavVectorEnv(num_envs=B, task=task)
+    venv.reset(seed=0)
+    tenv = CoopNavTorchRLEnv(task=task, num_envs=B, seed=0)
+    from torchrl.envs.utils import step_mdp
+
+    td = tenv.reset()
+
+    def collect(k: int):
+        out = tenv.rollout(k, tensordict=td, break_when_any_done=False, auto_reset=False)
+        return step_mdp(out[..., -1])
+
+    acts = random_actions(64, B, venv.n_fauvs)
+    for a in acts[:3]:  # warm-up
+        venv.step(a)
+    td = collect(3)
+    raw, trl = [], []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for i in range(steps):
+            venv.step(acts[i % len(acts)])
+        raw.append(B * steps / (time.perf_counter() - t0))
+        t0 = time.perf_counter()
+        td = collect(steps)
+        trl.append(B * steps / (time.perf_counter() - t0))
+    return {"B": B, "task": task, "steps": steps, "rounds": rounds,
+            "vector_env_steps_per_s": max(raw), "torchrl_env_steps_per_s": max(trl),
+            "ratio": max(trl) / max(raw),
+            "ratios_per_round": [t / r for t, r in zip(trl, raw)]}
 
 
 def bench_ppo(timesteps: int = 61440, n_envs: int = 64, estimator: str = "alg2") -> dict:
