@@ -41,10 +41,12 @@ unknown agent, a missing live agent, a value out of range, a non-integer
 agent and the allowed values, *before* anything changes: the env stays usable.
 
 **Action masks.** ``infos[agent]["action_mask"]`` (``int8``, 1 = allowed) is
-always provided (the PettingZoo convention ``api_test`` and
+provided by default (the PettingZoo convention ``api_test`` and
 ``parallel_seed_test`` read); with ``action_masks="observation"`` each
 observation is additionally a dict ``{"observation": Box, "action_mask": Box}``
-(the convention of PettingZoo's classic envs). Masked entries:
+(the convention of PettingZoo's classic envs), and with
+``action_masks="observation_only"`` the masks are in that dict only, not in the
+infos (for wrappers that pad or stack the infos). Masked entries:
 
 * `cauv` action i is masked while FAUV i is *in transit* (ascending or diving)
   at the start of the slot: a vehicle changing depth cannot hold an acoustic
@@ -185,8 +187,9 @@ convention) and ``step`` raises until ``reset``.
 | `team_reward`       | False       | bool: average the error over all vehicles                |
 | `surfacing_cost`    | 0.01        | >= 0, metres per vehicle-second away from depth          |
 | `surfacing_budget`  | inf         | > 0 vehicle-seconds per episode for the whole team       |
-| `action_masks`      | `"info"`    | `"info"`, `"observation"` (also a Dict observation)      |
-| `render_mode`       | None        | None, `"rgb_array"`, `"human"`                           |
+| `action_masks`      | `"info"`    | `"info"`, `"observation"` (also a Dict observation), `"observation_only"` (the Dict, none in the infos) |
+| `truth_infos`       | None        | bool: the truth-based info keys (None: True on v0, False on the v1 tasks) |
+| `render_mode`       | None        | None, `"rgb_array"`, `"human"` (both need matplotlib)    |
 | `scenario`          | None        | None (preset `"default"`), preset name, ScenarioConfig |
 | `**overrides`       |             | scenario fields, nested: `acoustic__packet_loss=0.1`  |
 
@@ -199,10 +202,17 @@ from the env's own ``np_random`` (seeded by the last seeded reset).
 
 Info keys (per agent, every step): ``action_mask``, ``invalid_action``,
 ``range_delivered`` (this slot's exchange reached the CAUV), ``surfaced``,
-``position_std_m`` (own belief), and the **truth-based evaluation keys**
-``cauv_error_m`` (CAUV true error over the slot, m) and ``position_error_m``
-(this vehicle's true error over the slot, m). Policies must not use the
-truth-based keys as inputs.
+``position_std_m`` (own belief), and on ``coopnav/coopnav_v0`` (or with
+``truth_infos=True``) the **truth-based evaluation keys** ``cauv_error_m`` (CAUV
+true error over the slot, m) and ``position_error_m`` (this vehicle's true error
+over the slot, m). Policies must not use them as inputs: on the v1 tasks they
+are kept out of the per-agent infos by default, where MARL libraries copy infos
+beside the observations; read them with :meth:`CoopNavParallelEnv.truth_metrics`
+(evaluation only).
+
+``metadata["name"]`` and ``str(env)`` name the task (``spread_v1``; ``coopnav_v0``
+without a task); ``metadata["render_modes"]`` lists the modes that can work in
+this installation (none without matplotlib).
 
 ```python
 >>> from coopnav_env import parallel_env
@@ -228,12 +238,15 @@ and the batched version :class:`coopnav_env.vector_env.CoopNavVectorEnv`.
 * v0: initial version (coopnav 0.1); ``coopnav/coopnav_v0`` and
   ``coopnav/Scheduling-v0`` keep it, bit for bit.
 * v1: the task suite (``coopnav tasks``; ``coopnav/<Task>-v1`` in Gymnasium,
-  ``coopnav/<task>_v1`` in PettingZoo) with the v1 observations above.
+  ``coopnav/<task>_v1`` in PettingZoo) with the v1 observations above; the
+  truth-based keys left the per-agent infos (``truth_infos``, ``truth_metrics()``;
+  observations and rewards unchanged).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -255,11 +268,16 @@ from .runner import estimator_from_config
 from .world import World
 
 __all__ = ["CoopNavParallelEnv", "parallel_env", "env", "EnvConfig", "make_env_config",
-           "episode_seed"]
+           "episode_seed", "render_modes"]
 
 REWARD_MODES = ("error", "uncertainty")
-MASK_MODES = ("info", "observation")
+MASK_MODES = ("info", "observation", "observation_only")
 RENDER_MODES = (None, "rgb_array", "human")
+
+
+def render_modes() -> list[str]:
+    """The render modes that can work here: both need matplotlib (``coopnav[plot]``)."""
+    return ["human", "rgb_array"] if importlib.util.find_spec("matplotlib") else []
 _ENV_ARGS = ("n_fauvs", "estimator", "observation_time", "mission_time", "reward_mode",
              "team_reward", "surfacing_cost", "surfacing_budget", "action_masks", "render_mode",
              "scenario", "task")
@@ -439,6 +457,9 @@ def make_env_config(*, task: Any = None, n_fauvs: int | None = None,
     if render_mode not in RENDER_MODES:
         raise ValueError(f"render_mode must be one of {', '.join(map(repr, RENDER_MODES))}, "
                          f"got {render_mode!r}")
+    if render_mode is not None and render_mode not in render_modes():
+        raise ValueError(f"render_mode={render_mode!r} needs matplotlib, which is not "
+                         f"installed: pip install 'coopnav[plot]', or render_mode=None")
     return EnvConfig(scenario=cfg, n_fauvs=n_fauvs, estimator=estimator,
                      reward_mode=reward_mode, team_reward=bool(team_reward),
                      surfacing_cost=cost, surfacing_budget=budget, action_masks=action_masks,
@@ -767,13 +788,28 @@ def _as_action(value: Any, agent: str, k: int, meaning: str) -> int:
 
 
 class CoopNavParallelEnv(ParallelEnv):
-    """PettingZoo ``ParallelEnv`` for cooperative AUV localization (see the module docstring)."""
+    """PettingZoo ``ParallelEnv`` for cooperative AUV localization (see the module docstring).
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4, "name": "coopnav_v0",
+    ``truth_infos`` (None: True on v0, False on the v1 tasks) keeps the truth-based keys
+    ``cauv_error_m`` and ``position_error_m`` in the per-agent infos;
+    :meth:`truth_metrics` reads them either way (evaluation only).
+    """
+
+    metadata = {"render_modes": render_modes(), "render_fps": 4, "name": "coopnav_v0",
                 "is_parallelizable": True}
 
-    def __init__(self, **config: Any) -> None:
+    def __init__(self, truth_infos: bool | None = None, **config: Any) -> None:
         self.config = make_env_config(**config)
+        if truth_infos is None:
+            truth_infos = self.config.task is None
+        if not isinstance(truth_infos, (bool, np.bool_)):
+            raise ValueError(f"truth_infos must be None, True or False, got {truth_infos!r}")
+        self.truth_infos = bool(truth_infos)
+        task = self.config.task
+        # per task: loggers label runs by metadata["name"] and str(env)
+        self.metadata = dict(type(self).metadata,
+                             name="coopnav_v0" if task is None else
+                             task.pettingzoo_id.split("/", 1)[1])
         self.render_mode = self.config.render_mode
         n = self.n_fauvs = self.config.n_fauvs
         self.possible_agents = ["cauv"] + [f"fauv_{i}" for i in range(1, n + 1)]
@@ -782,7 +818,10 @@ class CoopNavParallelEnv(ParallelEnv):
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._cauv_meaning = f"0 = silence, i = range fauv_i for i in 1..{n}"
         self._fauv_meaning = "0 = stay at depth, 1 = surface"
-        self._masks_in_obs = self.config.action_masks == "observation"
+        self._masks_in_obs = self.config.action_masks in ("observation", "observation_only")
+        self._masks_in_infos = self.config.action_masks != "observation_only"
+        spec = self._core.spec
+        self._slices = [(a, spec.agent_slice(a)) for a in self.possible_agents]
         # every agent gets its own space objects (seeding one must not seed another)
         self._obs_spaces = {a: self._make_obs_space(a) for a in self.possible_agents}
         self._act_spaces = {a: spaces.Discrete(n + 1 if a == "cauv" else 2)
@@ -852,11 +891,10 @@ class CoopNavParallelEnv(ParallelEnv):
                                "never started)")
         target, surface = self._parse(actions)
         core = self._core
-        core.step(np.array([target]), surface[None])
+        core.step(np.array([target]), surface)
         agents = self.agents
         obs = self._observations()
-        r = float(core.reward[0])
-        rewards = dict.fromkeys(agents, r)
+        rewards = dict.fromkeys(agents, float(core.reward[0]))
         trunc = core.truncated
         terminations = dict.fromkeys(agents, False)
         truncations = dict.fromkeys(agents, trunc)
@@ -871,24 +909,25 @@ class CoopNavParallelEnv(ParallelEnv):
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict {{agent: action}} for the agents "
                              f"{', '.join(self.agents)}, got {type(actions).__name__}")
-        for a in actions:
-            if a not in self._index:
-                raise ValueError(f"unknown agent {a!r} in actions; agents are "
-                                 f"{', '.join(self.possible_agents)}")
+        index = self._index
+        if len(actions) != len(self.agents) or not all(a in index for a in actions):
+            for a in actions:
+                if a not in index:
+                    raise ValueError(f"unknown agent {a!r} in actions; agents are "
+                                     f"{', '.join(self.possible_agents)}")
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"missing action for agent(s) {', '.join(missing)}: every live "
                              f"agent must act every step (agents: {', '.join(self.agents)})")
         target = _as_action(actions["cauv"], "cauv", self.n_fauvs + 1, self._cauv_meaning)
-        surface = np.array([_as_action(actions[a], a, 2, self._fauv_meaning) == 1
-                            for a in self.possible_agents[1:]], bool)
+        surface = np.array([[_as_action(actions[a], a, 2, self._fauv_meaning) == 1
+                             for a in self.possible_agents[1:]]], bool)
         return target, surface
 
     def _observations(self) -> dict[str, Any]:
         core = self._core
         flat = core.obs[0]
-        spec = core.spec
-        obs = {a: flat[spec.agent_slice(a)] for a in self.possible_agents}
+        obs = {a: flat[sl] for a, sl in self._slices}
         if self._masks_in_obs:
             cm, fm = core.cauv_mask[0], core.fauv_mask[0]
             obs = {a: {"observation": o, "action_mask": (cm if a == "cauv" else fm[i - 1]).copy()}
@@ -897,24 +936,38 @@ class CoopNavParallelEnv(ParallelEnv):
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         core = self._core
-        err = core.err[0].tolist()
         std = core.pos_std[0].tolist()
         surf = core.surfaced[0].tolist()
         deliv = bool(core.delivered[0])
         inv_f = core.invalid_fauv[0].tolist()
-        cauv_err = err[0]
-        infos = {"cauv": {"action_mask": core.cauv_mask[0].copy(),
-                          "invalid_action": bool(core.invalid_cauv[0]),
+        tgt = int(core.target[0]) if deliv else -1
+        infos = {"cauv": {"invalid_action": bool(core.invalid_cauv[0]),
                           "range_delivered": deliv, "surfaced": surf[0],
-                          "position_std_m": std[0], "cauv_error_m": cauv_err,
-                          "position_error_m": err[0]}}
-        fm = core.fauv_mask[0]
+                          "position_std_m": std[0]}}
         for i, a in enumerate(self.possible_agents[1:]):
-            infos[a] = {"action_mask": fm[i].copy(), "invalid_action": inv_f[i],
-                        "range_delivered": deliv and int(core.target[0]) == i + 1,
-                        "surfaced": surf[i + 1], "position_std_m": std[i + 1],
-                        "cauv_error_m": cauv_err, "position_error_m": err[i + 1]}
+            infos[a] = {"invalid_action": inv_f[i], "range_delivered": tgt == i + 1,
+                        "surfaced": surf[i + 1], "position_std_m": std[i + 1]}
+        if self._masks_in_infos:
+            infos["cauv"]["action_mask"] = core.cauv_mask[0].copy()
+            fm = core.fauv_mask[0]
+            for i, a in enumerate(self.possible_agents[1:]):
+                infos[a]["action_mask"] = fm[i].copy()
+        if self.truth_infos:
+            err = core.err[0].tolist()
+            for i, a in enumerate(self.possible_agents):
+                infos[a]["cauv_error_m"] = err[0]
+                infos[a]["position_error_m"] = err[i]
         return infos
+
+    def truth_metrics(self) -> dict[str, Any]:
+        """The last slot's truth-based metrics (evaluation only, never a policy input):
+        ``cauv_error_m`` (the CAUV's true error over the slot, m), ``team_error_m`` (its
+        mean over vehicles) and ``position_error_m`` ({agent: m})."""
+        if self._core.world is None:
+            raise RuntimeError("call reset() before truth_metrics()")
+        err = self._core.err[0].tolist()
+        return {"cauv_error_m": err[0], "team_error_m": float(np.mean(err)),
+                "position_error_m": dict(zip(self.possible_agents, err))}
 
     def state(self) -> np.ndarray:
         """Global state for centralized critics: all observations concatenated (no truth)."""

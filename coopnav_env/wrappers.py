@@ -41,7 +41,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .env import Core, check_seed, episode_seed, make_env_config
+from .env import Core, check_seed, episode_seed, make_env_config, render_modes
 
 __all__ = ["SchedulingEnv", "flat_action_mask", "check_flat_actions"]
 
@@ -91,7 +91,7 @@ class SchedulingEnv(gym.Env):
         ``action_masks``: masks are in ``info`` and :meth:`action_masks`).
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
+    metadata = {"render_modes": render_modes(), "render_fps": 4}
 
     def __init__(self, render_mode: str | None = None, **config: Any) -> None:
         if "action_masks" in config:

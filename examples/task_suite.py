@@ -154,7 +154,7 @@ def picture(task, path: Path, seed: int) -> None:
     err = []
     while env.agents:
         obs, _, _, _, infos = env.step(pol.act(obs))
-        err.append(infos["cauv"]["cauv_error_m"])
+        err.append(env.truth_metrics()["cauv_error_m"])  # truth: evaluation only
     frame = env.render()
     env.close()
     fig, ax = plt.subplots(1, 2, figsize=(14, 5.5), gridspec_kw={"width_ratios": [1.5, 1]})
