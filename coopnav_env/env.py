@@ -187,8 +187,8 @@ convention) and ``step`` raises until ``reset``.
 | `team_reward`       | False       | bool: average the error over all vehicles                |
 | `surfacing_cost`    | 0.01        | >= 0, metres per vehicle-second away from depth          |
 | `surfacing_budget`  | inf         | > 0 vehicle-seconds per episode for the whole team       |
-| `action_masks`      | `"info"`    | `"info"`, `"observation"` (also a Dict observation), `"observation_only"` (the Dict, none in the infos) |
-| `truth_infos`       | None        | bool: the truth-based info keys (None: True on v0, False on the v1 tasks) |
+| `action_masks`      | `"info"`    | `"info"`, `"observation"` (also a Dict), `"observation_only"` |
+| `truth_infos`       | None        | bool: truth keys in the infos (None: on v0 only)         |
 | `render_mode`       | None        | None, `"rgb_array"`, `"human"` (both need matplotlib)    |
 | `scenario`          | None        | None (preset `"default"`), preset name, ScenarioConfig |
 | `**overrides`       |             | scenario fields, nested: `acoustic__packet_loss=0.1`  |

@@ -106,7 +106,7 @@ class CoopNavTorchRLEnv(EnvBase):
             config["task"] = task
         self.venv = CoopNavVectorEnv(num_envs=num_envs, **config)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
-        self.num_envs = B = int(num_envs)
+        self.num_envs = int(num_envs)
         self.n_fauvs = n = self.venv.n_fauvs
         self.truth_metrics = truth_metrics
         self.task = self.venv.config.task

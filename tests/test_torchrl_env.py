@@ -53,7 +53,7 @@ def _compare(task, seeds, steps, rng_seed=0):
     rng = np.random.default_rng(rng_seed)
     n = env.n_fauvs
     for _ in range(steps):
-        for b, p in enumerate(pz):
+        for b in range(B):
             obs, infos = pobs[b]
             assert np.array_equal(td["cauv", "observation"][b, 0].numpy(), obs["cauv"])
             for i in range(n):
