@@ -187,7 +187,7 @@ convention) and ``step`` raises until ``reset``.
 | `team_reward`       | False       | bool: average the error over all vehicles                |
 | `surfacing_cost`    | 0.01        | >= 0, metres per vehicle-second away from depth          |
 | `surfacing_budget`  | inf         | > 0 vehicle-seconds per episode for the whole team       |
-| `action_masks`      | `"info"`    | `"info"`, `"observation"` (also a Dict), `"observation_only"` |
+| `action_masks`      | `"info"`    | `"info"`, `"observation"` (+ a Dict), `"observation_only"` |
 | `truth_infos`       | None        | bool: truth keys in the infos (None: on v0 only)         |
 | `render_mode`       | None        | None, `"rgb_array"`, `"human"` (both need matplotlib)    |
 | `scenario`          | None        | None (preset `"default"`), preset name, ScenarioConfig |
