@@ -150,13 +150,22 @@ def register() -> None:
 
 
 def main() -> None:
-    """BenchMARL's hydra entry point with the coopnav tasks registered."""
+    """BenchMARL's hydra entry point with the coopnav tasks registered.
+
+    Without ``OMP_NUM_THREADS`` in the environment torch runs one thread: BenchMARL's
+    small MLPs on the CPU gain nothing from more, and their threads contend with the
+    simulator's (4x slower collection and training on 2 cores when they do)."""
+    import os
     import sys
 
+    if "OMP_NUM_THREADS" not in os.environ:
+        import torch
+
+        torch.set_num_threads(1)
     register()
     from benchmarl.run import hydra_experiment
 
-    sys.argv.append(f"hydra.searchpath=[file://{CONF_DIR}]")
+    sys.argv.insert(1, f"hydra.searchpath=[file://{CONF_DIR}]")
     hydra_experiment()
 
 
