@@ -91,3 +91,35 @@ def test_hydra_entry_point_knows_the_coopnav_tasks(tmp_path):
         capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "task: coopnav/Paper-v1" in out.stdout
+
+
+def test_training_example_writes_curve_and_paired_evaluation(tmp_path):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    pytest.importorskip("matplotlib")
+    path = Path(__file__).resolve().parents[1] / "examples/marl/benchmarl_train.py"
+    sys.path.insert(0, str(path.parent))
+    try:
+        spec = importlib.util.spec_from_file_location("benchmarl_train", path)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        res = mod.main(["--task", "coopnav/LongCycle-v1", "--algorithm", "ippo",
+                        "--frames", "360", "--n-envs", "4", "--minibatch", "180",
+                        "--epochs", "1", "--eval-episodes", "2", "--test-episodes", "3",
+                        "--out", str(tmp_path)])
+    finally:
+        sys.path.remove(str(path.parent))
+    out = tmp_path / "LongCycle-v1_ippo_s0"
+    data = json.loads((out / "eval.json").read_text())
+    assert data == json.loads(json.dumps(res))
+    for who in ("test", "greedy"):
+        assert data[who]["episode_seeds"] == [10**9, 10**9 + 1, 10**9 + 2]
+        assert len(data[who]["per_episode"]["cauv_error_m"]) == 3
+    assert set(data["vs_greedy"]) == {"pct", "ci95_pct"}
+    assert (out / "curve.png").stat().st_size > 0
+    lines = (out / "curve.csv").read_text().splitlines()
+    assert lines[0] == "frames,wall_s,eval_cauv_error_m" and len(lines) >= 2
+    with pytest.raises(SystemExit):
+        mod.parse(["--frames", "0"])
