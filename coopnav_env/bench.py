@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 
 __all__ = ["filterpy_table1_run", "bench_table1", "bench_filterpy", "bench_env", "bench_mpe",
-           "bench_vector", "bench_torchrl", "bench_ppo", "bench_noise_floor", "run_all", "machine",
-           "random_actions"]
+           "bench_vector", "bench_env_vs_mpe", "bench_torchrl", "bench_ppo", "bench_noise_floor",
+           "run_all", "machine", "random_actions"]
 
 
 def machine() -> dict[str, Any]:
@@ -169,13 +169,15 @@ def _rate(step, seconds: float, steps: int | None) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def bench_env(seconds: float = 3.0, estimator: str = "alg2", steps: int | None = None,
-              actions: np.ndarray | None = None) -> dict[str, Any]:
-    """One PettingZoo ParallelEnv copy, random actions (incl. surfacing) or ``actions``
-    (steps, 1, 1 + n_fauvs): env steps/s, over ``seconds`` or exactly ``steps`` steps."""
+def bench_env(seconds: float = 3.0, estimator: str | None = None, steps: int | None = None,
+              actions: np.ndarray | None = None, task: str | None = None) -> dict[str, Any]:
+    """One PettingZoo ParallelEnv copy (v0 with ``estimator``, default Alg2, or the ``task``),
+    random actions (incl. surfacing) or ``actions`` (steps, 1, 1 + n_fauvs): env steps/s,
+    over ``seconds`` or exactly ``steps`` steps."""
     from . import parallel_env
 
-    env = parallel_env(estimator=estimator)
+    env = parallel_env(estimator=estimator or "alg2") if task is None else \
+        parallel_env(task=task, estimator=estimator)
     env.reset(seed=0)
     names = env.possible_agents
     acts = random_actions(4096, 1, len(names) - 1) if actions is None else actions
@@ -191,7 +193,8 @@ def bench_env(seconds: float = 3.0, estimator: str = "alg2", steps: int | None =
     rate = _rate(step, seconds, steps)
     scen = env.config.scenario
     return {"steps_per_s": rate, "sim_seconds_per_wall_second": rate * scen.observation_time,
-            "substeps_per_step": scen.slot_steps, "estimator": estimator, "n_auvs": len(names)}
+            "substeps_per_step": scen.slot_steps, "estimator": env.config.estimator,
+            "n_auvs": len(names), "task": task}
 
 
 def bench_mpe(seconds: float = 3.0) -> dict[str, Any] | None:
@@ -218,6 +221,21 @@ def bench_mpe(seconds: float = 3.0) -> dict[str, Any] | None:
             env.reset()
 
     return {"steps_per_s": _rate(step, seconds, None), "N": 3, "env": version}
+
+
+def bench_env_vs_mpe(rounds: int = 3, seconds: float = 2.0, task: str | None = None
+                     ) -> dict[str, Any] | None:
+    """The PettingZoo env (v0, or ``task``) and MPE simple_spread alternated ``rounds``
+    times in one process: both rates per round and their ratios (None without ``mpe2``)."""
+    if bench_mpe(seconds=0.05) is None:
+        return None
+    env, mpe = [], []
+    for _ in range(rounds):
+        env.append(bench_env(seconds=seconds, task=task)["steps_per_s"])
+        mpe.append(bench_mpe(seconds=seconds)["steps_per_s"])
+    ratios = [e / m for e, m in zip(env, mpe)]
+    return {"env_steps_per_s": env, "mpe_steps_per_s": mpe, "ratios": ratios,
+            "median_ratio": float(np.median(ratios)), "task": task}
 
 
 def bench_vector(B: int, seconds: float = 3.0, estimator: str = "alg2",
@@ -391,6 +409,11 @@ def _run_all(quick: bool, progress: bool) -> dict[str, Any]:
     say("vector env ...")
     sizes = (1, 4, 8) if quick else (1, 64, 1024)
     out["vector_env_steps_per_s"] = {str(B): bench_vector(B, seconds=secs) for B in sizes}
+    say("PettingZoo env and MPE alternated ...")
+    out["env_vs_mpe"] = bench_env_vs_mpe(rounds=1 if quick else 3, seconds=secs)
+    say("TorchRL env beside the vector env ...")
+    out["torchrl_env"] = bench_torchrl(B=8 if quick else 1024, steps=3 if quick else 30,
+                                       rounds=1 if quick else 3)
     say("SB3 PPO ...")
     try:
         ppo = bench_ppo(timesteps=480 if quick else 61440, n_envs=4 if quick else 64)

@@ -140,3 +140,11 @@ def test_bad_input_is_refused_before_anything_changes():
         env.set_copy_seeds([1])
     with pytest.raises(ValueError, match="truth_metrics"):
         CoopNavTorchRLEnv(truth_metrics="yes")
+
+
+def test_bench_torchrl_measures_both_sides():
+    from coopnav_env.bench import bench_torchrl
+
+    r = bench_torchrl(B=4, steps=2, rounds=1)
+    assert r["vector_env_steps_per_s"] > 0 and r["torchrl_env_steps_per_s"] > 0
+    assert r["ratio"] == pytest.approx(r["torchrl_env_steps_per_s"] / r["vector_env_steps_per_s"])

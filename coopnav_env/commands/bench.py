@@ -12,7 +12,8 @@ DESCRIPTION = """Measure, in one run: Table I at paper size (400 runs x 300 s, e
 estimator) against a per-run filterpy loop (prediction and Alg1, timed on a few
 runs and extrapolated to 400); the PettingZoo env (one copy, random actions,
 Alg2, 4 AUVs, 50 sub-steps a step) beside PettingZoo MPE simple_spread (N = 3)
-when mpe2 is installed; the vector env at B = 1, 64, 1024; and the share of SB3
+when mpe2 is installed (and alternated with it); the vector env at B = 1, 64, 1024;
+the native TorchRL env beside the vector env at B = 1024; and the share of SB3
 PPO training time spent in the env. Takes about two minutes."""
 
 
@@ -55,10 +56,21 @@ def run(args: argparse.Namespace) -> int:
     print("  MPE simple_spread (N = 3): " + (f"{mpe:.0f} steps/s (reference, same run)"
                                              if mpe is not None
                                              else r.get("mpe_note", "skipped")))
+    em = r.get("env_vs_mpe")
+    if em is not None:
+        print("  alternated in one run: env / MPE = "
+              + ", ".join(f"{x:.2f}x" for x in em["ratios"])
+              + _target(em["median_ratio"], 1.2, "x (median)", show=full))
     vec = r["vector_env_steps_per_s"]
     print("vector env: " + ", ".join(f"B = {b}: {v:.0f} env steps/s" for b, v in vec.items())
           + (_target(vec["1024"], 50000, " env steps/s at B = 1024", show=full)
              if "1024" in vec else ""))
+    t = r.get("torchrl_env")
+    print("TorchRL env (native, batched): " + (
+        f"{t['torchrl_env_steps_per_s']:.0f} env steps/s at B = {t['B']} against the vector "
+        f"env's {t['vector_env_steps_per_s']:.0f} alternated in one run: {100 * t['ratio']:.0f} %"
+        + _target(100 * t["ratio"], 50, " % of the vector env", show=full)
+        if t is not None else "skipped (torchrl is not installed: pip install 'coopnav[marl]')"))
     f = r["ppo_env_time_fraction"]
     print("SB3 PPO: env share of training time " + (
         f"{100 * f:.1f} % ({r['ppo']['timesteps']} timesteps, {r['ppo']['n_envs']} envs, "
