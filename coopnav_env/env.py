@@ -906,15 +906,24 @@ class CoopNavParallelEnv(ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
     def _parse(self, actions: Any) -> tuple[int, np.ndarray]:
+        if type(actions) is dict and len(actions) == len(self.possible_agents):
+            try:  # the common case: every agent, plain ints in range
+                vals = [actions[a] for a in self.possible_agents]
+            except KeyError:
+                vals = None
+            if vals is not None and all(type(v) is int for v in vals) and \
+                    0 <= vals[0] <= self.n_fauvs and all(v == 0 or v == 1 for v in vals[1:]):
+                return vals[0], np.array([vals[1:]], bool)
+        return self._parse_checked(actions)
+
+    def _parse_checked(self, actions: Any) -> tuple[int, np.ndarray]:
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict {{agent: action}} for the agents "
                              f"{', '.join(self.agents)}, got {type(actions).__name__}")
-        index = self._index
-        if len(actions) != len(self.agents) or not all(a in index for a in actions):
-            for a in actions:
-                if a not in index:
-                    raise ValueError(f"unknown agent {a!r} in actions; agents are "
-                                     f"{', '.join(self.possible_agents)}")
+        for a in actions:
+            if a not in self._index:
+                raise ValueError(f"unknown agent {a!r} in actions; agents are "
+                                 f"{', '.join(self.possible_agents)}")
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"missing action for agent(s) {', '.join(missing)}: every live "
@@ -939,24 +948,21 @@ class CoopNavParallelEnv(ParallelEnv):
         std = core.pos_std[0].tolist()
         surf = core.surfaced[0].tolist()
         deliv = bool(core.delivered[0])
-        inv_f = core.invalid_fauv[0].tolist()
+        invalid = [bool(core.invalid_cauv[0])] + core.invalid_fauv[0].tolist()
         tgt = int(core.target[0]) if deliv else -1
-        infos = {"cauv": {"invalid_action": bool(core.invalid_cauv[0]),
-                          "range_delivered": deliv, "surfaced": surf[0],
-                          "position_std_m": std[0]}}
-        for i, a in enumerate(self.possible_agents[1:]):
-            infos[a] = {"invalid_action": inv_f[i], "range_delivered": tgt == i + 1,
-                        "surfaced": surf[i + 1], "position_std_m": std[i + 1]}
+        ranged = [deliv] + [tgt == i for i in range(1, len(std))]
+        infos = {a: {"invalid_action": inv, "range_delivered": r, "surfaced": su,
+                     "position_std_m": sd}
+                 for a, inv, r, su, sd in zip(self.possible_agents, invalid, ranged, surf, std)}
         if self._masks_in_infos:
             infos["cauv"]["action_mask"] = core.cauv_mask[0].copy()
-            fm = core.fauv_mask[0]
-            for i, a in enumerate(self.possible_agents[1:]):
-                infos[a]["action_mask"] = fm[i].copy()
+            for a, m in zip(self.possible_agents[1:], core.fauv_mask[0].copy()):
+                infos[a]["action_mask"] = m
         if self.truth_infos:
             err = core.err[0].tolist()
-            for i, a in enumerate(self.possible_agents):
+            for a, e in zip(self.possible_agents, err):
                 infos[a]["cauv_error_m"] = err[0]
-                infos[a]["position_error_m"] = err[i]
+                infos[a]["position_error_m"] = e
         return infos
 
     def truth_metrics(self) -> dict[str, Any]:
