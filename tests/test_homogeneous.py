@@ -105,3 +105,16 @@ def test_tianshou_shared_policy_rollout_obeys_the_masks():
     assert picked.all()  # every action was allowed by its mask
     fauv = batch.obs.agent_id != "cauv"
     assert (batch.act[fauv] <= 1).all()
+
+
+def test_supersuit_padding_turns_a_fauvs_padded_action_into_stay_at_depth():
+    """What the README says of the SuperSuit route: the padded actions never reach the env."""
+    ss = pytest.importorskip("supersuit")
+    padded = ss.pad_action_space_v0(ss.pad_observations_v0(parallel_env(task=TASK)))
+    ref = parallel_env(task=TASK)
+    padded.reset(seed=0)
+    ref.reset(seed=0)
+    _, r1, _, _, infos = padded.step({a: 0 for a in ref.possible_agents} | {"fauv_1": 3})
+    _, r2, _, _, _ = ref.step({a: 0 for a in ref.possible_agents})
+    assert not infos["fauv_1"]["invalid_action"]  # silently played as 0
+    assert r1 == r2 and np.array_equal(padded.unwrapped.state(), ref.state())
