@@ -121,5 +121,14 @@ def test_training_example_writes_curve_and_paired_evaluation(tmp_path):
     assert (out / "curve.png").stat().st_size > 0
     lines = (out / "curve.csv").read_text().splitlines()
     assert lines[0] == "frames,wall_s,eval_cauv_error_m" and len(lines) >= 2
+    assert "score" in data["test"] and "score_pairing" in data["greedy"]
     with pytest.raises(SystemExit):
         mod.parse(["--frames", "0"])
+    spec = importlib.util.spec_from_file_location("baselines_table",
+                                                  path.parent / "baselines_table.py")
+    tab = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tab)
+    rows = tab.main([str(tmp_path), "--figure", str(tmp_path / "c.png")])
+    assert len(rows) == 1 and rows[0]["algorithm"] == "ippo"
+    assert rows[0]["vs_greedy_pct"] == pytest.approx(data["vs_greedy"]["pct"])
+    assert (tmp_path / "c.png").stat().st_size > 0

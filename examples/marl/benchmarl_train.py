@@ -13,8 +13,9 @@ episodes. Written to ``OUT/<task>_<algorithm>_s<seed>/``:
   slot, so the eq. 7 error is minus the team return over the episode length);
 * ``eval.json``: the trained policy on ``--test-episodes`` held-out seeds from 10**9
   (never used in training: BenchMARL seeds its training copies from ``--seed``),
-  per-episode CAUV errors beside greedy's on the same seeds (paired), the wall time
-  and the load average;
+  per-episode metrics beside greedy's on the same seeds (paired), both normalized task
+  scores (:mod:`agents.scores`), the wall time and the load average
+  (``baselines_table.py`` tabulates a folder of runs);
 * BenchMARL's own folder (CSV logs, final checkpoint).
 """
 
@@ -154,6 +155,10 @@ def main(argv: list[str] | None = None) -> dict:
     test_r = evaluate_module(exp.policy, args.task, args.test_episodes, name=args.algorithm)
     base_r = greedy_result(args.task, args.test_episodes)
     test, base = episode_json(test_r), episode_json(base_r)
+    from agents.scores import score_fields
+
+    test.update(score_fields(test_r))  # the normalized task score (None without references)
+    base.update(score_fields(base_r))
     result = {"task": args.task, "algorithm": args.algorithm, "seed": args.seed,
               "frames": int(exp.total_frames), "train_wall_s": train_s,
               "load_average_1min": {"start": load0, "end": load1},
