@@ -268,11 +268,19 @@ from .runner import estimator_from_config
 from .world import World
 
 __all__ = ["CoopNavParallelEnv", "parallel_env", "env", "EnvConfig", "make_env_config",
-           "episode_seed", "render_modes"]
+           "episode_seed", "render_modes", "one_of"]
 
 REWARD_MODES = ("error", "uncertainty")
 MASK_MODES = ("info", "observation", "observation_only")
 RENDER_MODES = (None, "rgb_array", "human")
+
+
+def one_of(name: str, value: Any, allowed: Sequence[Any]) -> Any:
+    """``value`` if it is one of ``allowed``, else ``ValueError`` naming ``name`` and them."""
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}, "
+                         f"got {value!r}")
+    return value
 
 
 def render_modes() -> list[str]:
@@ -451,12 +459,8 @@ def make_env_config(*, task: Any = None, n_fauvs: int | None = None,
         raise ValueError(f"team_reward must be True or False, got {team_reward!r}")
     cost = _positive("surfacing_cost", surfacing_cost, allow_zero=True)
     budget = _positive("surfacing_budget", surfacing_budget, allow_inf=True)
-    if action_masks not in MASK_MODES:
-        raise ValueError(f"action_masks must be one of {', '.join(map(repr, MASK_MODES))}, "
-                         f"got {action_masks!r}")
-    if render_mode not in RENDER_MODES:
-        raise ValueError(f"render_mode must be one of {', '.join(map(repr, RENDER_MODES))}, "
-                         f"got {render_mode!r}")
+    one_of("action_masks", action_masks, MASK_MODES)
+    one_of("render_mode", render_mode, RENDER_MODES)
     if render_mode is not None and render_mode not in render_modes():
         raise ValueError(f"render_mode={render_mode!r} needs matplotlib, which is not "
                          f"installed: pip install 'coopnav[plot]', or render_mode=None")

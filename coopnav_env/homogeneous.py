@@ -38,7 +38,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from .env import CoopNavParallelEnv
+from .env import CoopNavParallelEnv, one_of
 
 __all__ = ["HomogeneousParallelEnv", "homogeneous_env", "EXTRA_ACTIONS", "MASK_MODES"]
 
@@ -61,12 +61,8 @@ class HomogeneousParallelEnv(ParallelEnv):
 
     def __init__(self, extra_actions: str = "raise", action_masks: str = "observation_only",
                  **config: Any) -> None:
-        if extra_actions not in EXTRA_ACTIONS:
-            raise ValueError(f"extra_actions must be one of {', '.join(map(repr, EXTRA_ACTIONS))}"
-                             f", got {extra_actions!r}")
-        if action_masks not in MASK_MODES:
-            raise ValueError(f"action_masks must be one of {', '.join(map(repr, MASK_MODES))}, "
-                             f"got {action_masks!r}")
+        one_of("extra_actions", extra_actions, EXTRA_ACTIONS)
+        one_of("action_masks", action_masks, MASK_MODES)
         self.env = CoopNavParallelEnv(action_masks="info", **config)
         self.extra_actions = extra_actions
         self.action_masks = action_masks

@@ -26,7 +26,7 @@ import numpy as np
 from gymnasium import spaces
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
-from ..env import CoopNavParallelEnv
+from ..env import CoopNavParallelEnv, one_of
 
 __all__ = ["CoopNavRLlibEnv", "policy_mapping_fn", "TEAM_REWARD_MODES"]
 
@@ -52,10 +52,7 @@ class CoopNavRLlibEnv(MultiAgentEnv):
     def __init__(self, config: dict | None = None) -> None:
         super().__init__()
         kw = dict(config or {})
-        mode = kw.pop("team_reward", "split")
-        if mode not in TEAM_REWARD_MODES:
-            raise ValueError(f"team_reward must be one of "
-                             f"{', '.join(map(repr, TEAM_REWARD_MODES))}, got {mode!r}")
+        mode = one_of("team_reward", kw.pop("team_reward", "split"), TEAM_REWARD_MODES)
         if "action_masks" in kw:
             raise ValueError("action_masks is not an argument of CoopNavRLlibEnv: the masks "
                              "are always in the observation, under 'action_mask'")
