@@ -51,8 +51,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--estimator", default=None,
                    help="env estimator (default alg2, or the model's)")
     p.add_argument("--surfacing-budget", default=None,
-                   help="team vehicle-seconds away from depth per episode: a number, 'inf' or "
-                        "'fig8' (default inf, or the model's)")
+                   help="team vehicle-seconds away from depth per episode: a number, 'inf', "
+                        "'fig8' or 'task' (default inf, or the model's)")
     p.add_argument("--mission-time", type=float, default=None, metavar="SECONDS",
                    help="episode length in s (default: the env's 600 s, or the model's)")
     p.add_argument("--surfacing-per-hour", type=float, default=750.0,
@@ -73,7 +73,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def env_kwargs_for(args: argparse.Namespace) -> tuple[dict, dict | None]:
     """The env arguments of this evaluation and the model's metadata (None if not a model)."""
-    from ..training import env_arguments_of, resolve_budget
+    from ..budget import Budget
+    from ..learned.artifacts import PRETRAINED, env_arguments_of
 
     meta = None
     kw: dict = {}
@@ -83,8 +84,12 @@ def env_kwargs_for(args: argparse.Namespace) -> tuple[dict, dict | None]:
         kw["task"] = get_task(args.task).id
     if args.policy.endswith(".zip"):
         meta = policy_model_meta(args.policy, kw.get("task"))
+        if "task" in kw and kw["task"] != meta.get("task", kw["task"]):
+            raise ValueError(f"--task {kw['task']}: the model {args.policy} was trained on "
+                             f"{meta['task'] or 'the v0 env'} (its metadata); evaluate it on "
+                             f"its own task")
         kw = env_arguments_of(meta)
-    elif args.policy in ("pretrained", "pretrained-decentralized"):
+    elif args.policy in PRETRAINED:
         if "task" not in kw:
             raise ValueError(f"--policy {args.policy} needs --task ID (one shipped model per "
                              f"task)")
@@ -96,8 +101,8 @@ def env_kwargs_for(args: argparse.Namespace) -> tuple[dict, dict | None]:
     if args.mission_time is not None:
         kw["mission_time"] = args.mission_time
     if args.surfacing_budget is not None:
-        b = args.surfacing_budget
-        kw["surfacing_budget"] = math.inf if b == "inf" else resolve_budget(b, kw)
+        kw["surfacing_budget"] = Budget.parse(args.surfacing_budget, "--surfacing-budget"
+                                              ).resolve(kw)
     return kw, meta
 
 
@@ -106,7 +111,7 @@ def policy_model_meta(policy: str, task: str | None) -> dict | None:
     ``pretrained-decentralized`` of ``task``); None for other policies."""
     from pathlib import Path
 
-    from ..training import PRETRAINED, model_meta, pretrained_path
+    from ..learned.artifacts import PRETRAINED, model_meta, pretrained_path
 
     if policy.endswith(".zip"):
         if not Path(policy).is_file():
@@ -120,7 +125,7 @@ def policy_model_meta(policy: str, task: str | None) -> dict | None:
 def check_training_seeds(meta: dict, seed: int, episodes: int) -> None:
     """ValueError when seeds ``seed .. seed + episodes - 1`` overlap the model's training
     seeds (``meta``: its ``model.json``)."""
-    from ..training import training_seed_range
+    from ..learned.artifacts import training_seed_range
 
     rng = training_seed_range(meta)
     if rng is not None and seed < rng[1] and rng[0] < seed + episodes:
