@@ -228,8 +228,10 @@ True
 ```
 
 Registered as ``"coopnav/coopnav_v0"`` in PettingZoo's registries
-(``pettingzoo.make("parallel", "coopnav/coopnav_v0")``; ``"aec"`` gives the
-``parallel_to_aec`` conversion). The single-agent central scheduler for SB3 is
+(``pettingzoo.make("parallel", "coopnav/coopnav_v0")``; ``"aec"`` gives the AEC view
+:func:`coopnav_env.env.env`, PettingZoo's ``parallel_to_aec`` conversion whose ``step``
+checks each agent's action at its own turn, before anything changes). The single-agent
+central scheduler for SB3 is
 :class:`coopnav_env.wrappers.SchedulingEnv` (``gymnasium.make("coopnav/Scheduling-v0")``)
 and the batched version :class:`coopnav_env.vector_env.CoopNavVectorEnv`.
 
@@ -256,7 +258,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from estimators import available, drive_block
 from estimators.events import GpsEvent, RangeEvent
@@ -264,11 +267,12 @@ from estimators.validation import integer
 
 from .config import PRESETS, ScenarioConfig, preset
 from .observation import ObservationSpec, ObservationState, make_spec
+from .render import EnvRenderer, Trail
 from .runner import estimator_from_config
 from .world import World
 
-__all__ = ["CoopNavParallelEnv", "parallel_env", "env", "EnvConfig", "make_env_config",
-           "episode_seed", "render_modes", "one_of"]
+__all__ = ["CoopNavParallelEnv", "CoopNavAECEnv", "parallel_env", "env", "EnvConfig",
+           "make_env_config", "episode_seed", "render_modes", "one_of"]
 
 REWARD_MODES = ("error", "uncertainty")
 MASK_MODES = ("info", "observation", "observation_only")
@@ -608,8 +612,8 @@ class Core:
         self.invalid_cauv = np.zeros(B, bool)
         self.invalid_fauv = np.zeros((B, n), bool)
         self._observe(cov, mean)
-        self.history = {b: {"truth": [self.world.pose[b].copy()], "est": [mean[b].copy()]}
-                        for b in self.record}
+        self.history = {b: Trail.for_scenario(self.world.pose[b], mean[b], self.cfg)
+                        for b in self.record}  # fixed size: what a frame shows
         self.cov = cov
 
     def step(self, target: np.ndarray, surface: np.ndarray) -> None:
@@ -664,9 +668,7 @@ class Core:
         self.reward = -e - ec.surfacing_cost * ss_total
         self.cov = cov
         for b in self.record:
-            h = self.history[b]
-            h["truth"].append(block.truth[b, 1:].copy())
-            h["est"].append(track.array[b].copy())
+            self.history[b].add(block.truth[b, 1:], track.array[b])
 
     # ------------------------------------------------------------------ look-ahead
     def snapshot(self) -> CoreSnapshot:
@@ -759,11 +761,7 @@ class Core:
 
     def frame(self, b: int = 0) -> dict[str, Any]:
         """What the renderer draws for copy ``b`` (must be in ``record``)."""
-        h = self.history[b]
-        truth = np.concatenate([h["truth"][0][None]] + h["truth"][1:]) if len(h["truth"]) > 1 \
-            else h["truth"][0][None]
-        est = np.concatenate([h["est"][0][None]] + h["est"][1:]) if len(h["est"]) > 1 \
-            else h["est"][0][None]
+        truth, est = self.history[b].arrays()
         mean, _ = self.est.beliefs()
         return {"truth": truth, "est": est, "mean": mean[b].copy(), "cov": self.cov[b].copy(),
                 "target": int(self.target[b]), "delivered": bool(self.delivered[b]),
@@ -834,7 +832,8 @@ class CoopNavParallelEnv(ParallelEnv):
                                       dtype=np.float32)
         self._np_random: np.random.Generator | None = None
         self._np_random_seed: int | None = None
-        self._renderer = None
+        self._renderer = EnvRenderer(self.render_mode, self.metadata["render_fps"],
+                                     " to parallel_env()")
 
     # ------------------------------------------------------------------ spaces
     def _make_obs_space(self, agent: str) -> spaces.Space:
@@ -932,10 +931,20 @@ class CoopNavParallelEnv(ParallelEnv):
         if missing:
             raise ValueError(f"missing action for agent(s) {', '.join(missing)}: every live "
                              f"agent must act every step (agents: {', '.join(self.agents)})")
-        target = _as_action(actions["cauv"], "cauv", self.n_fauvs + 1, self._cauv_meaning)
-        surface = np.array([[_as_action(actions[a], a, 2, self._fauv_meaning) == 1
+        target = self.check_action("cauv", actions["cauv"])
+        surface = np.array([[self.check_action(a, actions[a]) == 1
                              for a in self.possible_agents[1:]]], bool)
         return target, surface
+
+    def check_action(self, agent: str, action: Any) -> int:
+        """``action`` of ``agent`` as a validated int, or ``ValueError`` naming the agent and
+        the allowed values (nothing changes: the AEC view checks each step with it)."""
+        if agent == "cauv":
+            return _as_action(action, "cauv", self.n_fauvs + 1, self._cauv_meaning)
+        if agent not in self._index:
+            raise ValueError(f"unknown agent {agent!r}; agents are "
+                             f"{', '.join(self.possible_agents)}")
+        return _as_action(action, agent, 2, self._fauv_meaning)
 
     def _observations(self) -> dict[str, Any]:
         core = self._core
@@ -987,14 +996,10 @@ class CoopNavParallelEnv(ParallelEnv):
 
     def render(self):
         """rgb_array: uint8 (H, W, 3) frame; human: draw in a matplotlib window (None)."""
-        from .render import render_env
-
-        return render_env(self, " to parallel_env()")
+        return self._renderer.render(self._core)
 
     def close(self) -> None:
-        from .render import close_env
-
-        close_env(self)
+        self._renderer.close()
 
     def __str__(self) -> str:
         return self.metadata["name"]
@@ -1005,6 +1010,21 @@ def parallel_env(**config: Any) -> CoopNavParallelEnv:
     return CoopNavParallelEnv(**config)
 
 
-def env(**config: Any):
-    """The AEC version (``parallel_to_aec(parallel_env(**config))``)."""
-    return parallel_to_aec(parallel_env(**config))
+class CoopNavAECEnv(parallel_to_aec_wrapper):
+    """The AEC view of :class:`CoopNavParallelEnv` (PettingZoo's ``parallel_to_aec``
+    conversion) whose ``step`` checks the acting agent's action *before* anything changes:
+    a bad action raises ``ValueError`` at that agent's turn (not at the last agent's,
+    where the parallel step runs), the turn stays with it and the env stays usable."""
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        if not (self.terminations[agent] or self.truncations[agent]):
+            action = self.env.check_action(agent, action)
+        super().step(action)
+
+
+def env(**config: Any) -> OrderEnforcingWrapper:
+    """The AEC version: :class:`CoopNavAECEnv` over ``parallel_env(**config)``, wrapped as
+    PettingZoo's ``parallel_to_aec`` wraps it (order enforcing: ``step`` before ``reset``
+    is an error)."""
+    return OrderEnforcingWrapper(CoopNavAECEnv(parallel_env(**config)))
