@@ -162,7 +162,9 @@ def test_readme_ten_line_example_runs():
     assert len(code.strip().splitlines()) <= 10
     scope: dict = {}
     exec(compile(code, "README", "exec"), scope)
-    assert scope["env"].agents == [] and scope["infos"]["cauv"]["cauv_error_m"] > 0
+    env = scope["env"]
+    assert env.agents == [] and env.truth_metrics()["cauv_error_m"] > 0
+    assert "cauv_error_m" not in scope["infos"]["cauv"]  # no truth beside the observations
 
 
 def _example(name: str):
