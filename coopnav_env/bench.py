@@ -291,8 +291,10 @@ def bench_noise_floor(B: int = 64, seconds: float = 1.0) -> dict[str, Any]:
 
     cfg = preset("paper_table1")
     N, T, dt = cfg.n_auvs, cfg.slot_steps, cfg.dt
-    world = World(cfg, seeds=0, batch=B)  # its own odometry bank, as the env draws from it
-    bank = world._odo_bank
+    world = World(cfg, seeds=0, batch=B)
+    # an odometry bank as the world's own (its streams, shape, chunk and float32 draws)
+    bank = world.streams.bank("odometry", (N, 3), "normal", chunk=T * 8, dtype=np.float32)
+    odo_sq = np.tile(np.sqrt(np.array(cfg.odometry.q, float)), (N, 1))
     for _ in range(16):  # warm-up: both buffers allocated and mapped
         bank.take(T)
     draws_s = 1.0 / (B * _rate(lambda i: bank.take(T), seconds, None))
@@ -301,7 +303,7 @@ def bench_noise_floor(B: int = 64, seconds: float = 1.0) -> dict[str, Any]:
     noise = bank.take(T)
 
     def chain(i: int = 0) -> None:
-        measured_controls(u, noise, world._odo_sq, world.bias, dt)
+        measured_controls(u, noise, odo_sq, world.bias, dt)
 
     chain()
     chain_s = 1.0 / (B * _rate(chain, seconds / 2, None))

@@ -27,27 +27,63 @@ rough floating-point operations. The package sits below ``estimators`` and
 Twins are compiled lazily. Compiling a ``parallel=True`` twin costs 1-3 s, more
 than a short command spends in its kernel, so a twin runs only once it is
 *warm*: compiled in this process, found in numba's on-disk cache, or its kernel
-has spent :data:`TWIN_AFTER_SECONDS` on the pool in this process (a long run:
+has spent :data:`TWIN_AFTER_SECONDS` on the pool in this process, counted in CPU time
+of the calling thread, which a machine busy with other work does not inflate (a long run:
 then it is compiled once and cached for every later process). Until then the
 pool splits the loop. Results are the same either way (see above).
 ``COOPNAV_TWINS=always`` (or :func:`set_twin_mode`) compiles every twin on
 first use, ``never`` keeps to the pool.
+
+numba's on-disk cache lives in a per-user directory (:func:`cache_dir`:
+``$XDG_CACHE_HOME/coopnav/numba``, ``~/.cache/coopnav/numba`` by default), not beside the
+sources: an installed package's ``site-packages`` folders hold no cache files that an
+uninstall would leave behind (they would make ``estimators`` an empty namespace package
+that shadows a checkout). ``NUMBA_CACHE_DIR``, when set, wins. Importing this package sets
+it for the process (and its subprocesses) before any kernel is declared; numba keys every
+entry by the source file's path and stamp, so installs and checkouts never share one.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
-from numba import njit, prange, types
-from numba.extending import overload
+
+def _user_cache_dir() -> str:
+    """The per-user cache folder of numba's compiled kernels (see the module docstring)."""
+    home = os.path.expanduser("~")
+    if sys.platform == "win32":
+        base = os.environ.get("LOCALAPPDATA") or os.path.join(home, "AppData", "Local")
+    elif sys.platform == "darwin":
+        base = os.path.join(home, "Library", "Caches")
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(home, ".cache")
+    return os.path.join(base, "coopnav", "numba")
+
+
+# before numba reads its configuration (and, if numba was imported first, in it too):
+# every @njit(cache=True) declared from here on caches under this folder
+os.environ.setdefault("NUMBA_CACHE_DIR", _user_cache_dir())
+
+import numba  # noqa: E402 - after NUMBA_CACHE_DIR is set
+from numba import njit, prange, types  # noqa: E402
+from numba.extending import overload  # noqa: E402
+
+if not numba.config.CACHE_DIR:
+    numba.config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
 
 __all__ = ["get_threads", "set_threads", "twins_ready", "run_split", "batch_kernel",
            "BatchKernel", "chunk", "slice_runs", "MIN_WORK", "PAR_MIN_WORK",
-           "TWIN_AFTER_SECONDS", "set_twin_mode", "kernels_cached"]
+           "TWIN_AFTER_SECONDS", "set_twin_mode", "kernels_cached", "cache_dir"]
+
+
+def cache_dir() -> str:
+    """The folder numba caches this process's kernels in (``NUMBA_CACHE_DIR``)."""
+    return numba.config.CACHE_DIR
 
 MIN_WORK = 400_000  # ~flops below which a loop is not handed to the thread pool
 PAR_MIN_WORK = 20_000  # ~flops below which a kernel's parallel twin is not used
@@ -193,11 +229,20 @@ def _mode() -> str:
 
 
 def _on_disk(dispatcher) -> bool:
-    """Whether numba's cache holds compiled code of ``dispatcher`` (its index file)."""
+    """Whether numba's cache holds compiled code of ``dispatcher``: its index file, named
+    ``<module>.<qualname>-<line>.py<version>.nbi`` in the dispatcher's cache folder."""
     try:
-        return os.path.exists(dispatcher._cache._cache_file._index_path)
-    except AttributeError:  # no cache, or numba internals moved
+        folder = dispatcher.stats.cache_path
+        py = dispatcher.py_func
+    except AttributeError:  # not a caching dispatcher
         return False
+    if not folder:
+        return False
+    module = os.path.splitext(os.path.basename(py.__code__.co_filename))[0]
+    qualname = py.__qualname__.replace("<", "").replace(">", "")
+    name = (f"{module}.{qualname}-{py.__code__.co_firstlineno}.py{sys.version_info[0]}"
+            f"{sys.version_info[1]}{getattr(sys, 'abiflags', '')}.nbi")
+    return os.path.exists(os.path.join(folder, name))
 
 
 def kernels_cached() -> bool:
@@ -348,10 +393,10 @@ class BatchKernel:
             run_split(part, B, work)
             return
         compiled = len(kernel.overloads)
-        t0 = time.perf_counter()
+        t0 = time.thread_time()  # CPU seconds: a loaded machine does not make a run long
         run_split(part, B, work)
         if len(kernel.overloads) != compiled:  # this call compiled the kernel: not run time
             return
-        spent = _pool_seconds[kernel] = _pool_seconds.get(kernel, 0.0) + time.perf_counter() - t0
+        spent = _pool_seconds[kernel] = _pool_seconds.get(kernel, 0.0) + time.thread_time() - t0
         if spent >= TWIN_AFTER_SECONDS:
             _warm.pop(kernel, None)  # decided again at the next call: compile the twin

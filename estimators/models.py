@@ -531,6 +531,13 @@ def as_q(q, n_vehicles: int):
     return t
 
 
+def _pad(covs: tuple, filler: np.ndarray) -> tuple:
+    """``covs`` with ``filler`` appended up to 2 arrays: the window kernels read only the first
+    ``ncov``, and one tuple length is one numba specialization for the 0, 1 or 2 covariances
+    a filter carries (each specialization is a compile on the first run)."""
+    return covs if len(covs) >= 2 else covs + (filler,) * (2 - len(covs))
+
+
 def _window_outputs(B: int, M: int, ncov: int) -> tuple:
     """Fresh outputs of a window over (B, M) filters: means, displacements, noise and
     ``ncov`` carried covariances."""
@@ -666,9 +673,8 @@ class OdometryBlock:
         out, d, S, new = _window_outputs(B, M, len(covs))
         c1, c2 = self._window_sums(j, k)
         an = self._aniso_sums(j, k) if aniso else c1
-        # (a placeholder tuple when there are no covariances: typed, never touched)
-        _window_kernel(self.raw, c1, c2, an, mean, veh, j, k, qterms, len(covs), covs or (S,), out,
-                       d, S, new or (S,))
+        _window_kernel(self.raw, c1, c2, an, mean, veh, j, k, qterms, len(covs),
+                       _pad(covs, S), out, d, S, _pad(new, S))
         return out, d, S, new
 
     def window_runs(self, mean: np.ndarray, js: np.ndarray, ks: np.ndarray, q=None,
@@ -707,8 +713,8 @@ class OdometryBlock:
                 _aniso_runs_kernel(self.raw, js, ks, an)
             else:
                 an = c1
-        _window_runs_kernel(self.raw, c1, c2, an, mean, js, ks, qterms, len(covs), covs or (S,),
-                            out, d, S, new or (S,))
+        _window_runs_kernel(self.raw, c1, c2, an, mean, js, ks, qterms, len(covs),
+                            _pad(covs, S), out, d, S, _pad(new, S))
         return out, d, S, new
 
     def q_terms(self, q) -> tuple[np.ndarray, bool]:

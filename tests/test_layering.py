@@ -5,6 +5,20 @@ Layers, bottom up: ``estimators`` -> ``coopnav_env`` (simulator, envs, drivers) 
 upper layers' commands through entry points). No module imports a package above its own,
 not even inside a function. No module uses another module's private names (``_x``):
 what two modules share is public in one of them.
+
+Private attributes (``x._name``) follow the same rule:
+
+* on another object (``odo._window``, ``env._renderer``) they are read only in the module
+  that defines them (a module's own classes, its module-level objects, attributes it sets
+  by keyword, e.g. ``set_defaults(_run=...)``);
+* on the object itself (``self._x``, ``cls._x``, ``type(self)._x``) they must not come from
+  another package of the project: a subclass may use its base class's private state and
+  hooks within a package (``Estimator._reset_extra``), not across packages (an ``agents``
+  class reading a private attribute its ``coopnav_env`` base class sets);
+* through ``super()`` likewise: an override that calls the private method it overrides in
+  another package's class is a cross-package use;
+* names the project defines nowhere belong to a third-party base class, whose protected
+  hooks are its documented extension points (SB3's ``_build``); dunder names are public.
 """
 
 from __future__ import annotations
@@ -20,6 +34,21 @@ LAYER = {"coopnav_kernels": -1, "estimators": 0, "coopnav_env": 1, "agents": 2, 
 
 # Private names knowingly used across modules (none today; an entry needs a reason).
 KNOWN_PRIVATE: set[tuple[str, str]] = set()
+
+# Private attributes still read across modules, each fixed in parallel on another branch:
+# empty this as they land (the test fails for an entry that is no longer read).
+KNOWN_PRIVATE_ATTRIBUTES: set[tuple[str, str]] = {
+    # the renderer kept on the env by the render helpers (render-memory work)
+    ("coopnav_env/render.py", "env._renderer"),
+    ("coopnav_env/render.py", "env._core"),
+    # the training vector env reads its base class's core and overrides its seed hook
+    # (the agents/ restructuring)
+    ("agents/training.py", "self._core"),
+    ("agents/training.py", "super()._seeds"),
+    # a benchmark greedy variant calls GeometricGreedy's private state update (it needs a
+    # public one in agents/)
+    ("benchmarks/planner_range_diagnostic.py", "self._state"),
+}
 
 
 def _private(name: str) -> bool:
@@ -104,6 +133,96 @@ def private_uses(root: Path = ROOT) -> list[tuple[str, str, int]]:
     return found
 
 
+def _defined(tree: ast.AST) -> tuple[set[str], dict[str, set[str]]]:
+    """Private names a module defines (functions, classes, assignments, attributes it
+    stores on its own objects, keyword arguments it passes), and per class the names its
+    body and methods define (``def _x``, ``_x = ...``, ``self._x = ...``)."""
+    names: set[str] = set()
+    by_class: dict[str, set[str]] = {}
+
+    def store(node: ast.AST, into: set[str]) -> None:
+        for sub in ast.walk(node):
+            if isinstance(sub, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                into.add(sub.name)
+            elif isinstance(sub, ast.Name) and isinstance(sub.ctx, ast.Store):
+                into.add(sub.id)
+            elif isinstance(sub, ast.Attribute) and isinstance(sub.ctx, (ast.Store, ast.Del)) \
+                    and _receiver(sub) == "self":  # its own objects' attributes, not others'
+                into.add(sub.attr)
+            elif isinstance(sub, ast.keyword) and sub.arg:
+                into.add(sub.arg)
+            elif isinstance(sub, ast.arg):
+                into.add(sub.arg)
+
+    store(tree, names)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ClassDef):
+            own: set[str] = set()
+            for item in node.body:
+                store(item, own)
+            by_class[node.name] = own
+    return names, by_class
+
+
+def _receiver(node: ast.Attribute) -> str:
+    """``self``, ``super`` or ``other``: what a private attribute is read on."""
+    v = node.value
+    if isinstance(v, ast.Name) and v.id in ("self", "cls"):
+        return "self"
+    if isinstance(v, ast.Call) and isinstance(v.func, ast.Name) and not v.keywords:
+        if v.func.id == "super" and not v.args:
+            return "super"
+        if v.func.id == "type" and len(v.args) == 1 and isinstance(v.args[0], ast.Name) \
+                and v.args[0].id in ("self", "cls"):
+            return "self"
+    return "other"
+
+
+def private_attribute_reads(root: Path = ROOT) -> list[tuple[str, str, int]]:
+    """``(file, expression, line)`` for every private attribute read against the rules of
+    the module docstring."""
+    trees = {p: ast.parse(p.read_text(), str(p)) for p in _sources(root)}
+    defined = {p: _defined(t) for p, t in trees.items()}
+    package: dict[str, set[str]] = {}  # private names defined anywhere in a package
+    definers: dict[tuple[str, str], set[tuple[Path, str]]] = {}  # (package, name) -> classes
+    for p, (names, by_class) in defined.items():
+        top = p.relative_to(root).parts[0]
+        package.setdefault(top, set()).update(names)
+        for cls, own in by_class.items():
+            for name in own:
+                definers.setdefault((top, name), set()).add((p, cls))
+    found = []
+    for p, tree in trees.items():
+        top = p.relative_to(root).parts[0]
+        names, _ = defined[p]
+        classes = [n for n in ast.walk(tree) if isinstance(n, ast.ClassDef)]
+        owner = {id(sub): c.name for c in classes for sub in ast.walk(c)}
+        for node in ast.walk(tree):
+            if not (isinstance(node, ast.Attribute) and _private(node.attr)):
+                continue
+            kind = _receiver(node)
+            elsewhere = {t for t, known in package.items() if t != top and node.attr in known}
+            if kind == "self":
+                ok = node.attr in package[top] or not elsewhere
+            elif kind == "super":
+                ok = bool(definers.get((top, node.attr), set()) - {(p, owner.get(id(node)))}) \
+                    or not elsewhere
+            else:
+                ok = node.attr in names
+            if not ok:
+                found.append((str(p.relative_to(root)), ast.unparse(node), node.lineno))
+    return found
+
+
+def test_no_private_attribute_is_read_across_modules():
+    reads = private_attribute_reads()
+    bad = [f"{f}:{line} reads {expr}" for f, expr, line in reads
+           if (f, expr) not in KNOWN_PRIVATE_ATTRIBUTES]
+    assert not bad, "private attributes read across modules:\n" + "\n".join(bad)
+    fixed = KNOWN_PRIVATE_ATTRIBUTES - {(f, expr) for f, expr, _ in reads}
+    assert not fixed, f"fixed already, drop them from KNOWN_PRIVATE_ATTRIBUTES: {sorted(fixed)}"
+
+
 def test_nothing_imports_upward():
     bad = upward_imports()
     assert not bad, "upward imports:\n" + "\n".join(bad)
@@ -149,3 +268,29 @@ def test_the_private_check_sees_names_modules_and_attributes(tmp_path):
     uses = {(f, used) for f, used, _ in private_uses(root)}
     assert uses == {("coopnav_env/probe.py", "estimators.threads._TWINS"),
                     ("coopnav_env/probe.py", "estimators._kern.K")}
+
+
+def test_the_private_attribute_check_sees_other_objects_super_and_base_classes(tmp_path):
+    root = _tree(tmp_path, {
+        "estimators/__init__.py": "",
+        "estimators/models.py": "class Block:\n    def __init__(self):\n"
+                                "        self._window = 1\n    def _hook(self):\n"
+                                "        return self._window\n",
+        "estimators/base.py": "from .models import Block\n"
+                              "class Est(Block):\n    def _hook(self):\n"
+                              "        return super()._hook() + self._window\n"
+                              "def use(b):\n    return b._window + b.__class__ and b._mine\n"
+                              "_mine = 0\nclass Own:\n    _mine = 1\n",
+        "coopnav_env/__init__.py": "",
+        "coopnav_env/core.py": "class Core:\n    def _seeds(self):\n        self._c = 1\n",
+        "agents/__init__.py": "",
+        "agents/training.py": "from coopnav_env.core import Core\n"
+                              "class Env(Core):\n    def _seeds(self):\n"
+                              "        return super()._seeds() or self._c or self._own\n"
+                              "    def reset(self):\n        self._own = 1\n"
+                              "        return type(self)._own\n",
+    })
+    reads = {(f, expr) for f, expr, _ in private_attribute_reads(root)}
+    assert reads == {("estimators/base.py", "b._window"),
+                     ("agents/training.py", "super()._seeds"),
+                     ("agents/training.py", "self._c")}

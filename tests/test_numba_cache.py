@@ -1,0 +1,79 @@
+"""numba's on-disk cache lives outside the package directories.
+
+An installed package whose kernels cached into ``site-packages/estimators/__pycache__``
+left those files behind when ``pip install -e .`` uninstalled it, and the leftover
+``site-packages/estimators`` folder then shadowed the checkout as an empty namespace
+package (``ImportError: cannot import name 'available' from 'estimators'``). The caches
+go to a per-user folder instead (:func:`coopnav_kernels.cache_dir`).
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import pkgutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from numba.core.registry import CPUDispatcher
+
+import coopnav_kernels
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("coopnav_kernels", "estimators", "coopnav_env")
+
+
+def _dispatchers() -> list:
+    """Every numba dispatcher (kernels and their parallel twins) of the packages."""
+    found = []
+    for top in PACKAGES:
+        pkg = importlib.import_module(top)
+        mods = [pkg] + [importlib.import_module(m.name) for m in pkgutil.walk_packages(
+            pkg.__path__, f"{top}.") if not m.name.endswith("__main__")]
+        for mod in mods:
+            for obj in vars(mod).values():
+                if isinstance(obj, coopnav_kernels.BatchKernel):
+                    found += [obj.kernel, obj.twin]
+                elif isinstance(obj, CPUDispatcher):
+                    found.append(obj)
+    return found
+
+
+def test_every_kernel_caches_outside_the_package_directories():
+    kernels = _dispatchers()
+    assert len(kernels) > 40
+    cache = Path(coopnav_kernels.cache_dir()).resolve()
+    for k in kernels:
+        path = Path(k.stats.cache_path).resolve()
+        assert cache in path.parents, (k.py_func.__qualname__, path)
+        for top in PACKAGES:  # never beside the sources
+            assert (ROOT / top) not in path.parents and path != ROOT / top
+
+
+def test_a_fresh_process_caches_in_the_per_user_folder(tmp_path):
+    """No NUMBA_CACHE_DIR: a kernel compiled by a new process lands under
+    ``$XDG_CACHE_HOME/coopnav/numba``, and no cache file appears beside the sources."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env.update(XDG_CACHE_HOME=str(tmp_path), PYTHONPATH=str(ROOT))
+    start = time.time() - 1.0
+    code = ("from estimators.models import wrap1; import coopnav_kernels; "
+            "print(wrap1(4.0)); print(coopnav_kernels.cache_dir())")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, cwd=tmp_path, check=True).stdout.split()
+    assert float(out[0]) == 4.0 - 2 * 3.141592653589793
+    assert out[1] == str(tmp_path / "coopnav" / "numba")
+    index = list((tmp_path / "coopnav" / "numba").glob("estimators_*/models.wrap1-*.nbi"))
+    assert len(index) == 1 and index[0].stat().st_mtime >= start
+    for top in PACKAGES:
+        fresh = [p for p in (ROOT / top).rglob("*.nb[ic]") if p.stat().st_mtime >= start]
+        assert not fresh, fresh
+
+
+def test_numba_cache_dir_wins(tmp_path):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "mine"), PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-c", "import coopnav_kernels as k; "
+                          "print(k.cache_dir())"], env=env, capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == str(tmp_path / "mine")
