@@ -153,13 +153,20 @@ def _encode_cov_kernel(P, half_pos, out, off):
 
 
 @njit(cache=True)
-def _decode_cov_kernel(data, off, half, pos_qvar, angle_qvar, out):
-    """Inverse of :func:`_encode_cov_kernel`, inflated by the quantization variances."""
+def _decode_cov_kernel(data, off, half, pos_qvar, angle_qvar, out, sd_out, need):
+    """Inverse of :func:`_encode_cov_kernel`, inflated by the quantization variances.
+
+    Returns the number of runs whose correlation matrix may need a diagonal load (det(C) <=
+    9e-6: ``need[b]``); for those, ``out[b]`` holds the correlations C and ``sd_out[b]`` the
+    standard deviations, to be finished by :func:`_finish_cov` (an eigenvalue, kept out of
+    numba: compiling LAPACK's costs every first run seconds, for a case that is rare)."""
     sd = np.empty(3)
     C = np.empty((3, 3))
+    pending = 0
     for b in range(data.shape[0]):
         for i in range(3):
             sd[i] = half[np.int64(data[b, off + 2 * i]) | (np.int64(data[b, off + 2 * i + 1]) << 8)]
+            sd_out[b, i] = sd[i]
         for i in range(3):
             C[i, i] = 1.0
         for q, (i, j) in enumerate(((0, 1), (0, 2), (1, 2))):
@@ -172,16 +179,39 @@ def _decode_cov_kernel(data, off, half, pos_qvar, angle_qvar, out):
         # matrices with det(C) <= 9e-6 can need loading.
         r01, r02, r12 = C[0, 1], C[0, 2], C[1, 2]
         det = 1.0 - r01 * r01 - r02 * r02 - r12 * r12 + 2.0 * r01 * r02 * r12
-        if det <= 9e-6:
-            load = max(0.0, 1e-6 - np.linalg.eigvalsh(C)[0])
+        need[b] = det <= 9e-6
+        if need[b]:
+            pending += 1
             for i in range(3):
-                C[i, i] += load
+                for j in range(3):
+                    out[b, i, j] = C[i, j]
+            continue
         for i in range(3):
             for j in range(3):
                 out[b, i, j] = C[i, j] * sd[i] * sd[j]
         out[b, 0, 0] += pos_qvar
         out[b, 1, 1] += pos_qvar
         out[b, 2, 2] += angle_qvar
+    return pending
+
+
+def _finish_cov(out: np.ndarray, sd: np.ndarray, need: np.ndarray, pos_qvar: float,
+                angle_qvar: float) -> None:
+    """The runs :func:`_decode_cov_kernel` left as correlations (``need``): load the diagonal
+    up to a smallest eigenvalue of 1e-6, scale by the standard deviations and add the
+    quantization variances, with the kernel's operations (in place)."""
+    C = out
+    for b in np.flatnonzero(need):
+        # correlation rounding can leave a slightly indefinite matrix: load the diagonal
+        load = max(0.0, 1e-6 - float(np.linalg.eigvalsh(C[b])[0]))
+        for i in range(3):
+            C[b, i, i] += load
+        for i in range(3):
+            for j in range(3):
+                C[b, i, j] = C[b, i, j] * sd[b, i] * sd[b, j]
+        C[b, 0, 0] += pos_qvar
+        C[b, 1, 1] += pos_qvar
+        C[b, 2, 2] += angle_qvar
 
 
 _SCALAR_KINDS = {"id": 0, "flags": 0, "time": 1, "pos": 2, "angle": 3}
@@ -298,7 +328,10 @@ class MessageLayout:
                 c += 2
             elif kind == "cov3":
                 P = np.empty((B, 3, 3))
-                _decode_cov_kernel(data, off, _HALF, POS_QVAR, ANGLE_QVAR, P)
+                sd = np.empty((B, 3))
+                need = np.empty(B, bool)
+                if _decode_cov_kernel(data, off, _HALF, POS_QVAR, ANGLE_QVAR, P, sd, need):
+                    _finish_cov(P, sd, need, POS_QVAR, ANGLE_QVAR)
                 out[fname] = P
             else:
                 n = FIELD_BYTES[kind]

@@ -45,6 +45,40 @@ def test_pose_cov_layout_fits_the_frame_and_roundtrips():
     assert np.max(np.abs(corr(Q) - np.clip(corr(P), -0.99, 0.99))) < 0.02
 
 
+def test_nearly_singular_correlations_are_loaded_to_a_positive_definite_covariance():
+    """Rounded correlations near +-0.99 can leave det(C) <= 9e-6 (even an indefinite C):
+    those runs get a diagonal load up to a smallest eigenvalue of 1e-6, the others none."""
+    from estimators.messages import ANGLE_QVAR, POS_QVAR
+
+    codes = [(a, b, c) for a in range(118, 126) for b in range(118, 126)
+             for c in range(100, 126)]
+    r = np.array(codes) / 127.0
+    det = 1 - (r ** 2).sum(1) + 2 * r.prod(1)
+    rows = np.concatenate([np.flatnonzero(det <= 9e-6)[:6], np.flatnonzero(det > 1e-3)[:3]])
+    B = len(rows)
+    sd = np.array([2.0, 3.0, 0.1])
+    corr = np.ones((B, 3, 3))
+    for q, (i, j) in enumerate(((0, 1), (0, 2), (1, 2))):
+        corr[:, i, j] = corr[:, j, i] = (np.array(codes)[rows, q] + 0.5) / 127.0  # -> code
+    lay = MessageLayout("t", (("cov", "cov3"),))
+    out = lay.roundtrip({"cov": corr * sd[:, None] * sd[None, :]})["cov"]
+    C = np.ones((B, 3, 3))
+    for q, (i, j) in enumerate(((0, 1), (0, 2), (1, 2))):
+        C[:, i, j] = C[:, j, i] = np.array(codes)[rows, q] / 127.0
+    low = np.linalg.eigvalsh(C)[:, 0]
+    assert (low[:6] < 1e-6).any() and (low[6:] > 1e-6).all()  # some really need loading
+    load = np.where(np.arange(B) < 6, np.maximum(0.0, 1e-6 - low), 0.0)
+    up = [np.float16(v) if np.float16(v) >= v else np.nextafter(np.float16(v), np.float16(9))
+          for v in sd]
+    sds = np.array([float(h) for h in up])  # the smallest float16 >= each deviation
+    want = (C + load[:, None, None] * np.eye(3)) * sds[:, None] * sds[None, :] \
+        + np.diag([POS_QVAR, POS_QVAR, ANGLE_QVAR])
+    np.testing.assert_allclose(out, want, rtol=1e-12, atol=1e-15)
+    C_out = out - np.diag([POS_QVAR, POS_QVAR, ANGLE_QVAR])
+    C_out = C_out / sds[:, None] / sds[None, :]
+    assert np.linalg.eigvalsh(C_out)[:, 0].min() > 1e-6 * (1 - 1e-6)
+
+
 def test_quantize_off_passes_values_exactly():
     rng = np.random.default_rng(1)
     msg = {"x": rng.normal(size=4), "cov": random_cov(rng, 4)}
