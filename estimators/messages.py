@@ -83,19 +83,22 @@ def _encode_scalars_kernel(values, kinds, offs, res, out):
         v = values[f]
         kind = kinds[f]
         off = offs[f]
+        # (a byte count known only at run time: one specialization of _put_be, not one per
+        # literal count, which is a compile on every first run)
+        nbytes = 3 if kind == 2 else 2
         for b in range(v.shape[0]):
             if kind == 0:
                 out[b, off] = np.int64(v[b]) & 0xFF
             elif kind == 1:
-                _put_be(out, b, off, np.int64(np.rint(v[b] / 0.1)) % 65536, 2)
+                _put_be(out, b, off, np.int64(np.rint(v[b] / 0.1)) % 65536, nbytes)
             elif kind == 2:
                 q = np.rint(v[b] / res)
                 if not (abs(q) <= _INT24_MAX):  # also catches NaN and inf
                     return f, b
-                _put_be(out, b, off, np.int64(q) & 0xFFFFFF, 3)
+                _put_be(out, b, off, np.int64(q) & 0xFFFFFF, nbytes)
             else:
                 a = np.rint((v[b] % (2 * math.pi)) / ANGLE_RES)
-                _put_be(out, b, off, np.int64(a) % 65536, 2)
+                _put_be(out, b, off, np.int64(a) % 65536, nbytes)
     return -1, -1
 
 
@@ -105,18 +108,19 @@ def _decode_scalars_kernel(data, kinds, offs, res, out):
     for f in range(kinds.shape[0]):
         kind = kinds[f]
         off = offs[f]
+        nbytes = 3 if kind == 2 else 2  # (at run time: see _encode_scalars_kernel)
         for b in range(data.shape[0]):
             if kind == 0:
                 out[f, b] = data[b, off]
             elif kind == 1:
-                out[f, b] = _get_be(data, b, off, 2) * 0.1
+                out[f, b] = _get_be(data, b, off, nbytes) * 0.1
             elif kind == 2:
-                q = _get_be(data, b, off, 3)
+                q = _get_be(data, b, off, nbytes)
                 if q >= 2 ** 23:
                     q -= 2 ** 24
                 out[f, b] = q * res
             else:
-                out[f, b] = _get_be(data, b, off, 2) * ANGLE_RES
+                out[f, b] = _get_be(data, b, off, nbytes) * ANGLE_RES
 
 
 @njit(cache=True)

@@ -387,7 +387,9 @@ def _window_kernel(raw, c1, c2, an, mean, vehicle, j, k, qterms, ncov, covs, out
                          raw[b, k, v, 0], raw[b, k, v, 1], a, c, s, n, qa, qb, qt, acs, asn,
                          S[b, m])
             for i in range(ncov):
-                _phi_entry(covs[i][b, m], d[b, m, 0], d[b, m, 1], S[b, m], True,
+                # (ncov > 0: True, but typed at run time: apply_phi's specialization of
+                # _phi_entry, not a second one for a literal True)
+                _phi_entry(covs[i][b, m], d[b, m, 0], d[b, m, 1], S[b, m], ncov > 0,
                            covs_out[i][b, m])
 
 
@@ -419,7 +421,7 @@ def _window_runs_kernel(raw, c1, c2, an, mean, js, ks, qterms, ncov, covs, out, 
                              raw[b, k, m, 0], raw[b, k, m, 1], a, c, s, n, qa, qb, qt, acs,
                              asn, S[b, m])
                 for i in range(ncov):
-                    _phi_entry(covs[i][b, m], d[b, m, 0], d[b, m, 1], S[b, m], True,
+                    _phi_entry(covs[i][b, m], d[b, m, 0], d[b, m, 1], S[b, m], ncov > 0,
                                covs_out[i][b, m])
                 continue
             for i in range(3):
