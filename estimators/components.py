@@ -32,22 +32,26 @@ if TYPE_CHECKING:
     from .base import Estimator
     from .events import RangeEvent
 
-__all__ = ["WindowPredictor", "FirstOrderWindow", "RangeUpdater", "LinearRange"]
+__all__ = ["Choice", "WindowPredictor", "FirstOrderWindow", "RangeUpdater", "LinearRange"]
 
 
-class WindowPredictor:
-    """How an estimator carries its beliefs over prediction windows (the interface).
+class Choice:
+    """One value of a choice of :mod:`estimators.variants`.
 
     Attributes
     ----------
     name : str
-        The value of the estimators' ``window`` argument that selects it.
+        The value of the estimators' argument (``window``, ``ranges``) that selects it.
     token : str
         What it adds to an estimator's name (``""`` for the default).
     """
 
     name = ""
     token = ""
+
+
+class WindowPredictor(Choice):
+    """How an estimator carries its beliefs over prediction windows (the interface)."""
 
     def start(self, est: Estimator) -> None:
         """At ``est.reset``: initialise ``est.window_state`` (default: None)."""
@@ -94,19 +98,8 @@ class FirstOrderWindow(WindowPredictor):
         return d, S
 
 
-class RangeUpdater:
-    """The range terms of a joint EKF's range update (the interface).
-
-    Attributes
-    ----------
-    name : str
-        The value of the estimators' ``ranges`` argument that selects it.
-    token : str
-        What it adds to an estimator's name (``""`` for the default).
-    """
-
-    name = ""
-    token = ""
+class RangeUpdater(Choice):
+    """The range terms of a joint EKF's range update (the interface)."""
 
     def terms(self, ev: RangeEvent, P: np.ndarray, s: np.ndarray, h: np.ndarray,
               Ha: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:

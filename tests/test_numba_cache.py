@@ -77,3 +77,39 @@ def test_numba_cache_dir_wins(tmp_path):
                           "print(k.cache_dir())"], env=env, capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == str(tmp_path / "mine")
+
+
+def test_install_run_uninstall_leaves_no_package_folder(tmp_path):
+    """The README's first command, then the uninstall that ``pip install -e`` does: a
+    non-editable install into a fresh venv (sharing this interpreter's packages), a kernel
+    compiled from it, ``pip uninstall``. No cache file lands in ``site-packages``, and no
+    ``site-packages/estimators`` is left to shadow a checkout."""
+    import shutil
+
+    src = tmp_path / "src"  # a copy of the tree: the build writes beside its sources
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
+    for top in (*PACKAGES, "agents"):
+        shutil.copytree(ROOT / top, src / top,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.nb[ic]"))
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", "--system-site-packages",
+                    str(venv)], check=True)
+    py = str(venv / ("Scripts" if sys.platform == "win32" else "bin") / "python")
+    pip = [sys.executable, "-m", "pip", "--python", py, "-q", "--disable-pip-version-check"]
+    subprocess.run(pip + ["install", "--no-deps", "--no-build-isolation", str(src)],
+                   check=True, capture_output=True)
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "PYTHONPATH")}
+    env["XDG_CACHE_HOME"] = str(tmp_path / "cache")
+    site = Path(subprocess.run([py, "-c", "import estimators, os; print(os.path.dirname("
+                                "os.path.dirname(estimators.__file__)))"], cwd=tmp_path,
+                               env=env, check=True, capture_output=True, text=True
+                               ).stdout.strip())
+    assert site != ROOT and (site / "estimators" / "models.py").is_file()
+    subprocess.run([py, "-c", "from estimators.models import wrap1; wrap1(1.0)"], env=env,
+                   cwd=tmp_path, check=True)
+    assert list((tmp_path / "cache" / "coopnav" / "numba").rglob("models.wrap1-*.nbi"))
+    assert not [p for top in PACKAGES for p in (site / top).rglob("*.nb[ic]")]
+    subprocess.run(pip + ["uninstall", "-y", "coopnav"], check=True, capture_output=True)
+    assert not [top for top in (*PACKAGES, "agents") if (site / top).exists()]
