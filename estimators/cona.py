@@ -63,7 +63,6 @@ from .base import Estimator
 from .ekf import symmetrize
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
-from .models import apply_phi
 
 __all__ = ["CONA", "CONAModified", "intersect_circles", "fix_covariance", "CONA_UPLINK",
            "CONA_REPLY"]
@@ -263,13 +262,11 @@ class CONA(Estimator):
         # its displacement-noise accumulator restarts at the transmit instant (CONA does
         # not change headings, so the window from its transmitted pose is the same
         # with or without the correction)
-        full = self.mean.copy()
-        full[b, s] = own
-        _, d = self.odo.advance_mean(full, ev.tx_index, self.k)
-        S = self.odo.noise(full[..., 2], ev.tx_index, self.k, self.q)
+        # (the sender's window from its transmitted pose, as reply_to_sender carries it)
         reset = np.zeros((B, 3, 3))
         reset[:, 2, 2] = own_cov[:, 2, 2]
-        reset = apply_phi(reset, d[b, s], S[b, s])
+        _, _, _, (reset,) = self.odo.window(own, ev.tx_index, self.k, self.q, covs=(reset,),
+                                            vehicle=s)
         self.acc_P[b[valid], s[valid]] = reset[valid]
 
     def on_gps(self, ev: GpsEvent) -> None:
