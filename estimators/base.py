@@ -196,6 +196,8 @@ class Estimator:
             raise ValueError(f"mean0 must have shape (B, {self.N}, 3), got {mean0.shape}")
         if cov0.shape != mean0.shape + (3,):
             raise ValueError(f"cov0 must have shape {mean0.shape + (3,)}, got {cov0.shape}")
+        if "_settings" not in vars(self):  # what the estimator was built with, not per run
+            self._settings = frozenset(n for n, v in vars(self).items() if v is not None)
         self.B = mean0.shape[0]
         self.mean = mean0.copy()
         self.cov = symmetrize(cov0.copy())
@@ -217,6 +219,8 @@ class Estimator:
 
         Look-ahead planners branch imagined futures from the episode's filters with it
         (the joint state too, e.g. Alg2's SEKF correlations), without touching ``src``.
+        What the estimator was built with (its settings before the first ``reset``: ``q``,
+        whose (N, 3) rows are vehicles even when B = N) is shared, not picked by run.
         """
         if type(src) is not type(self) or src.name != self.name or src.N != self.N \
                 or src.mean is None:
@@ -237,7 +241,7 @@ class Estimator:
         for name, v in vars(src).items():
             if name in ("odo", "track", "cov_traj"):
                 continue
-            setattr(self, name, pick(v))
+            setattr(self, name, v if name in src._settings else pick(v))
         self.B = len(runs)
         self._b = np.arange(self.B)
         self.odo = None

@@ -459,3 +459,14 @@ def test_unobservable_nees_is_basis_free_and_chi2():
     e = rng.multivariate_normal(np.zeros(3 * N), P, B)
     u3, u1 = unobservable_nees(x, np.broadcast_to(P, (B, 3 * N, 3 * N)).copy(), x + e)
     assert abs(u3.mean() - 3.0) < 0.15 and abs(u1.mean() - 1.0) < 0.08
+
+
+def test_load_runs_keeps_per_vehicle_settings_when_the_batch_has_n_runs():
+    """q (N, 3) per vehicle is a setting, not a per-run array, even when B = N."""
+    q = np.array([[0.02, 0.02, 1e-4], [0.01, 0.01, 2e-4], [0.03, 0.02, 1e-4]])
+    src = make_estimator("alg2", n_vehicles=3, dt=0.1, q=q, range_var=0.5)
+    src.reset(np.zeros((3, 3, 3)), np.tile(np.eye(3), (3, 3, 1, 1)))
+    copy = make_estimator("alg2", n_vehicles=3, dt=0.1, q=q, range_var=0.5)
+    copy.load_runs(src, np.array([2, 0, 1, 1, 0]))
+    assert copy.B == 5 and copy.x.shape == (5, 9)
+    np.testing.assert_array_equal(copy.q, q)
