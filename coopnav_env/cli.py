@@ -87,11 +87,11 @@ def _check_out(args: argparse.Namespace) -> None:
 
 def _compile_notice() -> None:
     """One line on stderr when numba's cache is cold (the first run after installing)."""
-    from coopnav_kernels import kernels_cached
+    from coopnav_kernels import cache_dir, kernels_cached
 
     if not kernels_cached():
-        print("coopnav: compiling the numba kernels once (about 15 s on 2 cores; later runs "
-              "load them from the cache in under a second)", file=sys.stderr, flush=True)
+        print(f"coopnav: compiling the numba kernels once into {cache_dir()} (about 15 s on "
+              f"2 cores; later runs load them from there)", file=sys.stderr, flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
