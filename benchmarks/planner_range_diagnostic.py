@@ -79,11 +79,12 @@ def joint_gains(core, range_var: float, team_weights: tuple[float, float] = (3.1
         # its REKF window, or its full covariance after a GPS fix), or with none
         m_cov = np.where(absolute[:, None, None], cov[:, i], est.rekf_P[:, i])
         common = (est.x, est.P, est.anchor, est.rekf_d, est.rekf_P, mean[:, 0, 2], est.table, s)
+        fej = (est.first, est.fej)  # the SEKF's own Jacobians (first estimates with FEJ)
         variants = {
             "joint": sekf_predict_reference(*common, True, est.rekf_d[:, i],
                                             wrap(mean[:, i, 2]), m_cov, absolute,
-                                            mean[:, i, 0], mean[:, i, 1]),
-            "joint_cauv": sekf_predict_reference(*common, False, *([None] * 6))}
+                                            mean[:, i, 0], mean[:, i, 1], *fej)[:2],
+            "joint_cauv": sekf_predict_reference(*common, False, *([None] * 6), *fej)[:2]}
         x_p, P_p = variants["joint"]
         Pd = np.zeros_like(P_p)
         for v in range(N):

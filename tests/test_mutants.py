@@ -77,7 +77,7 @@ def alg2_third_slot():
 
 
 def test_alg2_three_vehicles_hand_computed_rotated_window(alg2_third_slot):
-    s, msg, st, (x_out, P_out) = alg2_third_slot
+    s, msg, st, (x_out, P_out, _) = alg2_third_slot  # (and the first-estimates step)
     B = x_out.shape[0]
     for b in range(B):
         v = int(s[b])

@@ -48,11 +48,11 @@ def test_joint_gain_is_the_joseph_update(diag):
     cross = False
     for i in range(1, N):
         ab = est.absolute[:, i]
-        x_p, P_p = sekf_predict_reference(
+        x_p, P_p, *_ = sekf_predict_reference(
             est.x, est.P, est.anchor, est.rekf_d, est.rekf_P, mean[:, 0, 2], est.table,
             np.full(B, i), True, est.rekf_d[:, i], wrap(mean[:, i, 2]),
             np.where(ab[:, None, None], cov[:, i], est.rekf_P[:, i]), ab, mean[:, i, 0],
-            mean[:, i, 1])
+            mean[:, i, 1], est.first, est.fej)
         xr = x_p.reshape(B, N, 3)
         _, Ha, Hb = range_measurement(xr[:, 0, :2], xr[:, 0, 2], None, xr[:, i, :2],
                                       xr[:, i, 2], None)
