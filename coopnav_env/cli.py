@@ -85,13 +85,19 @@ def _check_out(args: argparse.Namespace) -> None:
         check_output_dir(out, replace=kind == "dir")
 
 
-def _compile_notice() -> None:
-    """One line on stderr when numba's cache is cold (the first run after installing)."""
+def _compile_notice(command: str):
+    """One line on stderr when numba's cache is cold (the first run after installing), and
+    for the commands that run every estimator a second process compiling beside this one
+    (:mod:`coopnav_env.warm`): returned, to be stopped when the command ends."""
     from coopnav_kernels import cache_dir, kernels_cached
 
-    if not kernels_cached():
-        print(f"coopnav: compiling the numba kernels once into {cache_dir()} (about 15 s on "
-              f"2 cores; later runs load them from there)", file=sys.stderr, flush=True)
+    if kernels_cached():
+        return None
+    print(f"coopnav: compiling the numba kernels once into {cache_dir()} (about 15 s on "
+          f"2 cores; later runs load them from there)", file=sys.stderr, flush=True)
+    from .warm import start
+
+    return start(command)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -100,10 +106,11 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return 0
+    warming = None
     try:
         _check_out(args)
         if args._kernels:
-            _compile_notice()
+            warming = _compile_notice(args.command)
         return int(args._run(args) or 0)
     except ValueError as e:
         print(f"coopnav: error: {e}", file=sys.stderr)
@@ -116,6 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("coopnav: interrupted (nothing half-written)", file=sys.stderr)
         return 130
+    finally:
+        if warming is not None and warming.poll() is None:
+            warming.terminate()  # what it compiled is cached; the rest is not needed
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,0 +1,60 @@
+"""Compile the Monte Carlo kernels in a second process while a first command runs.
+
+On a cold numba cache, a command that runs every estimator (``coopnav reproduce``,
+``coopnav consistency``) spends most of its first run compiling kernels, and numba
+compiles in one thread per process. When the machine has a second core, the CLI starts
+this module beside such a command (:func:`start`): it runs a tiny Monte Carlo of the same
+estimators in the reverse order, and every kernel it compiles goes to the shared on-disk
+cache, where the command finds it when it gets there instead of compiling it (numba looks
+in its cache before it compiles a new signature). The command stops it when it ends.
+
+Results never depend on it: a kernel loaded from the cache is the code the command would
+have compiled. ``COOPNAV_WARM=0`` turns it off.
+
+    python -m coopnav_env.warm [ESTIMATOR ...]    (default: Table I's rows, last first)
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+__all__ = ["start", "WARM_COMMANDS", "main"]
+
+#: commands whose first run compiles every estimator's kernels
+WARM_COMMANDS = ("reproduce", "consistency")
+
+
+def start(command: str) -> subprocess.Popen | None:
+    """Start the warming process for ``command`` (None: not such a command, one CPU only,
+    or ``COOPNAV_WARM=0``). The caller checks first that numba's cache is cold."""
+    if command not in WARM_COMMANDS or os.environ.get("COOPNAV_WARM", "1") == "0":
+        return None
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    if cpus < 2:
+        return None
+    try:
+        return subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.DEVNULL,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:  # no process to spare: the command compiles alone
+        return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .config import preset
+    from .reproduce import table1_estimators
+    from .runner import run_monte_carlo
+
+    names = list(sys.argv[1:] if argv is None else argv) or table1_estimators(variants=True)[::-1]
+    # Table I's scenario (the same code paths and argument types), 2 runs of 6 slots
+    run_monte_carlo(preset("paper_table1", duration=30.0), names, runs=2, seed=0,
+                    progress=False)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
