@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import subprocess
 import sys
 from pathlib import Path
 
@@ -124,8 +125,13 @@ def main(argv: list[str] | None = None) -> int:
         print("coopnav: interrupted (nothing half-written)", file=sys.stderr)
         return 130
     finally:
-        if warming is not None and warming.poll() is None:
-            warming.terminate()  # what it compiled is cached; the rest is not needed
+        if warming is not None:
+            if warming.poll() is None:
+                warming.terminate()  # what it compiled is cached; the rest is not needed
+            try:
+                warming.wait(timeout=5)
+            except subprocess.TimeoutExpired:  # pragma: no cover
+                warming.kill()
 
 
 if __name__ == "__main__":  # pragma: no cover

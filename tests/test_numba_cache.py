@@ -113,3 +113,57 @@ def test_install_run_uninstall_leaves_no_package_folder(tmp_path):
     assert not [p for top in PACKAGES for p in (site / top).rglob("*.nb[ic]")]
     subprocess.run(pip + ["uninstall", "-y", "coopnav"], check=True, capture_output=True)
     assert not [top for top in (*PACKAGES, "agents") if (site / top).exists()]
+
+
+class _FakeProcess:
+    started: list = []
+
+    def __init__(self, cmd, **kw):
+        self.cmd, self.stopped = cmd, False
+        _FakeProcess.started.append(self)
+
+    def poll(self):
+        return None
+
+    def terminate(self):
+        self.stopped = True
+
+    def wait(self, timeout=None):
+        return 0
+
+
+def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch, tmp_path):
+    """The warming process starts beside the command on a cold cache and is stopped (and
+    reaped) when the command ends; never on a warm cache, for other commands, on one CPU
+    or with COOPNAV_WARM=0."""
+    from coopnav_env import warm
+    from coopnav_env.cli import main
+
+    monkeypatch.setattr(warm.subprocess, "Popen", _FakeProcess)
+    monkeypatch.setattr(coopnav_kernels, "kernels_cached", lambda: False)
+    _FakeProcess.started.clear()
+    args = ["reproduce", "table1", "--runs", "2", "--quiet", "--out"]
+    assert main(args + [str(tmp_path / "a")]) == 0
+    (p,) = _FakeProcess.started
+    assert p.cmd[1:] == ["-m", "coopnav_env.warm"] and p.stopped
+    monkeypatch.setattr(coopnav_kernels, "kernels_cached", lambda: True)
+    assert main(args + [str(tmp_path / "b")]) == 0
+    assert len(_FakeProcess.started) == 1  # a warm cache: nothing to compile
+    assert warm.start("evaluate") is None and warm.start("train") is None
+    monkeypatch.setenv("COOPNAV_WARM", "0")
+    assert warm.start("reproduce") is None
+    monkeypatch.delenv("COOPNAV_WARM")
+    monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0})
+    assert warm.start("reproduce") is None
+    assert len(_FakeProcess.started) == 1
+
+
+def test_the_warming_process_caches_the_kernels_of_its_estimators(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env.update(XDG_CACHE_HOME=str(tmp_path), PYTHONPATH=str(ROOT))
+    subprocess.run([sys.executable, "-m", "coopnav_env.warm", "prediction"], env=env,
+                   cwd=tmp_path, check=True)
+    cache = tmp_path / "coopnav" / "numba"
+    for kernel in ("models._window_kernel", "base._track_error_kernel", "ekf._nees_kernel"):
+        assert list(cache.glob(f"estimators_*/{kernel}-*.nbi")), kernel
+    assert list(cache.glob("coopnav_env_*/world.*.nbi"))  # the world's kernels too
