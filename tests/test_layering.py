@@ -41,10 +41,6 @@ KNOWN_PRIVATE_ATTRIBUTES: set[tuple[str, str]] = {
     # the renderer kept on the env by the render helpers (render-memory work)
     ("coopnav_env/render.py", "env._renderer"),
     ("coopnav_env/render.py", "env._core"),
-    # the training vector env reads its base class's core and overrides its seed hook
-    # (the agents/ restructuring)
-    ("agents/training.py", "self._core"),
-    ("agents/training.py", "super()._seeds"),
     # a benchmark greedy variant calls GeometricGreedy's private state update (it needs a
     # public one in agents/)
     ("benchmarks/planner_range_diagnostic.py", "self._state"),
