@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import subprocess
 import sys
 from pathlib import Path
 
@@ -140,13 +141,19 @@ def _check_out(args: argparse.Namespace) -> None:
         check_output_dir(out, replace=kind == "dir")
 
 
-def _compile_notice() -> None:
-    """One line on stderr when numba's cache is cold (the first run after installing)."""
-    from coopnav_kernels import kernels_cached
+def _compile_notice(command: str):
+    """One line on stderr when numba's cache is cold (the first run after installing), and
+    for the commands that run every estimator a second process compiling beside this one
+    (:mod:`coopnav_env.warm`): returned, to be stopped when the command ends."""
+    from coopnav_kernels import cache_dir, kernels_cached
 
-    if not kernels_cached():
-        print("coopnav: compiling the numba kernels once (about 15 s on 2 cores; later runs "
-              "load them from the cache in under a second)", file=sys.stderr, flush=True)
+    if kernels_cached():
+        return None
+    print(f"coopnav: compiling the numba kernels once into {cache_dir()} (about 15 s on "
+          f"2 cores; later runs load them from there)", file=sys.stderr, flush=True)
+    from .warm import start
+
+    return start(command)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -157,12 +164,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     created = _new_folders(args)
     ok = False
+    warming = None
     try:
         if args._check is not None:
             args._check(args)
         _check_out(args)
         if args._kernels:
-            _compile_notice()
+            warming = _compile_notice(args.command)
         status = int(args._run(args) or 0)
         ok = status == 0
         return status
@@ -183,6 +191,13 @@ def main(argv: list[str] | None = None) -> int:
         print("coopnav: interrupted (nothing half-written)", file=sys.stderr)
         return 130
     finally:
+        if warming is not None:
+            if warming.poll() is None:
+                warming.terminate()  # what it compiled is cached; the rest is not needed
+            try:
+                warming.wait(timeout=5)
+            except subprocess.TimeoutExpired:  # pragma: no cover
+                warming.kill()
         if not ok:
             _remove_if_empty(created)
 

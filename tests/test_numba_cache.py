@@ -1,0 +1,169 @@
+"""numba's on-disk cache lives outside the package directories.
+
+An installed package whose kernels cached into ``site-packages/estimators/__pycache__``
+left those files behind when ``pip install -e .`` uninstalled it, and the leftover
+``site-packages/estimators`` folder then shadowed the checkout as an empty namespace
+package (``ImportError: cannot import name 'available' from 'estimators'``). The caches
+go to a per-user folder instead (:func:`coopnav_kernels.cache_dir`).
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import pkgutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from numba.core.registry import CPUDispatcher
+
+import coopnav_kernels
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("coopnav_kernels", "estimators", "coopnav_env")
+
+
+def _dispatchers() -> list:
+    """Every numba dispatcher (kernels and their parallel twins) of the packages."""
+    found = []
+    for top in PACKAGES:
+        pkg = importlib.import_module(top)
+        mods = [pkg] + [importlib.import_module(m.name) for m in pkgutil.walk_packages(
+            pkg.__path__, f"{top}.") if not m.name.endswith("__main__")]
+        for mod in mods:
+            for obj in vars(mod).values():
+                if isinstance(obj, coopnav_kernels.BatchKernel):
+                    found += [obj.kernel, obj.twin]
+                elif isinstance(obj, CPUDispatcher):
+                    found.append(obj)
+    return found
+
+
+def test_every_kernel_caches_outside_the_package_directories():
+    kernels = _dispatchers()
+    assert len(kernels) > 40
+    cache = Path(coopnav_kernels.cache_dir()).resolve()
+    for k in kernels:
+        path = Path(k.stats.cache_path).resolve()
+        assert cache in path.parents, (k.py_func.__qualname__, path)
+        for top in PACKAGES:  # never beside the sources
+            assert (ROOT / top) not in path.parents and path != ROOT / top
+
+
+def test_a_fresh_process_caches_in_the_per_user_folder(tmp_path):
+    """No NUMBA_CACHE_DIR: a kernel compiled by a new process lands under
+    ``$XDG_CACHE_HOME/coopnav/numba``, and no cache file appears beside the sources."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env.update(XDG_CACHE_HOME=str(tmp_path), PYTHONPATH=str(ROOT))
+    start = time.time() - 1.0
+    code = ("from estimators.models import wrap1; import coopnav_kernels; "
+            "print(wrap1(4.0)); print(coopnav_kernels.cache_dir())")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, cwd=tmp_path, check=True).stdout.split()
+    assert float(out[0]) == 4.0 - 2 * 3.141592653589793
+    assert out[1] == str(tmp_path / "coopnav" / "numba")
+    index = list((tmp_path / "coopnav" / "numba").glob("estimators_*/models.wrap1-*.nbi"))
+    assert len(index) == 1 and index[0].stat().st_mtime >= start
+    for top in PACKAGES:
+        fresh = [p for p in (ROOT / top).rglob("*.nb[ic]") if p.stat().st_mtime >= start]
+        assert not fresh, fresh
+
+
+def test_numba_cache_dir_wins(tmp_path):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "mine"), PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-c", "import coopnav_kernels as k; "
+                          "print(k.cache_dir())"], env=env, capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == str(tmp_path / "mine")
+
+
+def test_install_run_uninstall_leaves_no_package_folder(tmp_path):
+    """The README's first command, then the uninstall that ``pip install -e`` does: a
+    non-editable install into a fresh venv (sharing this interpreter's packages), a kernel
+    compiled from it, ``pip uninstall``. No cache file lands in ``site-packages``, and no
+    ``site-packages/estimators`` is left to shadow a checkout."""
+    import shutil
+
+    src = tmp_path / "src"  # a copy of the tree: the build writes beside its sources
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
+    for top in (*PACKAGES, "agents"):
+        shutil.copytree(ROOT / top, src / top,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.nb[ic]"))
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", "--system-site-packages",
+                    str(venv)], check=True)
+    py = str(venv / ("Scripts" if sys.platform == "win32" else "bin") / "python")
+    pip = [sys.executable, "-m", "pip", "--python", py, "-q", "--disable-pip-version-check"]
+    subprocess.run(pip + ["install", "--no-deps", "--no-build-isolation", str(src)],
+                   check=True, capture_output=True)
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "PYTHONPATH")}
+    env["XDG_CACHE_HOME"] = str(tmp_path / "cache")
+    site = Path(subprocess.run([py, "-c", "import estimators, os; print(os.path.dirname("
+                                "os.path.dirname(estimators.__file__)))"], cwd=tmp_path,
+                               env=env, check=True, capture_output=True, text=True
+                               ).stdout.strip())
+    assert site != ROOT and (site / "estimators" / "models.py").is_file()
+    subprocess.run([py, "-c", "from estimators.models import wrap1; wrap1(1.0)"], env=env,
+                   cwd=tmp_path, check=True)
+    assert list((tmp_path / "cache" / "coopnav" / "numba").rglob("models.wrap1-*.nbi"))
+    assert not [p for top in PACKAGES for p in (site / top).rglob("*.nb[ic]")]
+    subprocess.run(pip + ["uninstall", "-y", "coopnav"], check=True, capture_output=True)
+    assert not [top for top in (*PACKAGES, "agents") if (site / top).exists()]
+
+
+class _FakeProcess:
+    started: list = []
+
+    def __init__(self, cmd, **kw):
+        self.cmd, self.stopped = cmd, False
+        _FakeProcess.started.append(self)
+
+    def poll(self):
+        return None
+
+    def terminate(self):
+        self.stopped = True
+
+    def wait(self, timeout=None):
+        return 0
+
+
+def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch, tmp_path):
+    """The warming process starts beside the command on a cold cache and is stopped (and
+    reaped) when the command ends; never on a warm cache, for other commands, on one CPU
+    or with COOPNAV_WARM=0."""
+    from coopnav_env import warm
+    from coopnav_env.cli import main
+
+    monkeypatch.setattr(warm.subprocess, "Popen", _FakeProcess)
+    monkeypatch.setattr(coopnav_kernels, "kernels_cached", lambda: False)
+    _FakeProcess.started.clear()
+    args = ["reproduce", "table1", "--runs", "2", "--quiet", "--out"]
+    assert main(args + [str(tmp_path / "a")]) == 0
+    (p,) = _FakeProcess.started
+    assert p.cmd[1:] == ["-m", "coopnav_env.warm"] and p.stopped
+    monkeypatch.setattr(coopnav_kernels, "kernels_cached", lambda: True)
+    assert main(args + [str(tmp_path / "b")]) == 0
+    assert len(_FakeProcess.started) == 1  # a warm cache: nothing to compile
+    assert warm.start("evaluate") is None and warm.start("train") is None
+    monkeypatch.setenv("COOPNAV_WARM", "0")
+    assert warm.start("reproduce") is None
+    monkeypatch.delenv("COOPNAV_WARM")
+    monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0})
+    assert warm.start("reproduce") is None
+    assert len(_FakeProcess.started) == 1
+
+
+def test_the_warming_process_caches_the_kernels_of_its_estimators(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env.update(XDG_CACHE_HOME=str(tmp_path), PYTHONPATH=str(ROOT))
+    subprocess.run([sys.executable, "-m", "coopnav_env.warm", "prediction"], env=env,
+                   cwd=tmp_path, check=True)
+    cache = tmp_path / "coopnav" / "numba"
+    for kernel in ("models._window_kernel", "base._track_error_kernel", "ekf._nees_kernel"):
+        assert list(cache.glob(f"estimators_*/{kernel}-*.nbi")), kernel
+    assert list(cache.glob("coopnav_env_*/world.*.nbi"))  # the world's kernels too
