@@ -39,8 +39,6 @@ KNOWN_PRIVATE: set[tuple[str, str]] = set()
 # empty this as they land (the test fails for an entry that is no longer read).
 KNOWN_PRIVATE_ATTRIBUTES: set[tuple[str, str]] = {
     # the renderer kept on the env by the render helpers (render-memory work)
-    ("coopnav_env/render.py", "env._renderer"),
-    ("coopnav_env/render.py", "env._core"),
     # a benchmark greedy variant calls GeometricGreedy's private state update (it needs a
     # public one in agents/)
     ("benchmarks/planner_range_diagnostic.py", "self._state"),

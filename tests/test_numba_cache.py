@@ -30,8 +30,15 @@ def _dispatchers() -> list:
     found = []
     for top in PACKAGES:
         pkg = importlib.import_module(top)
-        mods = [pkg] + [importlib.import_module(m.name) for m in pkgutil.walk_packages(
-            pkg.__path__, f"{top}.") if not m.name.endswith("__main__")]
+        mods = [pkg]
+        for m in pkgutil.walk_packages(pkg.__path__, f"{top}."):
+            if m.name.endswith("__main__"):
+                continue
+            try:
+                mods.append(importlib.import_module(m.name))
+            except ModuleNotFoundError as e:  # an optional library's adapter (RLlib, ...)
+                if e.name.split(".")[0] in PACKAGES:
+                    raise
         for mod in mods:
             for obj in vars(mod).values():
                 if isinstance(obj, coopnav_kernels.BatchKernel):
