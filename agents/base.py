@@ -7,17 +7,34 @@ sees the truth: the truth-based ``infos`` keys ``cauv_error_m``,
 ``position_error_m`` and ``team_error_m`` are evaluation outputs, never inputs,
 and :meth:`Policy.act` does not even receive the infos.
 
-One call, three observation formats (:meth:`Policy.act`):
+One call, four input formats (:meth:`Policy.act`):
 
 =====================================  =======================================
-observations                           actions
+input                                  actions
 =====================================  =======================================
+a :class:`~coopnav_env.views.          ``(B, 1 + n)`` int64
+BeliefView` (``venv.belief_view()``)
 PettingZoo dict ``{agent: obs}``       ``{agent: int}`` (``cauv``, ``fauv_i``)
 (ParallelEnv; ``action_masks=          for every agent in the dict
 "observation"`` dicts are unwrapped)
 flat ``(D,)`` (``SchedulingEnv``)      ``(1 + n,)`` int64 MultiDiscrete action
 batched ``(B, D)`` (vector env)        ``(B, 1 + n)`` int64
 =====================================  =======================================
+
+**Belief views.** The :class:`~coopnav_env.views.BeliefView` is what every policy
+decides from: the observations plus the beliefs, the contact table, the schedule state,
+each copy's slot and opaque episode key and a value-type snapshot of the filters, and no
+path to the truth. :meth:`Policy.act_view` decides from it; by default it reads the
+observations only (:meth:`Policy.act_batch`), so a policy written for observations works
+on views unchanged. A policy that needs more than the observations (the look-ahead
+planner: it branches the filters) sets ``needs_view = True``: an observation-only call
+then raises one clear ``ValueError``. The privileged reference alone sets
+``privileged = True`` and is given a :class:`~coopnav_env.views.PrivilegedView` (the true
+state now) by :func:`agents.evaluation.evaluate_policy`.
+
+**Seeds.** A policy's random draws depend on its own seed and the episode (its key), never
+on the batch it runs in, the other copies or where an evaluation starts: Fig. 8's picks
+and the planner's imagined futures are keyed by (policy seed, episode key, slot or event).
 
 with ``D`` features laid out as the flat observation of
 :class:`coopnav_env.wrappers.SchedulingEnv` (CAUV block, CAUV table, then each
@@ -60,6 +77,7 @@ import numpy as np
 
 from coopnav_env.observation import ObservationSpec, make_spec
 from coopnav_env.schedules import SurfacingEvents, event_cost, event_hold, shield_surfacing
+from coopnav_env.views import BeliefView
 from estimators.validation import integer, number
 
 __all__ = ["Policy", "PolicySpec", "shield_surfacing", "check_surfacing_rule", "spec_of",
@@ -175,6 +193,12 @@ class Policy:
     name = "policy"
     #: True if :meth:`act_batch` keeps state between calls (cleared per copy at slot 0)
     stateful = False
+    #: True if the policy decides from a :class:`~coopnav_env.views.BeliefView` only
+    #: (observation-only calls of :meth:`act` are refused)
+    needs_view = False
+    #: True for the privileged reference only: it is given a
+    #: :class:`~coopnav_env.views.PrivilegedView` (the true state now)
+    privileged = False
 
     def __init__(self, env: Any) -> None:
         self.spec = spec_of(env)
@@ -189,8 +213,27 @@ class Policy:
         """(B, D) float observations -> (B, 1 + n) int64 actions. Implemented by subclasses."""
         raise NotImplementedError
 
+    def act_view(self, view: BeliefView) -> np.ndarray:
+        """(B, 1 + n) int64 actions for the copies of ``view``. Default: from the view's
+        observations (:meth:`act_batch`); policies that read more override it."""
+        return self._checked(view.obs)
+
     def act(self, observations: Any) -> Any:
-        """Actions for a PettingZoo dict, a flat (D,) or a batched (B, D) observation."""
+        """Actions for a :class:`~coopnav_env.views.BeliefView`, a PettingZoo dict, a flat
+        (D,) or a batched (B, D) observation (module docstring)."""
+        if isinstance(observations, BeliefView):
+            if self.privileged and not observations.privileged:
+                raise ValueError(f"{type(self).__name__} is the privileged reference: it "
+                                 f"decides from a PrivilegedView (venv.privileged_view()), "
+                                 f"got a BeliefView")
+            a = np.asarray(self.act_view(observations), dtype=np.int64)
+            assert a.shape == (observations.batch, 1 + self.spec.n_fauvs), a.shape
+            return a
+        if self.needs_view:
+            raise ValueError(f"{type(self).__name__} decides from the env's beliefs, not from "
+                             f"observations alone: pass a view, policy.act(venv."
+                             f"{'privileged' if self.privileged else 'belief'}_view()) "
+                             f"(agents.evaluation.evaluate_policy does)")
         if isinstance(observations, Mapping):
             flat = self._flatten(observations)
             a = self._checked(flat[None])[0]

@@ -25,7 +25,8 @@ disjoint, and evaluating a trained model on a range that overlaps its
 recorded training seeds raises ``ValueError``.
 
 The truth enters only these metrics (from the env's diagnostic infos); the
-policy gets the observations.
+policy gets the truth-free belief view (:mod:`coopnav_env.views`), the privileged
+reference alone the privileged view.
 """
 
 from __future__ import annotations
@@ -102,7 +103,7 @@ def _lookahead(privileged: bool) -> Callable[..., Policy]:
         from .planner import LookaheadPlanner, PrivilegedReference
 
         cls = PrivilegedReference if privileged else LookaheadPlanner
-        return cls(env, seed=0 if seed is None else int(seed) % 2**32, **kwargs)
+        return cls(env, seed=0 if seed is None else seed, **kwargs)
     return make
 
 
@@ -165,8 +166,10 @@ def make_policy(name: str, env: Any, seed: int | None = 0, **kwargs: Any) -> Pol
     """A registered policy by name (:func:`policy_names`), or a trained model from a
     ``.zip`` path.
 
-    ``env``: the env, its EnvConfig or a dict of env arguments. ``kwargs`` go to
-    the policy's constructor (e.g. ``threshold_m`` for ``greedy``).
+    ``env``: the env, its EnvConfig or a dict of env arguments. ``seed``: the policy's
+    own seed (Fig. 8's picks, the planner's imagined futures; default 0), never an
+    episode seed: with the episodes' keys it decides the policy's draws. ``kwargs`` go
+    to the policy's constructor (e.g. ``threshold_m`` for ``greedy``).
     """
     if isinstance(name, str) and name.endswith(".zip"):
         from .training import load_policy
@@ -225,8 +228,13 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
     """Run ``episodes`` episodes (seeds ``seed .. seed + episodes - 1``) in batches of
     ``n_envs`` copies of the vector env; return the per-episode metrics.
 
-    ``policy.reset(seed)`` is called once before the first batch (stateful
-    policies then clear their per-copy state at every episode start).
+    ``policy.reset()`` is called once before the first batch (stateful policies then
+    clear their per-copy state at every episode start). Every slot the policy decides
+    from the vector env's :meth:`~coopnav_env.vector_env.CoopNavVectorEnv.belief_view`
+    (the :meth:`~coopnav_env.vector_env.CoopNavVectorEnv.privileged_view` for a policy
+    that declares ``privileged``); its decisions depend on the episodes' seeds and its
+    own seed only, so per-episode results do not depend on ``n_envs`` or on where the
+    seed range starts. ``decision_ms`` includes building the views.
     """
     import time
 
@@ -238,7 +246,8 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
     integer("seed", seed, 0)
     kw = dict(env_kwargs or {})
     t0 = time.perf_counter()
-    policy.reset(seed)
+    policy.reset()
+    privileged = isinstance(policy, Policy) and policy.privileged
     policy_seconds = 0.0
     decisions = 0
     cols: dict[str, list[np.ndarray]] = {k: [] for k in METRICS}
@@ -262,11 +271,9 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
         std = np.zeros(B)
         spec = venv.config.obs_spec
         away_prev = np.zeros((B, lay_n), bool)
-        core = venv.core
         for _ in range(steps):
             ta = time.perf_counter()
-            a = policy.act_core(core) if getattr(policy, "uses_core", False) else \
-                policy.act(obs)
+            a = policy.act(venv.privileged_view() if privileged else venv.belief_view())
             policy_seconds += time.perf_counter() - ta
             obs, rew, term, trunc, info = venv.step(a)
             last = info["final_info"] if "final_info" in info else info

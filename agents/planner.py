@@ -51,18 +51,23 @@ reference for better sensors, not a target for causal policies).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from coopnav_env.schedules import event_fits
+from coopnav_env.rng import DrawBuffer, KeyedDraws
+from coopnav_env.schedules import SurfacingEvents, event_fits
+from coopnav_env.views import BeliefView, PrivilegedView
+from coopnav_env.world import World
 from estimators.validation import integer, number
 
 from .base import Policy, check_surfacing_rule, shield_surfacing
 
-__all__ = ["GeometricGreedy", "LookaheadPlanner", "PrivilegedReference"]
+__all__ = ["GeometricGreedy", "LookaheadPlanner", "PrivilegedReference", "PlannerDecision"]
 
 
 class GeometricGreedy(Policy):
@@ -212,6 +217,43 @@ class GeometricGreedy(Policy):
         return a
 
 
+@dataclass(frozen=True, eq=False)
+class PlannerDecision:
+    """The candidates of the planner's last decision and their scores (flat over copies).
+
+    Candidate ``c`` belongs to copy ``copy[c]`` (ascending; each copy's candidates in
+    order: range targets by the greedy gain, then for each the surfacing starts, "none"
+    first) and is the first decision (``target[c]``, ``start[c]``: 0 for no event, i
+    for FAUV i's). ``score[c]`` is its mean cost over the samples (lower is better);
+    NaN where the copy had one candidate only (nothing to decide: not simulated).
+    Per copy: ``chosen`` (B,) the index of its choice in the flat arrays, ``horizon``
+    (B,) the slots simulated (0: not simulated) and ``weighs_surfacing`` (B,) whether
+    this slot was one where it may weigh starting an event (every ``surface_stride``
+    slots of its own episode).
+    """
+
+    copy: np.ndarray
+    target: np.ndarray
+    start: np.ndarray
+    score: np.ndarray
+    chosen: np.ndarray
+    horizon: np.ndarray
+    weighs_surfacing: np.ndarray
+
+    def padded(self, fill: float = np.inf) -> dict[str, np.ndarray]:
+        """``target``, ``start`` and ``score`` as (B, K) arrays, K the largest candidate
+        count of a copy; the missing entries are -1, -1 and ``fill``."""
+        B = len(self.chosen)
+        counts = np.bincount(self.copy, minlength=B)
+        pos = np.arange(len(self.copy)) - np.repeat(np.cumsum(counts) - counts, counts)
+        K = int(counts.max()) if B else 0
+        out = {"target": np.full((B, K), -1, np.int64), "start": np.full((B, K), -1, np.int64),
+               "score": np.full((B, K), fill)}
+        for name in out:
+            out[name][self.copy, pos] = getattr(self, name)
+        return out
+
+
 class LookaheadPlanner(GeometricGreedy):
     """Rollout planner in belief space (module docstring).
 
@@ -219,46 +261,49 @@ class LookaheadPlanner(GeometricGreedy):
     ----------
     env : the env or its config (v1 observations)
     horizon : int, optional
-        Slots simulated per candidate (default: one surfacing event plus 4 slots,
-        at least 6).
+        Slots simulated per candidate when a copy weighs starting a surfacing event
+        (default: one event plus 4 slots, at least 6).
     samples : int
-        Imagined futures per candidate (shared by all candidates). With the belief
-        cost 2 are enough: on Spread-v1 (training seeds 0..29) 4 samples gave -10.7 %
-        against greedy, 2 samples -9.7 %, at half the cost.
+        Imagined futures per candidate (shared by all candidates of a copy). With the
+        belief cost 2 are enough: on Spread-v1 (training seeds 0..29) 4 samples gave
+        -10.7 % against greedy, 2 samples -9.7 %, at half the cost.
     targets : int
         Range targets considered (the best by the greedy gain).
     surface_options : int
         Surfacing events considered besides "none" (the best by the greedy priority).
     terminal_weight : float
         Weight of the team's mean position std at the horizon end, per slot of the
-        episode left after the horizon (capped at ``horizon``).
+        episode left after the horizon (capped at the horizon).
     range_horizon : int
-        Slots simulated when only range targets are compared (no copy may start a
-        surfacing event this slot): ranging pays off within a few slots.
+        Slots simulated for a copy that compares range targets only (no event may start
+        this slot): ranging pays off within a few slots.
     surface_stride : int, optional
-        Surfacing events are considered every this many slots (default: a third of
-        an event's held slots, at least 1); in between only range targets.
+        Surfacing events are considered every this many slots of a copy's episode
+        (default: a third of an event's held slots, at least 1); in between only range
+        targets.
     cost : "belief" or "error"
         What a rollout scores per slot: the CAUV's belief position std
         sqrt(P_xx + P_yy) at the slot end (``belief``, the default: the filter's
         expected error, far less noisy than one sampled future's) or its error
         against the imagined truth over the slot (``error``).
     seed : int
-        Seeds the planner's own streams (never the episode's).
+        The planner's own seed: with each copy's episode key and slot it keys the
+        imagined futures (never the episode's streams, never the batch).
     **greedy : the :class:`GeometricGreedy` parameters of the rollout policy.
     """
 
     name = "planner"
-    #: decides from the env's beliefs (``act_core``), not from the observation alone
+    needs_view = True
+    #: compatibility for drivers written before the views (``agents.training``): the
+    #: planner can be driven with :meth:`act_core` (it builds the view itself)
     uses_core = True
-    source = "belief"
     default_cost = "belief"
 
     def __init__(self, env: Any, horizon: int | None = None, samples: int = 2,
                  targets: int = 3, surface_options: int = 2, terminal_weight: float = 0.2,
                  range_horizon: int = 3, surface_stride: int | None = None,
                  cost: str | None = None, seed: int = 0, **greedy: Any) -> None:
-        self.seed = int(seed)
+        self.seed = integer("seed", seed, 0)
         super().__init__(env, **greedy)
         samples, targets = integer("samples", samples, 1), integer("targets", targets, 1)
         surface_options = integer("surface_options", surface_options, 0)
@@ -282,56 +327,90 @@ class LookaheadPlanner(GeometricGreedy):
         self.n_targets = min(targets, self.spec.n_fauvs)
         self.surface_options = min(surface_options, self.spec.n_fauvs)
         self.terminal_weight = float(terminal_weight)
-        self._env_config = None
         self.decision_seconds = 0.0
         self.decisions = 0
         self.simulated_slots = 0
+        self._plan = None
+        self._rollout = None
+        self._draws = KeyedDraws()
+        self._keys: dict[tuple[int, int], np.ndarray] = {}
+        self._last: PlannerDecision | None = None
 
     def reset(self, seed: int | None = None) -> None:
+        """Clear the per-copy state (``seed``, if given, becomes the planner's seed)."""
         super().reset(seed)
-        self._plan = None
-        self._calls = 0
-        self._rng = np.random.default_rng([self.seed, 0 if seed is None else int(seed)])
+        if seed is not None:
+            self.seed = integer("seed", seed, 0)
+            self._keys = {}
+        self._last = None
 
     # ------------------------------------------------------------------ the search
-    def act_core(self, core: Any) -> np.ndarray:
-        """Actions (B, 1 + n) for the copies of ``core`` (an env :class:`Core`)."""
+    def act_view(self, view: BeliefView) -> np.ndarray:
+        """Actions (B, 1 + n) for the copies of ``view``: the candidate with the lowest
+        mean imagined cost (module docstring)."""
         t0 = time.perf_counter()
-        obs = core.obs
+        obs = view.obs
         self._state(obs)
-        B, n = obs.shape[0], self.spec.n_fauvs
-        snap = core.snapshot()
-        truth = self._start_truth(core, snap)  # (B, M, N, 3)
-        bias = self._start_bias(core)
+        B = obs.shape[0]
         self.gains(obs)  # advance the greedy's weights by this slot
-        tg = self._candidate_targets(obs)  # (B, Kt)
-        sf = self._candidate_starts(obs)  # (B, Ks)
-        if sf.shape[1] > 1 and core.steps % self.surface_stride:
-            sf = sf[:, :1]  # surfacing is weighed every surface_stride slots
-        horizon = self.horizon if sf.shape[1] > 1 else self.range_horizon
-        Kt, Ks, M = tg.shape[1], sf.shape[1], self.samples
-        K = Kt * Ks
-        cand_t = np.repeat(tg, Ks, axis=1)  # (B, K)
-        cand_s = np.tile(sf, (1, Kt))
-        # imagined copies ordered (b, k, m); sample m shared by every candidate k
-        idx = np.repeat(np.arange(B), K * M)
-        plan = self._plan_core(core, B * K * M, M)
-        tr = np.broadcast_to(truth[:, None], (B, K, M) + truth.shape[2:]).reshape(
-            B * K * M, *truth.shape[2:])
-        rep = lambda a: None if a is None else np.repeat(a, K * M, axis=0)
-        plan.restart_from(snap.take(idx), tr, rep(bias), rep(self._start_current(core)))
-        rollout = GeometricGreedy(plan.config, threshold_m=self.threshold_m,
-                                  max_away=self.max_away, pace_events=self.pace_events,
-                                  los_weight=self.los_weight)
-        holds = np.repeat(self.holds, K * M, axis=0)
-        rollout.w = np.repeat(self.w, K * M, axis=0)
-        t_first = np.repeat(cand_t, M, axis=1).reshape(-1)
-        s_first = np.repeat(cand_s, M, axis=1).reshape(-1)
-        cost = np.zeros(B * K * M)
-        steps = 0
-        for h in range(horizon):
-            if plan.truncated:
-                break
+        tg, tv = self._candidate_targets(obs)  # (B, Kt) targets, which are candidates
+        weigh = view.slot % self.surface_stride == 0
+        sf, sv = self._candidate_starts(obs, weigh)  # (B, Ks) starts (0 first)
+        cb, ct, cs = np.nonzero(tv[:, :, None] & sv[:, None, :])  # ragged, (copy, t, s)
+        cand_t, cand_s = tg[cb, ct], sf[cb, cs]
+        counts = np.bincount(cb, minlength=B)
+        horizon = np.where(sv[:, 1:].any(axis=1), self.horizon, self.range_horizon)
+        horizon = np.where(counts > 1, np.minimum(horizon, self.spec.max_steps - view.slot), 0)
+        score = np.full(len(cb), np.nan)
+        sim = np.nonzero(horizon[cb] > 0)[0]
+        if len(sim):
+            score[sim] = self._scores(view, cb[sim], cand_t[sim], cand_s[sim], horizon)
+        first = np.cumsum(counts) - counts
+        dec = PlannerDecision(copy=cb, target=cand_t, start=cand_s, score=score,
+                              chosen=first, horizon=horizon, weighs_surfacing=weigh)
+        chosen = first + np.argmin(dec.padded(np.inf)["score"], axis=1) if len(sim) else first
+        chosen = np.where(counts > 1, chosen, first)
+        self._last = dec = dataclasses.replace(dec, chosen=chosen)
+        a = np.zeros((B, 1 + self.spec.n_fauvs), np.int64)
+        a[:, 0] = cand_t[chosen]
+        a[:, 1:], self.holds = self.surfacing(obs, self.holds, start=cand_s[chosen])
+        self.decisions += B
+        self.decision_seconds += time.perf_counter() - t0
+        return a
+
+    def _scores(self, view: BeliefView, cb: np.ndarray, ct: np.ndarray, cs: np.ndarray,
+                horizon: np.ndarray) -> np.ndarray:
+        """Mean imagined cost of candidates (copy ``cb``, first target ``ct``, start
+        ``cs``): one batched rollout of every (candidate, sample) per horizon and slot."""
+        M = self.samples
+        out = np.empty(len(cb))
+        groups = view.slot[cb] * (self.horizon + 1) + horizon[cb]
+        for g in np.unique(groups):
+            ci = np.nonzero(groups == g)[0]
+            out[ci] = self._rollouts(view, cb[ci], ct[ci], cs[ci], int(horizon[cb[ci[0]]]),
+                                     int(view.slot[cb[ci[0]]])).reshape(len(ci), M).mean(1)
+        return out
+
+    def _rollouts(self, view: BeliefView, cb: np.ndarray, ct: np.ndarray, cs: np.ndarray,
+                  H: int, slot: int) -> np.ndarray:
+        """(C * M,) costs of candidates at one slot over H slots (rows (c, m))."""
+        M = self.samples
+        plan = self._plan_core(view.config)
+        copies, inv = np.unique(cb, return_inverse=True)
+        rows = np.repeat(cb, M)  # the copy of each imagined run
+        group = np.repeat(inv * M, M) + np.tile(np.arange(M), len(cb))  # its (copy, sample)
+        noise, z = self._noise(plan, view, copies, slot, H)
+        truth, bias, current = self._start(view, copies, z)
+        buffers = {k: DrawBuffer(v, group) for k, v in noise.items()}
+        pick = lambda a: None if a is None else a[group]  # noqa: E731
+        plan.restart_from(view.state.take(rows), truth[group], pick(bias), pick(current),
+                          noise=buffers)
+        rollout = self._rollout_policy()
+        holds = self.holds[rows]
+        rollout.w = self.w[rows]
+        t_first, s_first = np.repeat(ct, M), np.repeat(cs, M)
+        cost = np.zeros(len(rows))
+        for h in range(H):
             o = plan.obs
             if h == 0:
                 target = np.where(plan.cauv_mask[np.arange(plan.B), t_first] == 1, t_first, 0)
@@ -341,76 +420,137 @@ class LookaheadPlanner(GeometricGreedy):
                 up, holds = rollout.surfacing(o, holds)
             plan.step(target, up == 1)
             cost += plan.err[:, 0] if self.cost == "error" else plan.pos_std[:, 0]
-            steps += 1
-        left = min(core.max_steps - core.steps - steps, horizon)
+        left = min(self.spec.max_steps - slot - H, H)  # 0 where the episode ends first
         if left > 0 and self.terminal_weight > 0:
             cost += self.terminal_weight * left * plan.pos_std.mean(axis=1)
-        score = cost.reshape(B, K, M).mean(axis=2)
-        #: the last decision's candidates and their scores (B, K) each: a student can
-        #: learn the scores' differences, not only the winner (agents.training.distill)
-        self.last_scores = {"target": cand_t, "start": cand_s, "score": score}
-        best = np.argmin(score, axis=1)
-        b = np.arange(B)
-        a = np.zeros((B, 1 + n), np.int64)
-        a[:, 0] = cand_t[b, best]
-        a[:, 1:], self.holds = self.surfacing(obs, self.holds, start=cand_s[b, best])
-        self.simulated_slots += B * K * M * steps
-        self.decisions += B
-        self.decision_seconds += time.perf_counter() - t0
-        return a
-
-    def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        raise ValueError(f"{type(self).__name__} decides from the env's beliefs: drive it "
-                         f"with act_core(env core) (agents.evaluation.evaluate_policy does)")
+        self.simulated_slots += len(rows) * H
+        return cost
 
     # ------------------------------------------------------------------ parts
-    def _start_truth(self, core: Any, snap: Any) -> np.ndarray:
-        """(B, M, N, 3) imagined true poses: N(mean, P) per vehicle (the beliefs)."""
-        mean, cov = snap.mean, snap.cov
-        B, N = mean.shape[:2]
+    def _noise(self, plan: Any, view: BeliefView, copies: np.ndarray, slot: int, H: int
+               ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """Every random number of the imagined futures of ``copies`` at ``slot``, per
+        (copy, sample) group: the World's streams for H slots and the start draws ``z``
+        (``truth`` (G, N, 3) normals; ``bias`` (G, N), ``current`` (G, 2) where the
+        scenario draws them). Group (copy b, sample m) reads the Philox stream keyed by
+        (planner seed, b's episode key) from counter (0, slot, m, 0): its own episode,
+        slot and sample decide it, nothing else."""
+        M, N = self.samples, plan.N
+        demand = plan.world.noise_demand(slot * plan.cfg.slot_steps, H)
+        (_, bias_std), (_, cur_std) = plan.world.priors()
+        G = len(copies) * M
+        noise = {k: np.empty((G, n, *shape), dtype) for k, (n, shape, _, dtype)
+                 in demand.items()}
+        z = {"truth": np.empty((G, N, 3))}
+        if np.any(bias_std > 0):
+            z["bias"] = np.empty((G, N))
+        if cur_std > 0:
+            z["current"] = np.empty((G, 2))
+        keys = view.episode_key
+        for i, b in enumerate(copies.tolist()):
+            key = self._episode_key(keys[b])
+            for m in range(M):
+                gen = self._draws.at(key, (0, slot, m, 0))
+                g = i * M + m
+                for name in z:
+                    gen.standard_normal(out=z[name][g])
+                for name, (_, _, kind, dtype) in demand.items():
+                    if kind == "normal":
+                        gen.standard_normal(out=noise[name][g], dtype=dtype)
+                    else:
+                        gen.random(out=noise[name][g], dtype=dtype)
+        return noise, z
+
+    def _episode_key(self, key: np.ndarray) -> np.ndarray:
+        k = (int(key[0]), int(key[1]))
+        hit = self._keys.get(k)
+        if hit is None:
+            if len(self._keys) > 4096:
+                self._keys.clear()
+            hit = self._keys[k] = KeyedDraws.key(self.seed, *k)
+        return hit
+
+    def _start(self, view: BeliefView, copies: np.ndarray, z: dict[str, np.ndarray]
+               ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Per (copy, sample) group: the imagined true poses (G, N, 3), drawn from the
+        beliefs N(mean, P) per vehicle, and the gyro biases and current drawn from the
+        scenario's priors (None: their means)."""
+        M = self.samples
+        mean = np.repeat(view.mean[copies], M, axis=0)
+        cov = np.repeat(view.cov[copies], M, axis=0)
         L = np.linalg.cholesky(cov + 1e-12 * np.eye(3))
-        z = self._rng.standard_normal((B, self.samples, N, 3))
-        return mean[:, None] + np.einsum("bnij,bmnj->bmni", L, z)
+        truth = mean + (L * z["truth"][:, :, None, :]).sum(axis=-1)
+        world = self._plan.world
+        (b_mean, b_std), (c_mean, c_std) = world.priors()
+        bias = b_mean + b_std * z["bias"] if "bias" in z else None
+        current = c_mean + c_std * z["current"] if "current" in z else None
+        return truth, bias, current
 
-    def _start_bias(self, core: Any) -> np.ndarray | None:
-        return None
-
-    def _start_current(self, core: Any) -> np.ndarray | None:
-        return None
-
-    def _candidate_targets(self, obs: np.ndarray) -> np.ndarray:
+    def _candidate_targets(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(B, Kt) the best range targets by the greedy gain and which are candidates:
+        those not in transit, or silence alone when every FAUV is (no duplicates)."""
         g = self.gains(obs, update=False)
         order = np.argsort(-g, axis=1, kind="stable")[:, :self.n_targets]
         ok = np.isfinite(np.take_along_axis(g, order, axis=1))
-        return np.where(ok, order + 1, 0)
+        tg = np.where(ok, order + 1, 0)
+        none = ~ok.any(axis=1)
+        ok[none, 0] = True
+        return tg, ok
 
-    def _candidate_starts(self, obs: np.ndarray) -> np.ndarray:
+    def _candidate_starts(self, obs: np.ndarray, weigh: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """(B, 1 + Ks) "none" then the best eligible events by the greedy priority, and
+        which are candidates (only in the slots that weigh surfacing, ``weigh`` (B,))."""
+        B = obs.shape[0]
+        none = (np.zeros((B, 1), np.int64), np.ones((B, 1), bool))
+        if self.surface_options == 0:
+            return none
         cand, prio = self.eligible(obs, self.holds)
-        if self.surface_options == 0 or not cand.any():
-            return np.zeros((obs.shape[0], 1), np.int64)
         order = np.argsort(-prio, axis=1, kind="stable")[:, :self.surface_options]
-        ok = np.take_along_axis(cand, order, axis=1)
-        return np.concatenate([np.zeros((obs.shape[0], 1), np.int64),
-                               np.where(ok, order + 1, 0)], axis=1)
+        ok = np.take_along_axis(cand, order, axis=1) & weigh[:, None]
+        return (np.concatenate([none[0], order + 1], axis=1),
+                np.concatenate([none[1], ok], axis=1))
 
-    def _plan_core(self, core: Any, size: int, M: int) -> Any:
-        """The planner's own Core of ``size`` copies (kept while the size holds)."""
+    def _plan_core(self, config: Any) -> Any:
+        """The planner's own Core (kept while the env config holds; any batch size)."""
         from coopnav_env.env import Core
 
-        if self._plan is None or self._plan.B != size or self._plan.config is not core.config:
-            plan = Core(core.config, size)
-            self._calls += 1
-            seeds = [np.random.SeedSequence([self.seed, self._calls], spawn_key=(i % M,))
-                     for i in range(size)]
-            plan.reset(seeds)
-            self._plan = plan
+        if self._plan is None or self._plan.config is not config:
+            self._plan = Core(config, 1)
+            self._plan.world = World(config.scenario, seeds=[np.random.SeedSequence(0)])
         return self._plan
+
+    def _rollout_policy(self) -> GeometricGreedy:
+        if self._rollout is None:
+            self._rollout = GeometricGreedy(self.spec, threshold_m=self.threshold_m,
+                                            max_away=self.max_away,
+                                            pace_events=self.pace_events,
+                                            los_weight=self.los_weight)
+        return self._rollout
+
+    # ------------------------------------------------------------------ the results
+    def last_decision(self) -> PlannerDecision | None:
+        """The candidates and scores of the last decision (None before any)."""
+        return self._last
+
+    def sync_events(self, events: SurfacingEvents | np.ndarray) -> None:
+        """Set the planner's event holds (B, n: slots each FAUV's running event still
+        holds its command) to those of the env's event tracker (a
+        :class:`~coopnav_env.schedules.SurfacingEvents` or its ``holds_left``), e.g. when
+        the events the env runs are another policy's (DAgger)."""
+        h = events.holds_left if isinstance(events, SurfacingEvents) else events
+        h = np.asarray(h)
+        if h.ndim != 2 or h.shape[1] != self.spec.n_fauvs or h.dtype.kind not in "iu" \
+                or (h.size and h.min() < 0):
+            raise ValueError(f"event holds must be non-negative integers of shape (B, "
+                             f"{self.spec.n_fauvs}), got {h.dtype} {h.shape}")
+        self.holds = h.astype(np.int64)
 
     def start_values(self) -> tuple[np.ndarray, np.ndarray]:
         """From the last decision: (B, n) how much lower the best score of starting FAUV
         i's event is than the best score of starting none (positive: the start is better),
         and (B, n) whether that start was a candidate at all (else the value is 0)."""
-        ls = self.last_scores
+        ls = self._last.padded(np.inf)
         sc, st = ls["score"], ls["start"]
         B, n = sc.shape[0], self.spec.n_fauvs
         best = lambda m: np.where(m, sc, np.inf).min(axis=1)  # noqa: E731
@@ -425,35 +565,44 @@ class LookaheadPlanner(GeometricGreedy):
         return value, cand
 
     def weighs_surfacing(self, steps: int) -> bool:
-        """Whether the planner considers starting a surfacing event in slot ``steps`` (every
-        ``surface_stride`` slots; in between it compares range targets only, and its
-        surfacing command is no decision)."""
+        """Whether the planner considers starting a surfacing event in slot ``steps`` of an
+        episode (every ``surface_stride`` slots; in between it compares range targets
+        only, and its surfacing command is no decision)."""
         return int(steps) % self.surface_stride == 0
 
     def decision_ms(self) -> float:
         """Mean compute time per decision (one copy, one slot), in ms."""
         return 1e3 * self.decision_seconds / max(self.decisions, 1)
 
+    # ------------------------------------------------------------------ compatibility
+    @property
+    def last_scores(self) -> dict[str, np.ndarray]:
+        """Compatibility (``agents.training``, to be removed): :meth:`last_decision` as
+        (B, K) ``target``, ``start`` and ``score`` arrays (padding -1, -1, inf)."""
+        return self._last.padded(np.inf)
+
+    def act_core(self, core: Any) -> np.ndarray:
+        """Compatibility (``agents.training``, to be removed): ``act`` on the view of an
+        env :class:`~coopnav_env.env.Core` (the privileged view for the reference)."""
+        return self.act(core.privileged_view() if self.privileged else core.belief_view())
+
 
 class PrivilegedReference(LookaheadPlanner):
     """The look-ahead search from the episode's *true* state (module docstring).
 
-    A reference, not a causal policy: it reads the true poses and gyro biases
-    of the episode now, never its future noise (its futures come from its own
-    streams).
+    A reference, not a causal policy: it decides from a
+    :class:`~coopnav_env.views.PrivilegedView` and reads the true poses, gyro biases
+    and current of the episode now, never its future noise (its futures come from its
+    own keyed streams).
     """
 
     name = "privileged"
-    source = "truth"
+    privileged = True
     #: it knows the true error now: score the imagined futures by the error itself
     default_cost = "error"
 
-    def _start_truth(self, core: Any, snap: Any) -> np.ndarray:
-        pose = core.world.pose  # privileged: the true poses now
-        return np.repeat(pose[:, None], self.samples, axis=1)
-
-    def _start_bias(self, core: Any) -> np.ndarray | None:
-        return core.world.bias  # privileged: the true gyro biases
-
-    def _start_current(self, core: Any) -> np.ndarray | None:
-        return core.world.current  # privileged: the true ocean current (None: none)
+    def _start(self, view: PrivilegedView, copies: np.ndarray, z: dict[str, np.ndarray]
+               ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        M = self.samples
+        rep = lambda a: None if a is None else np.repeat(a[copies], M, axis=0)  # noqa: E731
+        return rep(view.true_pose), rep(view.true_bias), rep(view.true_current)

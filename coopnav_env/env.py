@@ -251,11 +251,13 @@ from estimators.validation import integer
 
 from .config import PRESETS, ScenarioConfig, preset
 from .observation import ObservationSpec, ObservationState, make_spec
+from .rng import episode_keys
 from .runner import estimator_from_config
+from .views import BeliefView, CoreSnapshot, PrivilegedView
 from .world import World
 
 __all__ = ["CoopNavParallelEnv", "parallel_env", "env", "EnvConfig", "make_env_config",
-           "episode_seed"]
+           "episode_seed", "Core", "CoreSnapshot", "BeliefView", "PrivilegedView"]
 
 REWARD_MODES = ("error", "uncertainty")
 MASK_MODES = ("info", "observation")
@@ -474,38 +476,6 @@ def _pos_std(cov: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(cov[..., 0, 0] + cov[..., 1, 1], 0.0))
 
 
-@dataclass
-class CoreSnapshot:
-    """What :meth:`Core.snapshot` keeps of every copy (no truth; see there)."""
-
-    steps: int
-    mean: np.ndarray
-    cov: np.ndarray
-    t_fix: np.ndarray
-    t_range: np.ndarray
-    table_std: np.ndarray
-    last_range: np.ndarray
-    report_pos: np.ndarray
-    report_shape: np.ndarray
-    surfaced: np.ndarray
-    transit: np.ndarray
-    budget_used: np.ndarray
-    depth: dict
-    #: the estimator the beliefs come from (read at once by restart_from) and its runs
-    est: Any = None
-    runs: np.ndarray | None = None
-
-    def take(self, idx: np.ndarray) -> CoreSnapshot:
-        """The snapshot of copies ``idx`` (repeats allowed), in that order."""
-        pick = lambda a: a[idx] if isinstance(a, np.ndarray) else a
-        runs = np.arange(self.mean.shape[0]) if self.runs is None else self.runs
-        return CoreSnapshot(
-            steps=self.steps, **{k: pick(getattr(self, k)) for k in (
-                "mean", "cov", "t_fix", "t_range", "table_std", "last_range", "report_pos",
-                "report_shape", "surfaced", "transit", "budget_used")},
-            depth={k: pick(v) for k, v in self.depth.items()}, est=self.est, runs=runs[idx])
-
-
 class Core:
     """B copies of the environment in one :class:`World` and one batched estimator.
 
@@ -557,6 +527,8 @@ class Core:
             raise ValueError(f"need {self.B} seeds, got {len(seeds)}")
         B, N, n = self.B, self.N, self.n
         self.world = World(self.cfg, seeds=list(seeds))
+        #: (B, 2) uint64 each copy's opaque episode key (:func:`coopnav_env.rng.episode_keys`)
+        self.episode_keys = episode_keys(self.world.seeds)
         mean0, cov0 = self.world.belief0  # drawn by World(): no second reset
         self.est.reset(mean0, cov0)
         self.steps = 0
@@ -643,55 +615,93 @@ class Core:
             h["truth"].append(block.truth[b, 1:].copy())
             h["est"].append(track.array[b].copy())
 
-    # ------------------------------------------------------------------ look-ahead
+    # ------------------------------------------------------------------ views
     def snapshot(self) -> CoreSnapshot:
         """The state every copy's next slot depends on, *without the truth*: beliefs,
-        contact table, schedule and depth state (copies of the arrays)."""
+        contact table, schedule and depth state and the filters' state, all values
+        (copies; later steps leave the snapshot unchanged)."""
+        if self.world is None:
+            raise RuntimeError("call reset() before snapshot()")
         mean, cov = self.est.beliefs()
-        w = self.world
         return CoreSnapshot(
             steps=self.steps, mean=mean.copy(), cov=cov.copy(), t_fix=self.t_fix.copy(),
             t_range=self.t_range.copy(), table_std=self.table_std.copy(),
             last_range=self.last_range.copy(), report_pos=self.report_pos.copy(),
             report_shape=self.report_shape.copy(), surfaced=self.surfaced.copy(),
             transit=self.transit.copy(), budget_used=self.budget_used.copy(),
-            depth=w.depth_state(), est=self.est)
+            depth=self.world.depth_state(), filters=self.est.save_runs())
 
+    def belief_view(self) -> BeliefView:
+        """What a causal policy decides from (:class:`~coopnav_env.views.BeliefView`):
+        observations, beliefs, contact table, schedule state, slots, episode keys and the
+        filters' state, all copies; no truth and no live object."""
+        snap = self.snapshot()
+        return BeliefView(config=self.config, obs=self.obs.copy(),
+                          slot=np.full(self.B, self.steps, np.int64),
+                          episode_key=self.episode_keys.copy(), state=snap)
+
+    def privileged_view(self) -> PrivilegedView:
+        """The :meth:`belief_view` plus the true poses, gyro biases and current *now*
+        (:class:`~coopnav_env.views.PrivilegedView`): for the privileged reference only."""
+        v = self.belief_view()
+        w = self.world
+        return PrivilegedView(config=v.config, obs=v.obs, slot=v.slot,
+                              episode_key=v.episode_key, state=v.state,
+                              true_pose=w.pose.copy(), true_bias=w.bias.copy(),
+                              true_current=None if w.current is None else w.current.copy())
+
+    # ------------------------------------------------------------------ look-ahead
     def restart_from(self, snap: CoreSnapshot, truth: np.ndarray,
-                     bias: np.ndarray | None = None, current: np.ndarray | None = None) -> None:
-        """Continue every copy from ``snap`` (one entry per copy) with true poses ``truth``
-        (B, N, 3): a look-ahead planner's imagined futures on its own World and streams.
+                     bias: np.ndarray | None = None, current: np.ndarray | None = None,
+                     noise: dict[str, Any] | None = None) -> None:
+        """Continue from ``snap`` (one entry per copy) with true poses ``truth`` (B, N, 3):
+        a look-ahead planner's imagined futures, on a core of its own.
 
-        The estimator takes over the full state of the snapshot's runs
-        (:meth:`estimators.base.Estimator.load_runs`: joint covariances too), read
-        now: call this right after :meth:`snapshot`. Without ``snap.est`` it
-        restarts from the marginal beliefs.
-        ``bias``, ``current``: the runs' gyro biases and ocean current (default: the
-        planner World's own draws).
+        The estimator takes over the snapshot's filter state (runs ``snap.runs`` of
+        ``snap.filters``: joint covariances too; without ``filters``, the marginal
+        beliefs). ``bias``, ``current``: the runs' gyro biases and ocean current.
+
+        Without ``noise`` the copies draw on from this core's World (reset it once, with
+        as many copies as the snapshot has; ``bias`` and ``current`` default to its own
+        draws). With ``noise`` (:meth:`coopnav_env.world.World.restart_from`: pre-drawn
+        numbers per stream) the core takes the snapshot's batch size, whatever it was,
+        and draws from ``noise`` only (no reset needed).
         """
-        if self.world is None:
-            raise RuntimeError("reset() the look-ahead core once before restart_from()")
-        if snap.mean.shape[0] != self.B or truth.shape != (self.B, self.N, 3):
-            raise ValueError(f"restart_from needs {self.B} copies of the snapshot and truth "
-                             f"(B, N, 3) = ({self.B}, {self.N}, 3), got {snap.mean.shape[0]} "
-                             f"and {truth.shape}")
+        B = snap.batch
+        if truth.shape != (B, self.N, 3):
+            raise ValueError(f"restart_from needs the truth (B, N, 3) = ({B}, {self.N}, 3) of "
+                             f"the snapshot's copies, got {truth.shape}")
+        if noise is None:
+            if self.world is None:
+                raise RuntimeError("reset() the look-ahead core once before restart_from()")
+            if B != self.B:
+                raise ValueError(f"restart_from needs {self.B} copies of the snapshot (or "
+                                 f"noise=...), got {B}")
+        elif self.world is None:
+            # a placeholder World: every draw of an imagined future comes from ``noise``
+            self.world = World(self.cfg, seeds=[np.random.SeedSequence(0)])
+        self.B = B
+        self._b_idx = np.arange(B)
         self.steps = snap.steps
         self.world.restart_from(snap.steps * self.cfg.slot_steps, truth, snap.depth, bias,
-                                current)
-        if snap.est is not None:
-            self.est.load_runs(snap.est, snap.runs)
+                                current, noise)
+        if snap.filters is not None:
+            self.est.load_runs(snap.filters, np.arange(B) if snap.runs is None else snap.runs)
         else:
             self.est.reset(snap.mean, snap.cov)
         for name in ("t_fix", "t_range", "table_std", "last_range", "report_pos",
                      "report_shape", "surfaced", "transit", "budget_used"):
             setattr(self, name, getattr(snap, name).copy())
         mean, cov = self.est.beliefs()
-        self.delivered = np.zeros(self.B, bool)
-        self.target = np.zeros(self.B, np.int64)
-        self.surface_seconds = np.zeros((self.B, self.N))
-        self.invalid_cauv = np.zeros(self.B, bool)
-        self.invalid_fauv = np.zeros((self.B, self.n), bool)
-        self.err = np.zeros((self.B, self.N))
+        self.delivered = np.zeros(B, bool)
+        self.target = np.zeros(B, np.int64)
+        self.surface_seconds = np.zeros((B, self.N))
+        self.invalid_cauv = np.zeros(B, bool)
+        self.invalid_fauv = np.zeros((B, self.n), bool)
+        self.err = np.zeros((B, self.N))
+        self.reward = np.zeros(B)
+        self.episode_keys = np.zeros((B, 2), np.uint64)  # imagined: no episode of its own
+        self.record, self.history = (), {}
         self._observe(cov, mean)
         self.cov = cov
 
@@ -915,6 +925,14 @@ class CoopNavParallelEnv(ParallelEnv):
                         "surfaced": surf[i + 1], "position_std_m": std[i + 1],
                         "cauv_error_m": cauv_err, "position_error_m": err[i + 1]}
         return infos
+
+    def belief_view(self) -> BeliefView:
+        """The truth-free view every policy can decide from (a batch of one copy:
+        ``policy.act(env.belief_view())[0]`` is the flat action, the CAUV's target then
+        each FAUV's command; :class:`~coopnav_env.views.BeliefView`)."""
+        if not self.agents:
+            raise RuntimeError("no live agents: call reset() before belief_view()")
+        return self._core.belief_view()
 
     def state(self) -> np.ndarray:
         """Global state for centralized critics: all observations concatenated (no truth)."""

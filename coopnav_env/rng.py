@@ -12,6 +12,12 @@ Streams are drawn whether or not the value is used (a silent slot still draws
 its range noise), so two policies evaluated on the same seed see the same
 noise: common random numbers for paired comparisons.
 
+**Episode keys.** A policy may key draws of its own by episode (a planner's imagined
+futures, Fig. 8's random picks) with :func:`episode_keys`: an opaque value derived from
+the episode's sequence in a domain of its own, from which the episode's streams cannot
+be recreated. :class:`KeyedDraws` turns (key, counter) pairs into generators cheaply,
+and :class:`DrawBuffer` hands pre-drawn numbers to a World in place of its streams.
+
 Large refills are split over threads (numpy's generators release the GIL while
 they fill an array): each run's generator is still used by one thread, in
 order, so the numbers are the same for any thread count
@@ -30,6 +36,8 @@ from estimators.validation import integer
 #: stream purposes; a stream's index is part of its seed, so new purposes are only ever
 #: appended (every existing stream keeps its numbers)
 STREAMS = ("init", "odometry", "range", "channel", "gps", "schedule", "bias", "current")
+#: the spawn-key entry of the episode keys: a domain of its own, far from the stream indices
+EPISODE_KEY_DOMAIN = 0x6B6579  # "key"
 
 
 def run_seeds(seed: int, runs: int, offset: int = 0) -> list[np.random.SeedSequence]:
@@ -170,3 +178,74 @@ class RunStreams:
 
     def uniform(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
         return np.stack([g.random(shape) for g in self.gens[name]])
+
+
+def episode_keys(seeds: Sequence[np.random.SeedSequence]) -> np.ndarray:
+    """(B, 2) uint64: each episode's opaque key.
+
+    ``SeedSequence(entropy, spawn_key=(*spawn_key, EPISODE_KEY_DOMAIN))`` hashed to two
+    words: it depends on the episode's sequence alone (copy b of a batch equals a single
+    env on the same seed), and since the hash cannot be inverted, a policy keying its own
+    draws with it cannot recreate the episode's streams (its future noise).
+    """
+    return np.array([np.random.SeedSequence(
+        s.entropy, spawn_key=(*s.spawn_key, EPISODE_KEY_DOMAIN), pool_size=s.pool_size
+    ).generate_state(2, np.uint64) for s in seeds], np.uint64).reshape(len(seeds), 2)
+
+
+class KeyedDraws:
+    """Counter-based generators: :meth:`at` ``(key, counter)`` returns a generator on the
+    Philox stream of that key (2 uint64) from that counter (4 uint64).
+
+    Streams whose counters differ in words 1..3 never overlap (a stream advances word 0,
+    by one per 4 draws). Setting the state of one Philox generator takes a few us,
+    against 30-50 us to build a seeded generator, so a planner can afford one stream
+    per (episode, slot, sample) and decision. The returned generator is shared: use it
+    before the next call of :meth:`at`.
+    """
+
+    def __init__(self) -> None:
+        self._bits = np.random.Philox(key=0)
+        self._gen = np.random.Generator(self._bits)
+        self._buffer = np.zeros(4, np.uint64)
+
+    @staticmethod
+    def key(*words: int) -> np.ndarray:
+        """(2,) uint64: a Philox key hashed from non-negative integers (any size)."""
+        return np.random.SeedSequence([int(w) for w in words]).generate_state(2, np.uint64)
+
+    def at(self, key: np.ndarray, counter: Sequence[int]) -> np.random.Generator:
+        self._bits.state = {"bit_generator": "Philox",
+                            "state": {"counter": np.asarray(counter, np.uint64),
+                                      "key": np.asarray(key, np.uint64)},
+                            "buffer": self._buffer, "buffer_pos": 4, "has_uint32": 0,
+                            "uinteger": 0}
+        return self._gen
+
+
+class DrawBuffer:
+    """Pre-drawn numbers in place of a :class:`StreamBank`: ``take(n)`` returns the next
+    ``n`` draws (B, n, *shape) of every run.
+
+    ``draws`` (G, L, *shape) holds ``L`` draws of ``G`` groups; run ``b`` reads group
+    ``rows[b]`` (default: run b reads group b). Runs of one group see the same numbers:
+    common random numbers for candidates compared on equal futures.
+    """
+
+    def __init__(self, draws: np.ndarray, rows: np.ndarray | None = None) -> None:
+        self.draws = draws
+        self.rows = None if rows is None else np.asarray(rows, np.int64)
+        self._pos = 0
+
+    @property
+    def batch(self) -> int:
+        return self.draws.shape[0] if self.rows is None else len(self.rows)
+
+    def take(self, n: int) -> np.ndarray:
+        end = self._pos + n
+        if end > self.draws.shape[1]:
+            raise RuntimeError(f"DrawBuffer holds {self.draws.shape[1]} draws, "
+                               f"{end} were asked for")
+        part = self.draws[:, self._pos:end]
+        self._pos = end
+        return part if self.rows is None else part[self.rows]

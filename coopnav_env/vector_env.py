@@ -56,6 +56,7 @@ from gymnasium.vector.utils import batch_space
 from estimators.validation import integer
 
 from .env import Core, check_seed, episode_seed, make_env_config
+from .views import BeliefView, PrivilegedView
 from .wrappers import check_flat_actions, flat_action_mask
 
 __all__ = ["CoopNavVectorEnv", "SB3VecEnv"]  # noqa: F822 (SB3VecEnv: module __getattr__)
@@ -110,9 +111,24 @@ class CoopNavVectorEnv(VectorEnv):
 
     @property
     def core(self) -> Core:
-        """The batched env :class:`Core` behind the copies: beliefs and schedule state for
-        policies that decide from the estimators (``act_core``, the look-ahead planner)."""
+        """The batched env :class:`Core` behind the copies (truth included: for drivers and
+        metrics; policies decide from :meth:`belief_view`)."""
         return self._core
+
+    def belief_view(self) -> BeliefView:
+        """What every policy decides from: the copies' observations, beliefs, contact
+        tables, schedule state, slots, episode keys and filter state, as values, no truth
+        (:class:`~coopnav_env.views.BeliefView`)."""
+        if self._core.world is None:
+            raise RuntimeError("call reset() before belief_view()")
+        return self._core.belief_view()
+
+    def privileged_view(self) -> PrivilegedView:
+        """:meth:`belief_view` plus the true state now (poses, gyro biases, current): for
+        the privileged reference only (:class:`~coopnav_env.views.PrivilegedView`)."""
+        if self._core.world is None:
+            raise RuntimeError("call reset() before privileged_view()")
+        return self._core.privileged_view()
 
     # ------------------------------------------------------------------
     def _seeds(self, seed) -> list[np.random.SeedSequence]:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -435,19 +436,12 @@ class World:
         self.slot = 0
         self._mission_state: dict = {}
         od = cfg.odometry
-        if cfg.vehicle_odometry:
-            # a heterogeneous team: each vehicle's own Q and gyro bias
-            vo = cfg.vehicle_odometry
-            bias = np.tile(np.array([o.gyro_bias for o in vo], float), (B, 1))
-            bias_std = np.array([o.gyro_bias_std for o in vo], float)
-            if np.any(bias_std > 0):
-                bias += bias_std * self.streams.normal("bias", (N,))
-            self._odo_sq = np.sqrt(cfg.q_per_vehicle)
-        else:
-            bias = np.full((B, N), od.gyro_bias)
-            if od.gyro_bias_std > 0:
-                bias += od.gyro_bias_std * self.streams.normal("bias", (N,))
-            self._odo_sq = np.tile(np.sqrt(np.array(od.q, float)), (N, 1))
+        (bias_mean, bias_std), (cur_mean, cur_std) = self.priors()
+        bias = np.tile(bias_mean, (B, 1))
+        if np.any(bias_std > 0):
+            bias += bias_std * self.streams.normal("bias", (N,))
+        self._odo_sq = np.sqrt(cfg.q_per_vehicle) if cfg.vehicle_odometry else \
+            np.tile(np.sqrt(np.array(od.q, float)), (N, 1))
         self.bias = bias
         #: the Q of each block's odometry: the scenario's tuple, or (N, 3) per vehicle
         self._block_q = cfg.q_per_vehicle if cfg.vehicle_odometry else od.q
@@ -455,18 +449,12 @@ class World:
         #: truth drifts with it, the odometry does not measure it
         self.current: np.ndarray | None = None
         if cfg.has_current:
-            cur = np.tile(np.array(cfg.current, float), (B, 1))
-            if cfg.current_std > 0:
-                cur += cfg.current_std * self.streams.normal("current", (2,))
+            cur = np.tile(cur_mean, (B, 1))
+            if cur_std > 0:
+                cur += cur_std * self.streams.normal("current", (2,))
             self.current = cur
-        T = cfg.slot_steps
-        # float32 draws: 1.6x cheaper, and single precision is plenty for sensor noise
-        self._odo_bank = self.streams.bank("odometry", (N, 3), "normal", chunk=T * 8,
-                                           dtype=np.float32)
-        self._range_bank = self.streams.bank("range", (), "normal", chunk=64)
-        self._chan_bank = self.streams.bank("channel", (3,), "uniform", chunk=64)
-        self._gps_bank = self.streams.bank("gps", (N, 3), "normal", chunk=64)
-        self._sched_bank = self.streams.bank("schedule", (), "uniform", chunk=64)
+        for name, (attr, shape, kind, chunk, dtype) in self._bank_specs().items():
+            setattr(self, attr, self.streams.bank(name, shape, kind, chunk, dtype))
         g = cfg.gps
         if g.schedule == "random_every":  # Fig. 8: the pick of an event is held for its window
             hold = event_hold(cfg.observation_time, g.ascent_time, g.acquisition_time)
@@ -504,6 +492,53 @@ class World:
         #: the initial belief drawn by the last reset (what reset() returned)
         self.belief0 = (mean0, cov0)
         return mean0.copy(), cov0.copy()
+
+    def priors(self) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, float]]:
+        """The scenario's priors of the per-run constants: ((mean (N,), std (N,)) of the
+        gyro biases, (mean (2,), std) of the ocean current, zeros without one). Public
+        configuration: what an imagined future draws its constants from."""
+        cfg = self.cfg
+        if cfg.vehicle_odometry:  # a heterogeneous team: each vehicle's own gyro bias
+            vo = cfg.vehicle_odometry
+            bias = (np.array([o.gyro_bias for o in vo], float),
+                    np.array([o.gyro_bias_std for o in vo], float))
+        else:
+            od = cfg.odometry
+            bias = (np.full(self.N, float(od.gyro_bias)), np.full(self.N, od.gyro_bias_std))
+        cur = (np.array(cfg.current, float), float(cfg.current_std)) if cfg.has_current \
+            else (np.zeros(2), 0.0)
+        return bias, cur
+
+    def _bank_specs(self) -> dict[str, tuple[str, tuple[int, ...], str, int, Any]]:
+        """stream -> (attribute, draw shape, kind, chunk, dtype) of the buffered draws."""
+        N, T = self.N, self.cfg.slot_steps
+        # float32 odometry draws: 1.6x cheaper, and single precision is plenty for noise
+        return {"odometry": ("_odo_bank", (N, 3), "normal", T * 8, np.float32),
+                "range": ("_range_bank", (), "normal", 64, np.float64),
+                "channel": ("_chan_bank", (3,), "uniform", 64, np.float64),
+                "gps": ("_gps_bank", (N, 3), "normal", 64, np.float64),
+                "schedule": ("_sched_bank", (), "uniform", 64, np.float64)}
+
+    def noise_demand(self, k: int, slots: int) -> dict[str, tuple[int, tuple[int, ...], str,
+                                                                   Any]]:
+        """The draws ``slots`` slots from sub-step ``k`` take from each stream an imagined
+        future needs (external schedules): stream -> (count, shape, kind, dtype). Pre-drawn
+        in these amounts (:class:`~coopnav_env.rng.DrawBuffer`), they replace the streams
+        in :meth:`restart_from`."""
+        odo = slot = fixes = 0
+        period = self._gps_period
+        for _ in range(slots):
+            if k >= self._n_steps:
+                break
+            T = min(self._slot_steps, self._n_steps - k)
+            odo += T
+            slot += 1
+            fixes += len(range(period - (k % period), T + 1, period))
+            k += T
+        count = {"odometry": odo, "range": slot, "channel": slot, "gps": fixes}
+        return {name: (count[name], shape, kind, dtype)
+                for name, (_, shape, kind, _, dtype) in self._bank_specs().items()
+                if name in count}
 
     @property
     def t(self) -> float:
@@ -649,23 +684,48 @@ class World:
         return {"progress": self._progress.copy(), "streak": self._streak.copy()}
 
     def restart_from(self, k: int, pose: np.ndarray, depth: dict[str, np.ndarray],
-                     bias: np.ndarray | None = None, current: np.ndarray | None = None) -> None:
+                     bias: np.ndarray | None = None, current: np.ndarray | None = None,
+                     noise: dict[str, Any] | None = None) -> None:
         """Continue every run from sub-step ``k`` (a slot boundary) at true poses ``pose``
-        (B, N, 3) with depth state ``depth`` (:meth:`depth_state`), drawing on, from this
-        World's own streams. Look-ahead planners imagine futures with it; the episode's
-        World is never touched. ``bias`` (B, N) and ``current`` (B, 2): the runs' gyro
-        biases and ocean current (default: this World's own draws)."""
+        (B, N, 3) with depth state ``depth`` (:meth:`depth_state`). Look-ahead planners
+        imagine futures with it; the episode's World is never touched.
+
+        Without ``noise`` the runs draw on from this World's own streams, and ``bias``
+        (B, N) and ``current`` (B, 2), the runs' gyro biases and ocean current, default
+        to this World's own draws. With ``noise`` (stream name -> an object whose
+        ``take(n)`` gives (B, n, *shape) draws, e.g. :class:`~coopnav_env.rng.DrawBuffer`
+        sized by :meth:`noise_demand`, for ``odometry``, ``range``, ``channel`` and
+        ``gps``) the World becomes a batch of ``B = len(pose)`` runs of any size that
+        draws from those only; ``bias`` and ``current`` then default to the priors'
+        means (:meth:`priors`).
+        """
         cfg = self.cfg
         pose = np.asarray(pose, float)
-        if pose.shape != (self.B, self.N, 3):
-            raise ValueError(f"pose must have shape {(self.B, self.N, 3)}, got {pose.shape}")
+        B = pose.shape[0] if noise is not None and pose.ndim == 3 else self.B
+        if pose.shape != (B, self.N, 3):
+            raise ValueError(f"pose must have shape {(B, self.N, 3)}, got {pose.shape}")
         if not 0 <= k < self._n_steps or k % self._slot_steps:
             raise ValueError(f"k must be a slot boundary in [0, {self._n_steps}), got {k}")
+        if noise is not None:
+            if cfg.acoustic.schedule != "external" or cfg.gps.schedule != "external":
+                raise ValueError("restart_from(noise=...) needs external schedules")
+            missing = {"odometry", "range", "channel", "gps"} - set(noise)
+            if missing:
+                raise ValueError(f"noise needs the streams {', '.join(sorted(missing))}")
+            (bias_mean, _), (cur_mean, _) = self.priors()
+            self.B = B
+            self.streams = None  # every draw comes from ``noise``
+            self._odo_bank, self._range_bank = noise["odometry"], noise["range"]
+            self._chan_bank, self._gps_bank = noise["channel"], noise["gps"]
+            self.bias = np.tile(bias_mean, (B, 1))
+            self.current = np.tile(cur_mean, (B, 1)) if cfg.has_current else None
+            self.total_bytes = np.zeros(B, np.int64)
+            self._mission_state = {}
         self.k = int(k)
         self.slot = int(k // self._slot_steps)
         self.pose = pose.copy()
         self._progress = np.asarray(depth["progress"], float).copy()
-        self._streak = np.asarray(depth["streak"]).astype(self._streak.dtype)
+        self._streak = np.asarray(depth["streak"]).astype(np.int64)
         if bias is not None:
             self.bias = np.asarray(bias, float).copy()
         if current is not None and self.current is not None:

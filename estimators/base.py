@@ -25,8 +25,10 @@ first when the events come from elsewhere).
 
 from __future__ import annotations
 
+import copy
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -39,7 +41,7 @@ from .messages import MessageLayout
 from .models import ALL_VEHICLES, OdometryBlock, as_q, f64, wrap
 from .validation import check_events, integer, noise_diagonal, number
 
-__all__ = ["Estimator", "Track", "drive_block", "POSE_COV_UPLINK", "POSE_COV_REPLY"]
+__all__ = ["Estimator", "FilterRuns", "Track", "drive_block", "POSE_COV_UPLINK", "POSE_COV_REPLY"]
 
 #: A FAUV's pose and its covariance: what Alg1 and CI send (20 bytes).
 POSE_COV_UPLINK = MessageLayout("pose_cov", (
@@ -68,6 +70,56 @@ def _put_vehicle_kernel(ok, s, mean_src, cov_src, mean, cov):
                 mean[b, v, i] = mean_src[b, i]
                 for j in range(3):
                     cov[b, v, i, j] = cov_src[b, i, j]
+
+
+#: attributes that are neither settings nor run state: the current block and its records
+_NOT_STATE = frozenset(("odo", "track", "cov_traj", "_settings"))
+
+
+@dataclass(frozen=True, eq=False)
+class FilterRuns:
+    """What :meth:`Estimator.save_runs` returns: a frozen copy of every run's state.
+
+    ``kind`` is the estimator class, ``N`` the team size, ``B`` the runs, ``state`` the
+    per-run arrays (read-only copies) and scalars by attribute name.
+    """
+
+    kind: type
+    N: int
+    B: int
+    state: dict[str, Any]
+
+
+def _frozen_copy(v: Any) -> Any:
+    if isinstance(v, np.ndarray):
+        c = v.copy()
+        c.setflags(write=False)
+        return c
+    if isinstance(v, (tuple, list)):
+        return type(v)(_frozen_copy(x) for x in v)
+    if isinstance(v, dict):
+        return {k: _frozen_copy(x) for k, x in v.items()}
+    if hasattr(v, "__dict__") and not isinstance(v, type):  # a state holder object
+        c = copy.copy(v)
+        c.__dict__.update({k: _frozen_copy(x) for k, x in vars(v).items()})
+        return c
+    return v
+
+
+def _pick_runs(v: Any, runs: np.ndarray, B: int) -> Any:
+    """``v`` with its per-run arrays (leading dimension ``B``) taken at ``runs``; writable
+    copies throughout."""
+    if isinstance(v, np.ndarray):
+        return v[runs] if v.ndim and v.shape[0] == B else v.copy()
+    if isinstance(v, (tuple, list)):
+        return type(v)(_pick_runs(x, runs, B) for x in v)
+    if isinstance(v, dict):
+        return {k: _pick_runs(x, runs, B) for k, x in v.items()}
+    if hasattr(v, "__dict__") and not isinstance(v, type):
+        c = copy.copy(v)
+        c.__dict__.update({k: _pick_runs(x, runs, B) for k, x in vars(v).items()})
+        return c
+    return v
 
 
 class Estimator:
@@ -152,6 +204,7 @@ class Estimator:
             raise ValueError(f"mean0 must have shape (B, {self.N}, 3), got {mean0.shape}")
         if cov0.shape != mean0.shape + (3,):
             raise ValueError(f"cov0 must have shape {mean0.shape + (3,)}, got {cov0.shape}")
+        self._record_settings()
         self.B = mean0.shape[0]
         self.mean = mean0.copy()
         self.cov = symmetrize(cov0.copy())
@@ -166,35 +219,47 @@ class Estimator:
         self._b = np.arange(self.B)
         self._reset_extra()
 
-    def load_runs(self, src: Estimator, runs: np.ndarray) -> None:
-        """Become runs ``runs`` of ``src`` (an estimator of the same class and settings,
-        between blocks): every per-run array is copied in that order, repeats allowed.
+    def save_runs(self) -> FilterRuns:
+        """A value-type copy of every run's state (between blocks): arrays copied and
+        frozen, no reference to this estimator, so later updates leave it unchanged.
 
-        Look-ahead planners branch imagined futures from the episode's filters with it
-        (the joint state too, e.g. Alg2's SEKF correlations), without touching ``src``.
+        Look-ahead planners branch imagined futures from it with :meth:`load_runs` (the
+        joint state too, e.g. Alg2's SEKF correlations). The settings (``q``, ``dt``,
+        ...: what the constructor set) are not part of it; they belong to the estimator
+        that loads it, which must be of the same class and team size.
         """
-        if type(src) is not type(self) or src.N != self.N or src.mean is None:
-            raise ValueError(f"load_runs needs a reset {type(self).__name__} with N={self.N}, "
-                             f"got {type(src).__name__}")
+        if self.mean is None:
+            raise ValueError(f"{self.name}: call reset(mean0, cov0) before save_runs()")
+        state = {name: _frozen_copy(v) for name, v in vars(self).items()
+                 if name not in self._settings and name not in _NOT_STATE}
+        return FilterRuns(kind=type(self), N=self.N, B=self.B, state=state)
+
+    def load_runs(self, src: FilterRuns | Estimator, runs: np.ndarray) -> None:
+        """Become runs ``runs`` (repeats allowed, in that order) of ``src``: a
+        :meth:`save_runs` value of an estimator of the same class and team size (an
+        estimator is saved first). Every per-run array is copied; ``src`` is unchanged.
+        """
+        if isinstance(src, Estimator) and src.mean is not None:
+            src = src.save_runs()
+        if not isinstance(src, FilterRuns) or src.kind is not type(self) or src.N != self.N:
+            got = src.kind.__name__ if isinstance(src, FilterRuns) else type(src).__name__
+            raise ValueError(f"load_runs needs the save_runs() value of a reset "
+                             f"{type(self).__name__} with N={self.N}, got {got}")
         runs = np.asarray(runs, np.int64)
-        B = src.B
-
-        def pick(v):
-            if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == B:
-                return v[runs].copy()
-            if isinstance(v, tuple):
-                return tuple(pick(x) for x in v)
-            if isinstance(v, dict):
-                return {k: pick(x) for k, x in v.items()}
-            return v
-
-        for name, v in vars(src).items():
-            if name in ("odo", "track", "cov_traj"):
-                continue
-            setattr(self, name, pick(v))
+        if runs.ndim != 1 or (runs.size and not 0 <= runs.min() <= runs.max() < src.B):
+            raise ValueError(f"load_runs: runs must be indices in [0, {src.B}), got {runs!r}")
+        self._record_settings()
+        for name, v in src.state.items():
+            setattr(self, name, _pick_runs(v, runs, src.B))
         self.B = len(runs)
         self._b = np.arange(self.B)
         self.odo = None
+
+    def _record_settings(self) -> None:
+        """Name what the constructor set (before any run exists: the settings, never part
+        of a :meth:`save_runs` value), once."""
+        if "_settings" not in vars(self):
+            self._settings = frozenset(k for k, v in vars(self).items() if v is not None)
 
     def _reset_extra(self) -> None:
         """Subclass hook: initialise algorithm-specific state after ``reset``."""

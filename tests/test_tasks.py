@@ -214,8 +214,13 @@ def test_planner_and_privileged_evaluate_within_the_budget():
 
 def test_planner_refuses_observation_only_calls():
     pol = LookaheadPlanner(short("coopnav/Paper-v1"))
-    with pytest.raises(ValueError, match="act_core"):
+    with pytest.raises(ValueError, match=r"pass a view, policy.act\(venv.belief_view"):
         pol.act(np.zeros((1, pol.spec.obs_dim), np.float32))
+    ref = PrivilegedReference(short("coopnav/Paper-v1"))
+    core = _core_after("coopnav/Paper-v1", 1)
+    with pytest.raises(ValueError, match="privileged reference: it decides from a "
+                                         "PrivilegedView"):
+        ref.act(core.belief_view())
 
 
 def test_geometric_greedy_needs_geometry():
@@ -225,8 +230,8 @@ def test_geometric_greedy_needs_geometry():
 
 @pytest.mark.parametrize("estimator", ["alg2", "cekf", "alg1", "ci", "prediction", "cona"])
 def test_a_branched_core_continues_its_source_runs(estimator):
-    """restart_from + Estimator.load_runs: runs taken from a core (in any order) start
-    with the same beliefs, joint state and observations, and keep finite beliefs."""
+    """restart_from + Estimator.save_runs/load_runs: runs taken from a core (in any order)
+    start with the same beliefs, joint state and observations, and keep finite beliefs."""
     cfg = make_env_config(task="coopnav/Spread-v1", estimator=estimator, mission_time=200.0)
     a = Core(cfg, 3)
     a.reset([np.random.SeedSequence(i) for i in range(3)])
@@ -248,6 +253,8 @@ def test_a_branched_core_continues_its_source_runs(estimator):
     assert np.isfinite(b.obs).all()
     with pytest.raises(ValueError, match="load_runs needs"):
         b.est.load_runs(Core(make_env_config(task="coopnav/Paper-v1"), 1).est, idx)
+    with pytest.raises(ValueError, match="runs must be indices"):
+        b.est.load_runs(a.snapshot().filters, np.array([3]))
 
 
 def test_only_the_observation_module_indexes_observations_by_position():
