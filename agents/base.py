@@ -215,8 +215,9 @@ class Policy:
 
     def act_view(self, view: BeliefView) -> np.ndarray:
         """(B, 1 + n) int64 actions for the copies of ``view``. Default: from the view's
-        observations (:meth:`act_batch`); policies that read more override it."""
-        return self._checked(view.obs)
+        observations (:meth:`act_batch`; a writable copy, the view stays a value);
+        policies that read more override it."""
+        return self._checked(np.array(view.obs))
 
     def act(self, observations: Any) -> Any:
         """Actions for a :class:`~coopnav_env.views.BeliefView`, a PettingZoo dict, a flat

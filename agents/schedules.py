@@ -8,7 +8,8 @@ surfaces when:
 ``round_robin``  nobody surfaces (the paper's Table I setting).
 ``fig7``         FAUV 1 is always commanded to the surface (Fig. 7).
 ``fig8``         every ``interval`` s (100 s; slots k = 20, 40, ...) one FAUV
-                 drawn at random (the policy's own generator) goes up for the
+                 drawn at random (keyed by the policy's seed, the episode and the
+                 event: the same in any batch) goes up for the
                  ascent plus one slot (3 slots with the env defaults, 1 with the
                  paper's instantaneous surfacing), then dives (Fig. 8).
 ``periodic``     every ``every`` slots the next FAUV in turn goes up for the
@@ -29,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from coopnav_env.schedules import EventSchedule, round_robin
+from coopnav_env.views import BeliefView
 from estimators.validation import integer, number
 
 from .base import Policy, spec_of
@@ -96,12 +98,19 @@ class Fig8Schedule(_EventSurfacing):
     interval : float
         Seconds between surfacing events (default 100; a multiple of the slot).
     seed : int, optional
-        Seeds the draws (one per event, kept for its window); :meth:`reset` reseeds.
+        The schedule's own seed (None: a fresh one). Given a
+        :class:`~coopnav_env.views.BeliefView`, event e of an episode surfaces the FAUV
+        drawn from the generator keyed by (seed, the episode's key, e): the same in any
+        batch, at any place of an evaluation. Given observations only (no episode key)
+        the picks come from one generator seeded with ``seed``, in call order (one
+        single env's episodes are reproducible, a batch's depend on the batch).
+        :meth:`reset` with a seed replaces it.
     """
 
     name = "fig8"
     stateful = True
     pick = "random"
+    _keys: np.ndarray | None = None
 
     def __init__(self, env: Any, interval: float = 100.0, seed: int | None = 0) -> None:
         spec = spec_of(env)
@@ -114,11 +123,31 @@ class Fig8Schedule(_EventSurfacing):
         self.reset(seed)
 
     def reset(self, seed: int | None = None) -> None:
-        self.rng = np.random.default_rng(seed)
+        """Forget the running events; ``seed`` (if given) becomes the schedule's seed."""
+        if seed is not None or not hasattr(self, "seed"):
+            self.seed = int(np.random.SeedSequence().entropy) if seed is None else \
+                integer("seed", seed, 0)
+        self.rng = np.random.default_rng(self.seed)
         self.events.reset()
 
+    def act_view(self, view: BeliefView) -> np.ndarray:
+        self._keys = view.episode_key
+        try:
+            return super().act_view(view)
+        finally:
+            self._keys = None
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        self._event = self.layout.slot_index(obs) // self.every
+        return super().act_batch(obs)
+
     def draw(self, B: int) -> np.ndarray:
-        return self.rng.integers(1, self.spec.n_fauvs + 1, size=B)
+        n = self.spec.n_fauvs
+        if self._keys is None:  # observations only: one generator, in call order
+            return self.rng.integers(1, n + 1, size=B)
+        return np.array([np.random.default_rng([self.seed, int(k[0]), int(k[1]), int(e)])
+                         .integers(1, n + 1) for k, e in zip(self._keys, self._event)],
+                        np.int64)
 
 
 class PeriodicSurfacing(_EventSurfacing):

@@ -80,7 +80,7 @@ def main() -> None:
     fixed_kw = {"estimator": args.estimator}  # the paper's schedules: no budget (Fig. 7: 600 s)
     for name, extra in policies:
         env_kw = kw if name == "greedy" else fixed_kw
-        pol = make_policy(name, env_kw, seed=args.seed, **extra)
+        pol = make_policy(name, env_kw, **extra)  # the policy seed is its own (0)
         results.append(evaluate_policy(pol, episodes=args.episodes, seed=args.seed,
                                        env_kwargs=env_kw, name=name))
     for path in args.model:

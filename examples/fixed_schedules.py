@@ -42,7 +42,7 @@ def main() -> None:
     results = []
     for name, extra in (("round_robin", {}), ("fig7", {}), ("fig8", {}),
                         ("periodic", {"surfacing_seconds_per_hour": args.surfacing_per_hour})):
-        pol = make_policy(name, kw, seed=args.seed, **extra)
+        pol = make_policy(name, kw, **extra)  # the policy seed is its own (0)
         results.append(evaluate_policy(pol, episodes=args.episodes, seed=args.seed,
                                        env_kwargs=kw, name=name))
     print(format_table(results, baseline="fig8"))

@@ -47,7 +47,7 @@ VALIDATION_SEED = 1_100_000_000
 
 def _evaluate(name: str, task: str, episodes: int, seed: int) -> EvalResult:
     kw = {"task": task}
-    pol = make_policy(name, kw, seed=seed)
+    pol = make_policy(name, kw)  # the policy seed is its own (0), not the episodes'
     return evaluate_policy(pol, episodes=episodes, seed=seed, env_kwargs=kw,
                            n_envs=min(episodes, 100), name=name)
 

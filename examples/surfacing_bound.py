@@ -47,7 +47,7 @@ def main() -> None:
     args = ap.parse_args()
     plain = {"estimator": "alg2"}
     budget = resolve_budget("fig8", plain)
-    runs = [("fig8", make_policy("fig8", plain, seed=args.seed), plain),
+    runs = [("fig8", make_policy("fig8", plain), plain),
             ("all_surfaced", AllSurfaced(plain), plain),
             ("fig7", make_policy("fig7", plain), plain)]
     for k, thr in ((1, 1.0), (4, 0.5), (8, 0.25), (8, 0.0)):

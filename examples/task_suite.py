@@ -46,7 +46,7 @@ def run_task(task, policies, episodes: int, seed: int) -> dict:
     out = {"task": task.id, "episodes": episodes, "seed": seed, "policies": {}}
     for name in policies:
         extra = {"surfacing_seconds_per_hour": "budget"} if name == "periodic" else {}
-        pol = make_policy(name, kw, seed=seed, **extra)
+        pol = make_policy(name, kw, **extra)  # the policy's own seed (0), not the episodes'
         r = evaluate_policy(pol, episodes=episodes, seed=seed, env_kwargs=kw,
                             n_envs=min(episodes, 100), name=name, progress=sys.stderr.isatty())
         out["policies"][name] = {"summary": r.summary(),

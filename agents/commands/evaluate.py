@@ -8,7 +8,9 @@ heuristic (``greedy``), the look-ahead planner (``planner``), a trained model
 or, with ``--task``, the task's shipped model (``pretrained``: central,
 ``pretrained-decentralized``: one actor per agent). Episodes use seeds
 ``--seed .. --seed + episodes - 1`` (default start ``10**9``: training seeds
-are below it; a model evaluated on seeds it was trained on is refused).
+are below it; a model evaluated on seeds it was trained on is refused). The policy
+has a seed of its own (``--policy-seed``, default 0): an episode's result depends on
+its seed and the policy's seed only, not on ``--n-envs`` or ``--seed``'s start.
 
 Printed per policy: the mean CAUV and FAUV eq. 7 errors, the team's seconds
 away from depth (surfacing seconds) and number of surfacings, the episode
@@ -53,10 +55,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="budget of --policy periodic in vehicle-seconds per hour (default 750)")
     p.add_argument("--threshold", type=float, default=None,
                    help="--policy greedy: FAUV position std (m) that triggers surfacing")
+    p.add_argument("--policy-seed", type=int, default=0, metavar="SEED",
+                   help="the policy's own seed (fig8's picks, the planner's imagined "
+                        "futures; default 0): with each episode's seed it decides the "
+                        "policy's draws, whatever --seed and --n-envs are")
     p.add_argument("--n-envs", type=positive_int, default=100,
-                   help="episodes simulated at once (default 100; does not change results, "
-                        "except the planner's and the privileged reference's: they draw "
-                        "their imagined futures batch by batch)")
+                   help="episodes simulated at once (default 100; never changes results)")
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
     p.add_argument("--out", metavar="FILE", help="also write the JSON result to FILE (atomic)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -109,6 +113,9 @@ def run(args: argparse.Namespace) -> int:
     seed = EVAL_SEED if args.seed is None else args.seed
     if seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, got {seed}")
+    if args.policy_seed < 0:
+        raise ValueError(f"--policy-seed must be a non-negative integer, got "
+                         f"{args.policy_seed}")
     kw, meta = env_kwargs_for(args)
     if meta is not None:
         rng = training_seed_range(meta)
@@ -125,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
         if args.policy != "greedy":
             raise ValueError("--threshold applies to --policy greedy only")
         extra["threshold_m"] = args.threshold
-    policy = make_policy(args.policy, kw, seed=seed, **extra)
+    policy = make_policy(args.policy, kw, seed=args.policy_seed, **extra)
     res = evaluate_policy(policy, episodes=args.episodes, seed=seed, env_kwargs=kw,
                           n_envs=args.n_envs, progress=show_progress(args), name=args.policy)
     summary = res.summary()
