@@ -41,6 +41,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -56,20 +57,22 @@ RULES = ("greedy", "joint", "joint_cauv", "blockdiag", "joint_team")
 # --------------------------------------------------------------------------
 # the joint gain
 # --------------------------------------------------------------------------
-def joint_gains(core, range_var: float, team_weights: tuple[float, float] = (3.15, 0.15)
+def joint_gains(view, range_var: float, team_weights: tuple[float, float] = (3.15, 0.15)
                 ) -> dict[str, np.ndarray]:
     """(B, n) CAUV x, y variance removed by a range to FAUV i, per variant (module doc),
-    from the CAUV's Alg2 SEKF (``core.est``: ``x`` (B, 3N), ``P`` (B, 3N, 3N)); read only.
+    from the CAUV's Alg2 SEKF in a belief view's filter state (``view.state.filters``:
+    ``x`` (B, 3N), ``P`` (B, 3N, 3N)).
 
     ``joint_team``: ``team_weights`` (w_C, w_F) times the *std* reductions of the CAUV and
     of FAUV i (sqrt of the x, y trace) in the same joint update: the planner's cost in
     one step (CAUV belief std over its range horizon, plus the terminal term's share of
     the team's mean std)."""
-    est = core.est
-    if not isinstance(est, Alg2SlamEKF):
+    filters = view.state.filters
+    if not issubclass(filters.kind, Alg2SlamEKF):
         raise ValueError(f"the joint gain reads Alg2's SEKF: the task's estimator must be "
-                         f"'alg2' (or a subclass), got {type(est).__name__}")
-    mean, cov = est.beliefs()
+                         f"'alg2' (or a subclass), got {filters.kind.__name__}")
+    est = SimpleNamespace(**filters.state)
+    mean, cov = view.mean, view.cov
     B, N = mean.shape[:2]
     out = {k: np.empty((B, N - 1)) for k in ("joint", "joint_cauv", "blockdiag", "joint_team")}
     for i in range(1, N):
@@ -122,18 +125,15 @@ class JointGainGreedy(GeometricGreedy):
     """Greedy's surfacing events + the joint-gain range target (reads the env's SEKF)."""
 
     name = "joint_greedy"
-    uses_core = True
+    needs_view = True  # it reads the filters' SEKF
 
-    def act_core(self, core) -> np.ndarray:
-        obs = core.obs
+    def act_view(self, view) -> np.ndarray:
+        obs = view.obs
         self._state(obs)
         a = np.zeros((obs.shape[0], 1 + self.spec.n_fauvs), np.int64)
-        a[:, 0] = pick(joint_gains(core, self.spec.range_var)["joint"], obs, self.layout)
+        a[:, 0] = pick(joint_gains(view, self.spec.range_var)["joint"], obs, self.layout)
         a[:, 1:], self.holds = self.surfacing(obs, self.holds)
         return a
-
-    def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        raise ValueError("JointGainGreedy reads the env's SEKF: drive it with act_core(core)")
 
 
 # --------------------------------------------------------------------------
@@ -149,12 +149,9 @@ def rollout(task: str, episodes: int, seed: int, replan_seed: int | None = None
 
     planner = make_policy("planner", {"task": task})
     greedy = make_policy("greedy", {"task": task})
-    planner.reset(seed)
-    greedy.reset(seed)
     rules = RULES
     if replan_seed is not None:
         other = make_policy("planner", {"task": task}, seed=replan_seed)
-        other.reset(seed)
         rules = RULES + ("planner_2",)
     config = make_env_config(task=task)
     core = Core(config, episodes)  # the engine of the vector env, episode b on seed + b
@@ -168,8 +165,9 @@ def rollout(task: str, episodes: int, seed: int, replan_seed: int | None = None
     rec["greedy_gain"] = np.zeros((episodes, T, n))
     err = np.zeros(episodes)
     for k in range(T):
-        o = core.obs.copy()
-        g = joint_gains(core, rv)
+        view = core.belief_view()
+        o = np.array(view.obs)
+        g = joint_gains(view, rv)
         rec["obs"][:, k] = o
         rec["gain"][:, k] = g["joint"]
         rec["p_deliver"][:, k] = lay.table(o, "p_deliver")
@@ -178,8 +176,8 @@ def rollout(task: str, episodes: int, seed: int, replan_seed: int | None = None
         rec["greedy"][:, k] = greedy.act_batch(o)[:, 0]
         rec["greedy_gain"][:, k] = greedy.gains(o, update=False)
         if replan_seed is not None:
-            rec["planner_2"][:, k] = other.act_core(core)[:, 0]
-        a = planner.act_core(core)
+            rec["planner_2"][:, k] = other.act(view)[:, 0]
+        a = planner.act(view)
         rec["planner"][:, k] = a[:, 0]
         core.step(a[:, 0], a[:, 1:] == 1)  # the planner's actions are within the masks
         err += core.err[:, 0]

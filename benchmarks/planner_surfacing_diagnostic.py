@@ -5,8 +5,9 @@ batched); in every slot where it weighs surfacing and greedy would start an even
 (some FAUV is eligible: greedy then starts the one of highest priority at once), the
 planner's own choice is counted as: the same FAUV, another FAUV, or none (it waits).
 It also counts the events each started in the episode and the slot of their first
-start. The planner decides from the env's beliefs only; greedy's choice is the first
-of the planner's start options (they are greedy's eligible FAUVs by its priority).
+start. The planner decides from the env's belief view only; greedy's choice is the first
+of the planner's start options (they are greedy's eligible FAUVs by its priority;
+:meth:`agents.planner.LookaheadPlanner.last_decision`).
 
     python benchmarks/planner_surfacing_diagnostic.py --task coopnav/DeepSurfacing-v1
 
@@ -47,30 +48,32 @@ def diagnose(task: str, episodes: int, seed: int, batch: int = 32,
         B = min(batch, episodes - done)
         venv = TrainingVectorEnv(num_envs=B, train_seed=0, shield=False, events=False, **kw)
         planner = teacher_policy("planner", venv.config)
-        planner.reset(seed)
+        planner.reset()
         venv.reset(seed=[seed + done + b for b in range(B)])
         waits = np.zeros(B)
         offers = np.zeros(B)
         first = np.full(B, np.nan)
         for _ in range(venv.config.max_steps):
-            core = venv.core
-            steps = core.steps
-            a = planner.act_core(core)
-            if planner.weighs_surfacing(steps):
-                ls = planner.last_scores
-                chosen = ls["start"][np.arange(B), np.argmin(ls["score"], axis=1)]
-                # the planner's start options are "none" and then the eligible FAUVs by
-                # greedy's priority, so the first option after "none" is greedy's own start
-                # (0 where no FAUV may start: no option after "none")
-                g = ls["start"][:, 1] if ls["start"].shape[1] > 1 else np.zeros(B, np.int64)
-                offer = g > 0
-                counts["same"] += int((offer & (chosen == g)).sum())
-                counts["other"] += int((offer & (chosen > 0) & (chosen != g)).sum())
-                counts["wait"] += int((offer & (chosen == 0)).sum())
-                waits += offer & (chosen == 0)
-                offers += offer
-                new = np.isnan(first) & (chosen > 0)
-                first[new] = steps
+            view = venv.belief_view()
+            a = planner.act(view)
+            d = planner.last_decision()
+            # per copy, the planner's start options are "none" and then the eligible FAUVs
+            # by greedy's priority, so its first start after "none" is greedy's own start
+            # (0 where no FAUV may start, or in a slot that does not weigh surfacing)
+            g = np.zeros(B, np.int64)
+            for b in range(B):
+                starts = d.start[d.copy == b]
+                g[b] = starts[starts > 0][0] if d.weighs_surfacing[b] and \
+                    (starts > 0).any() else 0
+            chosen = d.start[d.chosen]
+            offer = g > 0
+            counts["same"] += int((offer & (chosen == g)).sum())
+            counts["other"] += int((offer & (chosen > 0) & (chosen != g)).sum())
+            counts["wait"] += int((offer & (chosen == 0)).sum())
+            waits += offer & (chosen == 0)
+            offers += offer
+            new = np.isnan(first) & (chosen > 0) & d.weighs_surfacing
+            first[new] = view.slot[new]
             venv.step(a)
         per_ep.append(np.where(offers > 0, waits / np.maximum(offers, 1), np.nan))
         first_planner += first.tolist()
@@ -89,7 +92,7 @@ class Hybrid(Policy):
     """The planner's and a trained model's decisions mixed: ``surfacing_from`` is
     ``"planner"`` (the model ranges) or ``"model"`` (the planner ranges)."""
 
-    uses_core = True
+    needs_view = True  # the planner's part branches the filters
 
     def __init__(self, env, model: str, surfacing_from: str, seed: int) -> None:
         super().__init__(env)
@@ -103,9 +106,9 @@ class Hybrid(Policy):
         self.planner.reset(seed)
         self.model.reset(seed)
 
-    def act_core(self, core):
-        ap = self.planner.act_core(core)
-        am = self.model.act(core.obs)
+    def act_view(self, view):
+        ap = self.planner.act(view)
+        am = self.model.act(view)
         if self.surfacing_from == "planner":
             a = ap.copy()
             a[:, 0] = am[:, 0]
@@ -113,7 +116,7 @@ class Hybrid(Policy):
         a = am.copy()
         a[:, 0] = ap[:, 0]
         if self.model.events is not None:
-            self.planner.holds = self.model.events.holds_left.copy()
+            self.planner.sync_events(self.model.events)
         return a
 
 
@@ -123,10 +126,10 @@ def hybrid(task: str, model: str, episodes: int, seed: int = EVAL_SEED,
     kw = {"task": task} | ({"mission_time": mission_time} if mission_time else {})
     run = lambda pol: evaluate_policy(pol, episodes=episodes, seed=seed, env_kwargs=kw,  # noqa: E731
                                       n_envs=min(episodes, 100))
-    base = run(make_policy("planner", kw, seed=seed))
+    base = run(make_policy("planner", kw))
     rows = {"planner": base, "model": run(load_policy(model, env=kw))}
     for src in ("planner", "model"):
-        h = Hybrid(kw, model, src, seed)
+        h = Hybrid(kw, model, src, seed=0)
         rows[h.name] = run(h)
     out = {"task": task, "model": model, "episodes": episodes, "seed": seed, "rows": {}}
     for name, r in rows.items():

@@ -11,10 +11,9 @@ import numpy as np
 import pytest
 
 from agents import Policy
-from agents.evaluation import METRICS, evaluate_policy, make_policy, policy_names, \
-    register_policy
+from agents.evaluation import METRICS, evaluate_policy, make_policy, policy_names, register_policy
 from agents.planner import LookaheadPlanner
-from coopnav_env.env import Core, CoopNavParallelEnv, make_env_config
+from coopnav_env.env import CoopNavParallelEnv, Core, make_env_config
 from coopnav_env.rng import RunStreams, StreamBank
 from coopnav_env.vector_env import CoopNavVectorEnv
 from coopnav_env.views import BeliefView, PrivilegedView

@@ -41,7 +41,7 @@ def _core(slots: int) -> tuple[Core, float]:
 def test_joint_gain_is_the_joseph_update(diag):
     core, rv = _core(12)
     est = core.est
-    g = diag.joint_gains(core, rv)
+    g = diag.joint_gains(core.belief_view(), rv)
     mean, cov = est.beliefs()
     B, N = mean.shape[:2]
     assert np.all(g["joint"] > 0)
@@ -71,7 +71,7 @@ def test_joint_gain_is_the_joseph_update(diag):
 
 def test_without_correlations_joint_is_blockdiag(diag):
     core, rv = _core(0)  # the start: no cross-covariances yet
-    g = diag.joint_gains(core, rv)
+    g = diag.joint_gains(core.belief_view(), rv)
     np.testing.assert_allclose(g["joint"], g["blockdiag"], rtol=1e-12)
 
 

@@ -26,8 +26,8 @@ def test_counts_cover_every_offer_and_repeat_bit_identically(diag):
     assert all(0.0 <= v <= 1.0 for v in a["share"].values())
     # the planner sometimes takes greedy's own pick (it is among its candidates)
     assert a["share"]["same"] > 0
-    # repeatable for a given batch size (the planner's search itself depends on the batch)
-    b = diag.diagnose("coopnav/Spread-v1", episodes=3, seed=90_000_000, batch=2,
+    # the same counts in batches of another size (the planner is independent of its batch)
+    b = diag.diagnose("coopnav/Spread-v1", episodes=3, seed=90_000_000, batch=3,
                       mission_time=300.0)
     assert a == b
 
@@ -55,12 +55,12 @@ def test_hybrid_takes_each_component_from_its_source(diag, source):
     core = Core(cfg, 3)
     core.reset([np.random.SeedSequence(s) for s in (7, 8, 9)])
     planner, student = make_policy("planner", kw, seed=1), load_policy(model, env=kw)
-    planner.reset(1)
-    student.reset(1)
+    planner.reset()
+    student.reset()
     h = diag.Hybrid(kw, model, source, seed=1)
-    h.reset(1)
-    ap, am = planner.act_core(core), student.act(core.obs)
-    a = h.act_core(core)
+    h.reset()
+    ap, am = planner.act(core.belief_view()), student.act(core.obs)
+    a = h.act(core.belief_view())
     rng, surf = (am, ap) if source == "planner" else (ap, am)
     np.testing.assert_array_equal(a[:, 0], rng[:, 0])
     np.testing.assert_array_equal(a[:, 1:], surf[:, 1:])
