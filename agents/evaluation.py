@@ -90,7 +90,7 @@ def _greedy(env: Any, seed: int | None, **kwargs: Any) -> Policy:
     from .base import spec_of
 
     if spec_of(env).layout.has("cauv.fauv_1.rel_x"):  # geometry in the observations
-        from .planner import GeometricGreedy
+        from .geometric_greedy import GeometricGreedy
 
         return GeometricGreedy(env, **kwargs)
     from .heuristic import InformationGreedy

@@ -1,57 +1,51 @@
-r"""Geometry-aware greedy scheduling and belief-space look-ahead planners.
-
-:class:`GeometricGreedy` (``greedy`` on v1 observations) ranges the FAUV whose
-range most reduces the CAUV's expected position variance *along the estimated
-line of sight*, weighted by the probability that the exchange is delivered:
-with :math:`u_i` the unit vector from the CAUV to FAUV i's reported position,
-:math:`v_i = u_i^T P_C u_i` and :math:`f_i = u_i^T P_i u_i` (the CAUV's and FAUV
-i's position covariances from the observation) and :math:`p_i` the delivery
-probability,
-
-.. math:: g_i = p_i \frac{v_i^2}{v_i + f_i + R}
-
-(a scalar Kalman update along :math:`u_i`). A FAUV starts a surfacing *event*
-(ascent, GPS acquisition, ``dwell`` slots at the surface, dive; the command is
-held until the event ends) when its position std exceeds ``threshold_m``, at
-most ``max_away`` FAUVs are away, the whole event fits the budget beside the
-dives still owed and the spending keeps to a linear pace; among candidates the
-largest :math:`p_i \sigma_i` goes first (a FAUV the CAUV can reach afterwards).
-Everything comes from the observation, read by name.
+r"""Belief-space look-ahead planners: the ``planner`` and the ``privileged`` reference.
 
 :class:`LookaheadPlanner` (``planner``) is a *rollout* planner in belief space.
 Every slot, for each copy it scores candidate first decisions (the range target
 and whether to start a surfacing event, jointly) by simulating ``samples``
-imagined futures over ``horizon`` slots on a World of its own, with its own
-random streams, continuing with the greedy policy after the first slot, and
-keeps the decision with the lowest mean CAUV error over the horizon (plus a
-terminal term on the team's uncertainty). Imagined truths are drawn from the
-estimator beliefs, N(mean, P) per vehicle: the planner reads beliefs, the
-contact table and the schedule state of the env (:meth:`coopnav_env.env.Core.snapshot`),
-**never the truth**. The same ``samples`` futures are shared by every
-candidate (common random numbers), so candidates are compared on equal
-futures. Channel losses follow the task's delivery model (range-dependent
-where the task has one). Cost per decision: ``candidates x samples x horizon``
-simulated slots (``decision_ms`` in ``coopnav evaluate``).
+imagined futures over a horizon on a Core of its own, continuing with the greedy
+policy (:class:`~agents.geometric_greedy.GeometricGreedy`) after the first slot, and
+keeps the decision with the lowest mean cost over the horizon (the CAUV's belief
+std per slot, plus a terminal term on the team's uncertainty). Imagined truths are
+drawn from the estimator beliefs, N(mean, P) per vehicle: the planner decides from
+a :class:`~coopnav_env.views.BeliefView` (beliefs, contact table, schedule state and
+a value-type snapshot of the filters it branches from), **never the truth**. The
+``samples`` futures of a copy are shared by all its candidates (common random
+numbers), so candidates are compared on equal futures. Channel losses follow the
+task's delivery model (range-dependent where the task has one).
 
-**Batch dependence.** Unlike the env and the other policies, the search is not
-independent of the batch it runs in: one generator draws the imagined truths of
-every copy, the imagined worlds' streams run on from decision to decision, and a
-batch weighs surfacing over the long horizon as soon as one of its copies may start
-an event. The same episode therefore gets slightly different decisions in batches
-of different sizes (on DeepSurfacing, 20-min episodes, per-episode CAUV errors
-within 4 % of each other in batches of 1, 2 and 4). Results are reproducible for a
-given batch size; the suite and the tables use batches of 100.
+**Candidates and horizons, per copy.** A copy's candidates are its best range
+targets by the greedy gain (FAUVs in transit are no candidates; silence only when
+every FAUV is) times the surfacing starts it may weigh: "none", and every
+``surface_stride`` slots of its episode the best eligible events by the greedy
+priority. There are no duplicates. A copy that may start an event weighs them over
+``horizon`` slots; the others compare range targets over ``range_horizon`` slots;
+a copy with a single candidate is not simulated at all. All (copy, candidate,
+sample) imagined runs of one slot and horizon are one batch of the core's kernels.
+Cost per decision: ``candidates x samples x horizon`` simulated slots of that copy
+(``decision_ms`` in ``coopnav evaluate``; :meth:`LookaheadPlanner.last_decision`
+shows the candidates and their scores).
 
-:class:`PrivilegedReference` (``privileged``) is the same search started from
-the **true** state of the episode (poses and gyro biases), still averaging
-over futures it samples itself: it never reads the episode's own future
-noise. It measures what perfect knowledge of the present would be worth (a
-reference for better sensors, not a target for causal policies).
+**Batch independence.** Every random number of an imagined future (the start truth,
+the gyro biases and current where the scenario draws them, the odometry, range,
+channel and GPS noise) comes from a counter-based stream keyed by (planner seed,
+the copy's episode key, slot, sample) (:class:`coopnav_env.rng.KeyedDraws`): it
+never runs on from one decision to the next, and it does not depend on how many
+copies or candidates share the batch. The episode key is opaque
+(:func:`coopnav_env.rng.episode_keys`): it cannot recreate the episode's own
+streams. An episode's decisions therefore depend on its seed and the planner's seed
+alone: bit-identical alone or in any batch, at any place of an evaluation.
+
+:class:`PrivilegedReference` (``privileged``) is the same search started from the
+**true** state of the episode (poses, gyro biases and current, from a
+:class:`~coopnav_env.views.PrivilegedView`), scoring the imagined futures by the
+error itself and still averaging over futures it samples itself: it never reads the
+episode's own future noise. It measures what perfect knowledge of the present would
+be worth (a reference for better sensors, not a target for causal policies).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -60,198 +54,66 @@ from typing import Any
 import numpy as np
 
 from coopnav_env.rng import DrawBuffer, KeyedDraws
-from coopnav_env.schedules import SurfacingEvents, event_fits
+from coopnav_env.schedules import SurfacingEvents
 from coopnav_env.views import BeliefView, PrivilegedView
 from coopnav_env.world import World
 from estimators.validation import integer, number
 
-from .base import Policy, check_surfacing_rule, shield_surfacing
+from .geometric_greedy import GeometricGreedy
 
 __all__ = ["GeometricGreedy", "LookaheadPlanner", "PrivilegedReference", "PlannerDecision"]
-
-
-class GeometricGreedy(Policy):
-    """Line-of-sight information-greedy ranging and paced surfacing events (module doc).
-
-    Parameters
-    ----------
-    env : the env (or its config); its observations must carry the v1 geometry.
-    threshold_m : float
-        A FAUV may surface when its own position std exceeds this (m).
-    dwell : int
-        Slots at the surface per event (after the ascent and acquisition).
-    max_away : int
-        At most this many FAUVs away from depth at once.
-    pace_events : float
-        How many events the spending may run ahead of a linear schedule.
-    los_weight : float
-        The variances in the gain are ``los_weight`` times the variance along the
-        line of sight plus ``1 - los_weight`` times the mean of the two axes (0: the
-        v0 heuristic's isotropic model, 1: the line of sight alone). The default 0.5
-        was picked on training seeds 0..99 of Paper, Spread, LargeTeam and
-        Heterogeneous among 0, 0.5 and 1 (never the worst, best on average; the
-        three are within 3 % of each other on Paper).
-    """
-
-    name = "greedy"
-    stateful = True
-
-    def __init__(self, env: Any, threshold_m: float = 1.0, dwell: int = 1, max_away: int = 1,
-                 pace_events: float = 1.0, los_weight: float = 0.5) -> None:
-        super().__init__(env)
-        self.los_weight = number("los_weight", los_weight, 0.0, 1.0)
-        lay = self.layout
-        if not lay.has("cauv.fauv_1.rel_x"):
-            raise ValueError(f"GeometricGreedy needs observations with geometry (v1), got "
-                             f"{lay.version}; use agents.heuristic.InformationGreedy on v0")
-        check_surfacing_rule(self.spec, threshold_m, dwell, max_away, pace_events)
-        self.threshold_m = float(threshold_m)
-        self.max_away = max_away
-        self.pace_events = float(pace_events)
-        s = self.spec
-        self.hold = s.event_hold(dwell)
-        self.event_cost = s.event_cost(dwell)
-        # per-axis dead-reckoning variance growth per slot (m^2), from the CAUV's Q
-        q = np.asarray(s.q, float).reshape(-1, 3)[0]
-        self.growth = 0.5 * (q[0] + q[1]) * s.dt * s.observation_time
-        self.reset()
-
-    def reset(self, seed: int | None = None) -> None:
-        self.holds = np.zeros((0, self.spec.n_fauvs), np.int64)
-        self.w = np.ones((0, self.spec.n_fauvs))
-
-    # ------------------------------------------------------------------ parts
-    def gains(self, obs: np.ndarray, update: bool = True) -> np.ndarray:
-        """(B, n) expected variance removed along the line of sight by a range to FAUV i
-        (times its delivery probability); -inf for a FAUV in transit.
-
-        The CAUV's variance along FAUV i's line of sight is scaled by a weight
-        :math:`w_i` that keeps what the marginal covariances do not show: a range
-        to FAUV i correlates the two, so the next range to the same FAUV tells less.
-        Every slot the weights gain the dead-reckoning growth, the direction of the
-        range just delivered (contact age 0) loses the scalar update, and they are
-        renormalized to mean 1 (``update``: advance them by one slot).
-        """
-        lay, R = self.layout, self.spec.range_var
-        sx, sy = lay.own(obs, "cov_sx", "cauv"), lay.own(obs, "cov_sy", "cauv")
-        rho = lay.own(obs, "cov_rho", "cauv")
-        rx, ry = lay.table(obs, "rel_x"), lay.table(obs, "rel_y")
-        d = np.maximum(np.hypot(rx, ry), 1e-9)
-        ux, uy = rx / d, ry / d
-        fx, fy, fr = lay.own(obs, "cov_sx"), lay.own(obs, "cov_sy"), lay.own(obs, "cov_rho")
-        a = self.los_weight
-        v_los = (ux * sx[:, None]) ** 2 + (uy * sy[:, None]) ** 2 \
-            + 2 * ux * uy * (rho * sx * sy)[:, None]
-        v = a * v_los + (1 - a) * 0.5 * (sx * sx + sy * sy)[:, None]
-        f = a * ((ux * fx) ** 2 + (uy * fy) ** 2 + 2 * ux * uy * fr * fx * fy) \
-            + (1 - a) * 0.5 * (fx * fx + fy * fy)
-        v = self._weights(obs, v, f) * v if update else self.w * v
-        g = lay.table(obs, "p_deliver") * v * v / (v + f + R)
-        return np.where(lay.in_transit(obs), -np.inf, g)
-
-    def _weights(self, obs: np.ndarray, v: np.ndarray, f: np.ndarray) -> np.ndarray:
-        B = obs.shape[0]
-        if self.w.shape[0] != B:
-            self.w = np.ones((B, self.spec.n_fauvs))
-        k = self.layout.slot_index(obs)
-        self.w[k == 0] = 1.0
-        started = (k > 0)[:, None]
-        v_prev = self.w * v + np.where(started, self.growth, 0.0)
-        just = (self.layout.raw(obs, "cauv.fauv_{i}.time_since_contact") == 0.0) & started
-        v_post = np.where(just, v_prev - v_prev * v_prev / (v_prev + f + self.spec.range_var),
-                          v_prev)
-        w = v_post / np.maximum(v, 1e-12)
-        w = w / np.maximum(w.mean(axis=1, keepdims=True), 1e-12)
-        self.w = np.where(started, w, self.w)
-        return self.w
-
-    def targets(self, obs: np.ndarray) -> np.ndarray:
-        g = self.gains(obs)
-        best = np.argmax(g, axis=1)
-        ok = np.isfinite(g[np.arange(obs.shape[0]), best])
-        return np.where(ok, best + 1, 0)
-
-    def eligible(self, obs: np.ndarray, holds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(B, n) FAUVs that may start an event now, and their priority p_i sigma_i."""
-        lay, s = self.layout, self.spec
-        std = lay.own(obs, "position_std")
-        away = lay.in_transit(obs) | lay.surfaced(obs)
-        holding = holds > 0
-        busy = (holding | away).sum(axis=1)
-        ok = event_fits(s, obs, away | holding, self.event_cost, self.pace_events)
-        ok &= busy < self.max_away
-        cand = (~away) & (~holding) & (std > self.threshold_m) & ok[:, None]
-        prio = lay.table(obs, "p_deliver") * std
-        return cand, np.where(cand, prio, -np.inf)
-
-    def surfacing(self, obs: np.ndarray, holds: np.ndarray,
-                  start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(B, n) surfacing commands and the updated holds; ``start`` (B,) forces a choice
-        of event to start (0: none, i: FAUV i), else the greedy's own choice."""
-        B, n = holds.shape
-        if start is None:
-            cand, prio = self.eligible(obs, holds)
-            best = np.argmax(prio, axis=1)
-            start = np.where(cand[np.arange(B), best], best + 1, 0)
-        holds = holds.copy()
-        b = np.nonzero(start > 0)[0]
-        holds[b, start[b] - 1] = self.hold
-        up = holds > 0
-        a = np.zeros((B, 1 + n), np.int64)
-        a[:, 1:] = up
-        a = shield_surfacing(obs, a, self.spec, priority=holds.astype(float))
-        holds = np.where(up & (a[:, 1:] == 0), 0, np.maximum(holds - 1, 0))
-        return a[:, 1:], holds
-
-    def _state(self, obs: np.ndarray) -> None:
-        B = obs.shape[0]
-        if self.holds.shape[0] != B:
-            self.holds = np.zeros((B, self.spec.n_fauvs), np.int64)
-        self.holds[self.layout.slot_index(obs) == 0] = 0
-
-    def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        self._state(obs)
-        a = np.zeros((obs.shape[0], 1 + self.spec.n_fauvs), np.int64)
-        a[:, 0] = self.targets(obs)
-        a[:, 1:], self.holds = self.surfacing(obs, self.holds)
-        return a
 
 
 @dataclass(frozen=True, eq=False)
 class PlannerDecision:
     """The candidates of the planner's last decision and their scores (flat over copies).
 
-    Candidate ``c`` belongs to copy ``copy[c]`` (ascending; each copy's candidates in
-    order: range targets by the greedy gain, then for each the surfacing starts, "none"
-    first) and is the first decision (``target[c]``, ``start[c]``: 0 for no event, i
-    for FAUV i's). ``score[c]`` is its mean cost over the samples (lower is better);
-    NaN where the copy had one candidate only (nothing to decide: not simulated).
-    Per copy: ``chosen`` (B,) the index of its choice in the flat arrays, ``horizon``
-    (B,) the slots simulated (0: not simulated) and ``weighs_surfacing`` (B,) whether
-    this slot was one where it may weigh starting an event (every ``surface_stride``
-    slots of its own episode).
+    Candidate ``c`` belongs to copy ``copy[c]`` (ascending) and is a first decision:
+    range ``target[c]`` and surfacing ``start[c]`` (0: no event, i: FAUV i's). ``stage[c]``
+    is the comparison it was part of: 0, the range targets (no event; ``range_horizon``
+    slots), 1, the surfacing starts (``horizon`` slots; with ``search="staged"`` all with
+    the target stage 0 chose). ``horizon[c]`` is the slots simulated (0: a copy's only
+    candidate, nothing to decide) and ``score[c]`` its mean cost over the samples (lower
+    is better; NaN where not simulated). Per copy: ``chosen`` (B,) the index of its choice
+    in the flat arrays and ``weighs_surfacing`` (B,) whether this slot was one where it
+    may weigh starting an event (every ``surface_stride`` slots of its own episode).
     """
 
     copy: np.ndarray
     target: np.ndarray
     start: np.ndarray
+    stage: np.ndarray
+    horizon: np.ndarray
     score: np.ndarray
     chosen: np.ndarray
-    horizon: np.ndarray
     weighs_surfacing: np.ndarray
 
+    def final(self) -> np.ndarray:
+        """(C,) bool: the candidates of the comparison each copy's choice came from."""
+        return self.stage == self.stage[self.chosen][self.copy]
+
     def padded(self, fill: float = np.inf) -> dict[str, np.ndarray]:
-        """``target``, ``start`` and ``score`` as (B, K) arrays, K the largest candidate
-        count of a copy; the missing entries are -1, -1 and ``fill``."""
+        """``target``, ``start`` and ``score`` of the :meth:`final` comparisons as (B, K)
+        arrays, K the largest candidate count of one; the missing entries are -1, -1 and
+        ``fill``."""
         B = len(self.chosen)
-        counts = np.bincount(self.copy, minlength=B)
-        pos = np.arange(len(self.copy)) - np.repeat(np.cumsum(counts) - counts, counts)
+        keep = self.final()
+        copy = self.copy[keep]
+        counts = np.bincount(copy, minlength=B)
+        pos = np.arange(len(copy)) - np.repeat(np.cumsum(counts) - counts, counts)
         K = int(counts.max()) if B else 0
         out = {"target": np.full((B, K), -1, np.int64), "start": np.full((B, K), -1, np.int64),
                "score": np.full((B, K), fill)}
         for name in out:
-            out[name][self.copy, pos] = getattr(self, name)
+            out[name][copy, pos] = getattr(self, name)[keep]
         return out
+
+
+def first_min(copy: np.ndarray, score: np.ndarray, B: int) -> np.ndarray:
+    """(B,) index of the lowest score of each copy (``copy`` ascending, every copy present;
+    ties: the first; a NaN only where it is the copy's only candidate)."""
+    order = np.lexsort((np.arange(len(copy)), score, copy))
+    return order[np.searchsorted(copy[order], np.arange(B))]
 
 
 class LookaheadPlanner(GeometricGreedy):
@@ -281,6 +143,12 @@ class LookaheadPlanner(GeometricGreedy):
         Surfacing events are considered every this many slots of a copy's episode
         (default: a third of an event's held slots, at least 1); in between only range
         targets.
+    search : "staged" or "joint"
+        How range targets and surfacing starts are weighed together: ``staged`` (the
+        default) compares the targets (no event) over ``range_horizon`` slots, then, where
+        an event may start, the starts ("none" included) with the best target over
+        ``horizon`` slots; ``joint`` compares every (target, start) pair over ``horizon``
+        (targets x starts long rollouts instead of targets short + starts long ones).
     cost : "belief" or "error"
         What a rollout scores per slot: the CAUV's belief position std
         sqrt(P_xx + P_yy) at the slot end (``belief``, the default: the filter's
@@ -302,7 +170,8 @@ class LookaheadPlanner(GeometricGreedy):
     def __init__(self, env: Any, horizon: int | None = None, samples: int = 2,
                  targets: int = 3, surface_options: int = 2, terminal_weight: float = 0.2,
                  range_horizon: int = 3, surface_stride: int | None = None,
-                 cost: str | None = None, seed: int = 0, **greedy: Any) -> None:
+                 search: str = "staged", cost: str | None = None, seed: int = 0,
+                 **greedy: Any) -> None:
         self.seed = integer("seed", seed, 0)
         super().__init__(env, **greedy)
         samples, targets = integer("samples", samples, 1), integer("targets", targets, 1)
@@ -319,6 +188,9 @@ class LookaheadPlanner(GeometricGreedy):
         cost = self.default_cost if cost is None else cost
         if cost not in ("belief", "error"):
             raise ValueError(f"cost must be 'belief' or 'error', got {cost!r}")
+        if search not in ("staged", "joint"):
+            raise ValueError(f"search must be 'staged' or 'joint', got {search!r}")
+        self.search = search
         self.cost = cost
         self.horizon = horizon
         self.range_horizon = min(range_horizon, horizon)
@@ -356,38 +228,60 @@ class LookaheadPlanner(GeometricGreedy):
         tg, tv = self._candidate_targets(obs)  # (B, Kt) targets, which are candidates
         weigh = view.slot % self.surface_stride == 0
         sf, sv = self._candidate_starts(obs, weigh)  # (B, Ks) starts (0 first)
-        cb, ct, cs = np.nonzero(tv[:, :, None] & sv[:, None, :])  # ragged, (copy, t, s)
-        cand_t, cand_s = tg[cb, ct], sf[cb, cs]
-        counts = np.bincount(cb, minlength=B)
-        horizon = np.where(sv[:, 1:].any(axis=1), self.horizon, self.range_horizon)
-        horizon = np.where(counts > 1, np.minimum(horizon, self.spec.max_steps - view.slot), 0)
-        score = np.full(len(cb), np.nan)
-        sim = np.nonzero(horizon[cb] > 0)[0]
-        if len(sim):
-            score[sim] = self._scores(view, cb[sim], cand_t[sim], cand_s[sim], horizon)
-        first = np.cumsum(counts) - counts
-        dec = PlannerDecision(copy=cb, target=cand_t, start=cand_s, score=score,
-                              chosen=first, horizon=horizon, weighs_surfacing=weigh)
-        chosen = first + np.argmin(dec.padded(np.inf)["score"], axis=1) if len(sim) else first
-        chosen = np.where(counts > 1, chosen, first)
-        self._last = dec = dataclasses.replace(dec, chosen=chosen)
+        left = self.spec.max_steps - view.slot
+        starts = sv[:, 1:].any(axis=1)  # copies with an event to weigh
+        none = lambda cb: np.zeros(len(cb), np.int64)  # noqa: E731
+        if self.search == "joint":  # every (target, start) pair over the long horizon
+            cb, ti = np.nonzero(tv & ~starts[:, None])
+            parts = [self._stage(view, cb, tg[cb, ti], none(cb), 0, left)]
+            cb, ti, si = np.nonzero(tv[:, :, None] & sv[:, None, :] & starts[:, None, None])
+            parts.append(self._stage(view, cb, tg[cb, ti], sf[cb, si], 1, left))
+        else:  # the targets with no event, then the starts with the best of them
+            cb, ti = np.nonzero(tv)
+            parts = [self._stage(view, cb, tg[cb, ti], none(cb), 0, left)]
+            best_t = parts[0]["target"][first_min(cb, parts[0]["score"], B)]
+            cb, si = np.nonzero(sv & starts[:, None])
+            parts.append(self._stage(view, cb, best_t[cb], sf[cb, si], 1, left))
+        cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        order = np.argsort(cat["copy"], kind="stable")
+        cat = {k: v[order] for k, v in cat.items()}
+        final = cat["stage"] == starts[cat["copy"]]  # the starts where weighed, else targets
+        idx = np.nonzero(final)[0]
+        chosen = idx[first_min(cat["copy"][idx], cat["score"][idx], B)]
+        self._last = PlannerDecision(chosen=chosen, weighs_surfacing=weigh, **cat)
         a = np.zeros((B, 1 + self.spec.n_fauvs), np.int64)
-        a[:, 0] = cand_t[chosen]
-        a[:, 1:], self.holds = self.surfacing(obs, self.holds, start=cand_s[chosen])
+        a[:, 0] = cat["target"][chosen]
+        a[:, 1:], self.holds = self.surfacing(obs, self.holds, start=cat["start"][chosen])
         self.decisions += B
         self.decision_seconds += time.perf_counter() - t0
         return a
 
+    def _stage(self, view: BeliefView, cb: np.ndarray, t: np.ndarray, s: np.ndarray,
+               stage: int, left: np.ndarray) -> dict[str, np.ndarray]:
+        """One comparison of candidates (copy ``cb`` ascending, target ``t``, start ``s``):
+        scored over the range horizon (stage 0) or the long one (stage 1), capped by the
+        slots ``left`` (B,), where a copy has more than one (else not simulated)."""
+        horizon = self.horizon if stage else self.range_horizon
+        counts = np.bincount(cb, minlength=view.batch)
+        h = np.where(counts > 1, np.minimum(horizon, left), 0)[cb]
+        score = np.full(len(cb), np.nan)
+        sim = np.nonzero(h > 0)[0]
+        if len(sim):
+            score[sim] = self._scores(view, cb[sim], t[sim], s[sim], h[sim])
+        return {"copy": cb, "target": t, "start": s, "stage": np.full(len(cb), stage),
+                "horizon": h, "score": score}
+
     def _scores(self, view: BeliefView, cb: np.ndarray, ct: np.ndarray, cs: np.ndarray,
                 horizon: np.ndarray) -> np.ndarray:
-        """Mean imagined cost of candidates (copy ``cb``, first target ``ct``, start
-        ``cs``): one batched rollout of every (candidate, sample) per horizon and slot."""
+        """Mean imagined cost of candidates (copy ``cb``, first target ``ct``, start ``cs``,
+        ``horizon`` slots): one batched rollout of every (candidate, sample) per slot and
+        horizon."""
         M = self.samples
         out = np.empty(len(cb))
-        groups = view.slot[cb] * (self.horizon + 1) + horizon[cb]
+        groups = view.slot[cb] * (self.horizon + 1) + horizon
         for g in np.unique(groups):
             ci = np.nonzero(groups == g)[0]
-            out[ci] = self._rollouts(view, cb[ci], ct[ci], cs[ci], int(horizon[cb[ci[0]]]),
+            out[ci] = self._rollouts(view, cb[ci], ct[ci], cs[ci], int(horizon[ci[0]]),
                                      int(view.slot[cb[ci[0]]])).reshape(len(ci), M).mean(1)
         return out
 
@@ -516,7 +410,7 @@ class LookaheadPlanner(GeometricGreedy):
         from coopnav_env.env import Core
 
         if self._plan is None or self._plan.config is not config:
-            self._plan = Core(config, 1)
+            self._plan = Core(config, 1, errors=self.cost == "error")
             self._plan.world = World(config.scenario, seeds=[np.random.SeedSequence(0)])
         return self._plan
 

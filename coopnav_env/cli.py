@@ -27,19 +27,26 @@ COMMANDS = Registry("command", f"{__package__}.commands",
 
 
 def declared_commands() -> dict[str, str]:
-    """Command name -> module of the ``coopnav.commands`` entry points: the installed
-    metadata's and, run from a checkout, its ``pyproject.toml``'s (an editable install's
-    metadata is as old as the install)."""
+    """Command name -> module of the ``coopnav.commands`` entry points
+    (:func:`declared_entry_points`)."""
+    return declared_entry_points("coopnav.commands")
+
+
+def declared_entry_points(group: str) -> dict[str, str]:
+    """Name -> module of the entry points of ``group`` (``coopnav.commands``, or
+    ``coopnav.bench``: the sections ``coopnav bench`` finds in upper layers): the
+    installed metadata's and, run from a checkout, its ``pyproject.toml``'s (an editable
+    install's metadata is as old as the install)."""
     from importlib.metadata import entry_points
 
-    mods = {ep.name: ep.value for ep in entry_points(group="coopnav.commands")}
+    mods = {ep.name: ep.value for ep in entry_points(group=group)}
     pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
     if pyproject.is_file():
         from .config import read_toml
 
         project = read_toml(pyproject, "pyproject").get("project", {})
         if project.get("name") == "coopnav":
-            mods.update(project.get("entry-points", {}).get("coopnav.commands", {}))
+            mods.update(project.get("entry-points", {}).get(group, {}))
     return mods
 
 

@@ -489,11 +489,16 @@ class Core:
     ``delivered`` (B,), ``surface_seconds`` (B, N), ``invalid_cauv`` (B,),
     ``invalid_fauv`` (B, n).
 
-    ``record`` lists the copies whose trajectories are kept for rendering.
+    ``record`` lists the copies whose trajectories are kept for rendering. With
+    ``errors=False`` the truth-based error (``err``, and with it an error reward) is not
+    computed (NaN): a look-ahead planner that scores its imagined futures by the beliefs
+    saves that work.
     """
 
-    def __init__(self, config: EnvConfig, batch: int, record: Sequence[int] = ()) -> None:
+    def __init__(self, config: EnvConfig, batch: int, record: Sequence[int] = (),
+                 errors: bool = True) -> None:
         self.config = config
+        self.errors = bool(errors)
         self.cfg = cfg = config.scenario
         self.B = int(batch)
         self.N = cfg.n_auvs
@@ -583,7 +588,8 @@ class Core:
         self.steps += 1
 
         # eq. 7 over the slot's sub-steps 1..T (truth: reward and diagnostics only)
-        self.err = track.position_error(block.truth_complex, sum_over_time=True) * (1.0 / block.T)
+        self.err = track.position_error(block.truth_complex, sum_over_time=True) * \
+            (1.0 / block.T) if self.errors else np.full((B, N), np.nan)
 
         range_ev = None
         for ev in block.events:

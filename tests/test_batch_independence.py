@@ -226,43 +226,57 @@ def test_a_belief_view_leads_to_no_truth():
 
 
 # --------------------------------------------------------------------------- the planner
-def test_the_planner_weighs_no_duplicate_and_skips_copies_with_nothing_to_decide():
-    """last_decision(): per copy, distinct (target, start) candidates; a copy with one
-    candidate is not simulated (horizon 0, NaN score) and takes it; starts are weighed
-    only every surface_stride slots of a copy's episode, and a copy without a start to
-    weigh uses the range horizon; the choice has the lowest score."""
+@pytest.mark.parametrize("search", ["staged", "joint"])
+def test_the_planner_weighs_no_duplicate_and_skips_copies_with_nothing_to_decide(search):
+    """last_decision(): per copy and comparison, distinct (target, start) candidates; a
+    comparison with one candidate is not simulated (horizon 0, NaN score); starts are
+    weighed only every surface_stride slots of a copy's episode, over the long horizon,
+    the range targets alone over the range horizon; staged: the starts all go with the
+    best target; the choice has the lowest score of its comparison."""
     kw = {"task": "coopnav/Paper-v1", "mission_time": 300.0, "n_fauvs": 2}
     venv = CoopNavVectorEnv(num_envs=4, **kw)
     venv.reset(seed=[11, 12, 13, 14])
-    planner = make_policy("planner", venv, surface_stride=2)
+    planner = make_policy("planner", venv, surface_stride=2, search=search)
     assert isinstance(planner, LookaheadPlanner)
-    seen_single = seen_long = seen_short = False
-    for _ in range(venv.config.max_steps - 1):
+    seen = set()
+    T = venv.config.max_steps
+    for _ in range(T - 1):
         view = venv.belief_view()
         a = planner.act(view)
         d = planner.last_decision()
+        final = d.final()
         for b in range(4):
-            c = np.nonzero(d.copy == b)[0]
-            pairs = set(zip(d.target[c].tolist(), d.start[c].tolist()))
-            assert len(pairs) == len(c) >= 1
-            assert d.chosen[b] in c and a[b, 0] == d.target[d.chosen[b]]
-            starts = d.start[c]
-            if view.slot[b] % 2:
-                assert not d.weighs_surfacing[b] and (starts == 0).all()
-            if len(c) == 1:
-                seen_single = True
-                assert d.horizon[b] == 0 and np.isnan(d.score[c]).all()
-            else:
-                assert np.isfinite(d.score[c]).all()
+            left = T - view.slot[b]
+            assert d.copy[d.chosen[b]] == b and final[d.chosen[b]]
+            assert a[b, 0] == d.target[d.chosen[b]]
+            for stage in (0, 1):
+                c = np.nonzero((d.copy == b) & (d.stage == stage))[0]
+                if not len(c):
+                    continue
+                pairs = set(zip(d.target[c].tolist(), d.start[c].tolist()))
+                assert len(pairs) == len(c)
+                if stage == 0:
+                    assert (d.start[c] == 0).all()
+                else:
+                    assert d.weighs_surfacing[b] and view.slot[b] % 2 == 0
+                    assert (d.start[c] == 0).any() and (d.start[c] > 0).any()
+                    if search == "staged":
+                        c0 = np.nonzero((d.copy == b) & (d.stage == 0))[0]
+                        best = c0[np.nanargmin(d.score[c0])] if len(c0) > 1 else c0[0]
+                        assert (d.target[c] == d.target[best]).all()
+                if len(c) == 1:
+                    seen.add("single")
+                    assert d.horizon[c[0]] == 0 and np.isnan(d.score[c[0]])
+                else:
+                    seen.add(stage)
+                    assert np.isfinite(d.score[c]).all()
+                    H = planner.horizon if stage else planner.range_horizon
+                    assert (d.horizon[c] == min(H, left)).all()
+            c = np.nonzero((d.copy == b) & final)[0]
+            if len(c) > 1:
                 assert d.score[d.chosen[b]] == d.score[c].min()
-                long = (starts > 0).any()
-                seen_long |= long
-                seen_short |= not long
-                assert d.horizon[b] == min(planner.horizon if long else
-                                           planner.range_horizon,
-                                           venv.config.max_steps - view.slot[b])
         venv.step(a)
-    assert seen_single and seen_long and seen_short
+    assert seen == {"single", 0, 1}
 
 
 def test_sync_events_sets_the_holds_and_refuses_bad_ones():

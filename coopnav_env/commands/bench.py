@@ -13,19 +13,49 @@ estimator) against a per-run filterpy loop (prediction and Alg1, timed on a few
 runs and extrapolated to 400); the PettingZoo env (one copy, random actions,
 Alg2, 4 AUVs, 50 sub-steps a step) beside PettingZoo MPE simple_spread (N = 3)
 when mpe2 is installed; the vector env at B = 1, 64, 1024; and the share of SB3
-PPO training time spent in the env. Takes about two minutes."""
+PPO training time spent in the env. Takes about two minutes. With --planner it
+measures instead the look-ahead planner's and the privileged reference's decision
+time on every task (a few minutes; the section comes from the agents package)."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     p.add_argument("--quick", action="store_true", help="small sizes (seconds; for tests)")
     p.add_argument("--out", metavar="FILE", help="also write the JSON to FILE (atomically)")
+    p.add_argument("--planner", action="store_true",
+                   help="measure the planner's and the privileged reference's decision time "
+                        "(ms) on every task instead of the default figures")
+
+
+def run_section(name: str, args: argparse.Namespace) -> int:
+    """A ``coopnav.bench`` entry-point section (``--planner``): its ``run(quick, progress)``
+    result, printed by its ``lines(result)`` or as JSON."""
+    import importlib
+
+    from ..cli import declared_entry_points
+    from ..io import atomic_write_json, to_jsonable
+
+    module = declared_entry_points("coopnav.bench").get(name)
+    if module is None:
+        raise ValueError(f"--{name}: no 'coopnav.bench' entry point {name!r} is installed "
+                         f"(it comes with the agents package)")
+    section = importlib.import_module(module)
+    r = section.run(quick=args.quick, progress=not args.json)
+    if args.out:
+        atomic_write_json(args.out, r)
+    if args.json:
+        print(json.dumps(to_jsonable(r)))
+    else:
+        print("\n".join(section.lines(r)))
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
     from ..bench import run_all
     from ..io import atomic_write_json, to_jsonable
 
+    if args.planner:
+        return run_section("planner", args)
     r = run_all(quick=args.quick, progress=not args.json)
     if args.out:
         atomic_write_json(args.out, r)
