@@ -13,14 +13,13 @@ import time
 from typing import Any
 
 NAME = "planner"
-HELP = "the planner's and the privileged reference's decision time (ms) on every task"
 POLICIES = ("planner", "privileged")
 
 
 def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     """Per task and policy: ``decision_ms`` (one copy, one slot), the CAUV error and the
-    wall seconds of ``episodes`` episodes in one batch (quick: 2 short episodes)."""
-    from coopnav_env.tasks import task_ids
+    wall seconds of ``episodes`` episodes in one batch (quick: 2 episodes of 4 slots)."""
+    from coopnav_env.tasks import get_task, task_ids
 
     from .evaluation import EVAL_SEED, evaluate_policy, make_policy
 
@@ -28,7 +27,8 @@ def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     rows = []
     t0 = time.perf_counter()
     for task in task_ids():
-        kw = {"task": task} | ({"mission_time": 200.0} if quick else {})
+        slot = get_task(task).scenario.observation_time
+        kw = {"task": task} | ({"mission_time": 4 * slot} if quick else {})
         for name in POLICIES:
             if progress:
                 print(f"{name} on {task} ...", flush=True)

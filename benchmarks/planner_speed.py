@@ -8,7 +8,9 @@ a baseline tree (``--baseline``, default commit e921390, the search before it be
 batch-independent, extracted with ``git archive`` into ``--baseline-dir``). Each
 evaluation runs in a subprocess of its own with the same ``COOPNAV_THREADS`` (``--threads``)
 after a warm-up episode (numba's caches loaded); the two trees alternate which goes
-first. Printed per row: each tree's ``decision_ms`` (one copy, one slot), the speed-up,
+first. Printed per row: each tree's ``decision_ms`` (one copy, one slot, wall clock), the
+speed-up, the process CPU time per decision of the whole evaluation (env included: the same
+in both trees; the figure a loaded machine disturbs least) and its speed-up,
 each tree's mean CAUV error and the paired change of the new one against the old one (the
 same episodes: the env's noise cancels) with its 95 % CI, plus each evaluation's wall time
 and the load average before and after; ``--out`` writes it all as JSON (per-episode
@@ -40,15 +42,18 @@ POLICIES = ("planner", "privileged")
 
 #: runs inside either tree (only APIs both have): a warm-up, then the timed evaluation
 WORKER = """
-import json, sys
+import json, sys, time
 from agents.evaluation import evaluate_policy, make_policy
 a = json.loads(sys.argv[1])
-kw = {"task": a["task"]}
+kw = {"task": a["task"]} | ({"mission_time": a["mission_time"]} if a["mission_time"] else {})
 evaluate_policy(make_policy(a["policy"], dict(kw, mission_time=a["warmup_s"])), episodes=1,
                 seed=a["seed"], env_kwargs=dict(kw, mission_time=a["warmup_s"]), n_envs=1)
-r = evaluate_policy(make_policy(a["policy"], kw), episodes=a["episodes"], seed=a["seed"],
-                    env_kwargs=kw, n_envs=a["episodes"])
-print(json.dumps({"decision_ms": r.decision_ms, "wall_s": r.seconds,
+pol = make_policy(a["policy"], kw)
+cpu = time.process_time()
+r = evaluate_policy(pol, episodes=a["episodes"], seed=a["seed"], env_kwargs=kw,
+                    n_envs=a["episodes"])
+cpu = time.process_time() - cpu
+print(json.dumps({"decision_ms": r.decision_ms, "wall_s": r.seconds, "cpu_s": cpu,
                   "cauv_error_m": r.per_episode["cauv_error_m"].tolist()}))
 """
 
@@ -70,13 +75,13 @@ def baseline_tree(commit: str, where: Path) -> Path:
 
 
 def evaluate(tree: Path, task: str, policy: str, episodes: int, seed: int, threads: int | None,
-             warmup_s: float) -> dict:
+             warmup_s: float, mission_time: float | None = None) -> dict:
     """One evaluation of ``policy`` on ``task`` by the code of ``tree`` (a subprocess)."""
     env = dict(os.environ, PYTHONPATH=str(tree), MPLBACKEND="Agg")
     if threads is not None:
         env["COOPNAV_THREADS"] = str(threads)
     arg = json.dumps({"task": task, "policy": policy, "episodes": episodes, "seed": seed,
-                      "warmup_s": warmup_s})
+                      "warmup_s": warmup_s, "mission_time": mission_time})
     p = subprocess.run([sys.executable, "-c", WORKER, arg], cwd=tree, env=env,
                        capture_output=True, text=True, check=False)
     if p.returncode != 0:
@@ -93,10 +98,11 @@ def paired(new: np.ndarray, old: np.ndarray) -> tuple[float, float]:
 
 
 def run(tasks: list[str], episodes: int, seed: int, baseline: Path, threads: int | None,
-        policies: tuple[str, ...] = POLICIES, progress: bool = True) -> dict:
+        policies: tuple[str, ...] = POLICIES, progress: bool = True,
+        mission_time: float | None = None) -> dict:
     """Every (task, policy) in both trees, alternating which runs first (module doc)."""
     out = {"episodes": episodes, "seed": seed, "threads": threads, "baseline": str(baseline),
-           "load_before": os.getloadavg()[0], "rows": []}
+           "mission_time": mission_time, "load_before": os.getloadavg()[0], "rows": []}
     t0 = time.perf_counter()
     i = 0
     for task in tasks:
@@ -107,10 +113,13 @@ def run(tasks: list[str], episodes: int, seed: int, baseline: Path, threads: int
             res = {}
             for which in order:
                 tree = baseline if which == "old" else ROOT
-                res[which] = evaluate(tree, task, policy, episodes, seed, threads, warm)
+                res[which] = evaluate(tree, task, policy, episodes, seed, threads, warm,
+                                      mission_time)
                 if progress:
                     print(f"  {task} {policy} {which}: {res[which]['decision_ms']:.2f} ms",
                           file=sys.stderr, flush=True)
+            decisions = episodes * _slots(task, mission_time)
+            cpu = {k: 1e3 * v["cpu_s"] / decisions for k, v in res.items()}
             e_new = np.asarray(res["new"]["cauv_error_m"])
             e_old = np.asarray(res["old"]["cauv_error_m"])
             d, h = paired(e_new, e_old)
@@ -118,6 +127,8 @@ def run(tasks: list[str], episodes: int, seed: int, baseline: Path, threads: int
                 "task": task, "policy": policy, "first": order[0],
                 "ms_old": res["old"]["decision_ms"], "ms_new": res["new"]["decision_ms"],
                 "speedup": res["old"]["decision_ms"] / res["new"]["decision_ms"],
+                "cpu_ms_old": cpu["old"], "cpu_ms_new": cpu["new"],
+                "cpu_speedup": cpu["old"] / cpu["new"],
                 "cauv_old": float(e_old.mean()), "cauv_new": float(e_new.mean()),
                 "change_pct": d, "ci95_pct": h,
                 "wall_old_s": res["old"]["wall_s"], "wall_new_s": res["new"]["wall_s"],
@@ -133,12 +144,21 @@ def _slot_seconds(task: str) -> float:
     return get_task(task).scenario.observation_time
 
 
+def _slots(task: str, mission_time: float | None) -> int:
+    from coopnav_env.env import make_env_config
+
+    kw = {"mission_time": mission_time} if mission_time else {}
+    return make_env_config(task=task, **kw).max_steps
+
+
 def table(r: dict) -> str:
-    lines = ["| task | policy | ms old | ms new | speed-up | CAUV old (m) | CAUV new (m) | "
-             "new vs old (paired) | wall old / new (s) |", "|" + "---|" * 9]
+    lines = ["| task | policy | ms old | ms new | speed-up | CPU ms old | CPU ms new | "
+             "CPU speed-up | CAUV old (m) | CAUV new (m) | new vs old (paired) | "
+             "wall old / new (s) |", "|" + "---|" * 12]
     for x in r["rows"]:
         lines.append(f"| {x['task']} | {x['policy']} | {x['ms_old']:.2f} | {x['ms_new']:.2f} | "
-                     f"{x['speedup']:.2f}x | {x['cauv_old']:.3f} | {x['cauv_new']:.3f} | "
+                     f"{x['speedup']:.2f}x | {x['cpu_ms_old']:.2f} | {x['cpu_ms_new']:.2f} | "
+                     f"{x['cpu_speedup']:.2f}x | {x['cauv_old']:.3f} | {x['cauv_new']:.3f} | "
                      f"{x['change_pct']:+.1f} ± {x['ci95_pct']:.1f} % | "
                      f"{x['wall_old_s']:.0f} / {x['wall_new_s']:.0f} |")
     lines.append(f"\n{r['episodes']} episodes per row in one batch, seeds {r['seed']}.."
@@ -162,6 +182,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--baseline-dir", type=Path, default=None,
                    help="where the baseline tree is (default: a folder in the temp dir; "
                         "a checkout given here is used as it is)")
+    p.add_argument("--mission-time", type=float, default=None, metavar="SECONDS",
+                   help="shorter episodes (default: each task's own)")
     p.add_argument("--threads", type=int, default=None,
                    help="COOPNAV_THREADS of both trees (default: the environment's)")
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
@@ -186,7 +208,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"planner_speed: error: {e}", file=sys.stderr)
         return 2
-    r = run(tasks, args.episodes, args.seed, base, args.threads, tuple(args.policies))
+    r = run(tasks, args.episodes, args.seed, base, args.threads, tuple(args.policies),
+            mission_time=args.mission_time)
     print(table(r))
     if args.out is not None:
         from coopnav_env.io import atomic_write_json
