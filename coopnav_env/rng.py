@@ -241,11 +241,13 @@ class DrawBuffer:
     def batch(self) -> int:
         return self.draws.shape[0] if self.rows is None else len(self.rows)
 
-    def take(self, n: int) -> np.ndarray:
+    def take(self, n: int, expand: bool = True) -> np.ndarray:
+        """The next ``n`` draws of every run (B, n, *shape); ``expand=False``: of every
+        group (G, n, *shape)."""
         end = self._pos + n
         if end > self.draws.shape[1]:
             raise RuntimeError(f"DrawBuffer holds {self.draws.shape[1]} draws, "
                                f"{end} were asked for")
         part = self.draws[:, self._pos:end]
         self._pos = end
-        return part if self.rows is None else part[self.rows]
+        return part if self.rows is None or not expand else part[self.rows]

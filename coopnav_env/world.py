@@ -34,7 +34,7 @@ from estimators.models import OdometryBlock, first_outside, integrate, integrate
 
 from .config import ScenarioConfig
 from .missions import Mission, make_mission
-from .rng import RunStreams, as_seed_sequences
+from .rng import DrawBuffer, RunStreams, as_seed_sequences
 from .schedules import EventSchedule, event_hold, round_robin
 
 __all__ = ["World", "Block", "RangeStats"]
@@ -460,6 +460,9 @@ class World:
             hold = event_hold(cfg.observation_time, g.ascent_time, g.acquisition_time)
             self._events = EventSchedule(N - 1, round(g.interval / cfg.observation_time), hold,
                                          "random")
+        #: (B,) the noise group of each run and (G,) the first run of each group, when the
+        #: runs of a group share their truth and odometry (restart_from(noise=...))
+        self._groups = self._lead = None
         self._progress = np.zeros((B, N))  # 0 = at depth, 1 = at the surface
         # sub-steps since arriving at the surface, -1 at depth (GPS acquisition clock)
         self._acq_steps = int(math.ceil(cfg.gps.acquisition_time / cfg.dt - 1e-9))
@@ -611,13 +614,21 @@ class World:
             u_src = u_true
         else:
             u_src = self._u_open[None, k0:k0 + T]  # (1, T, N, 3): shared by every run
-            truth = _compose_chain(self._pose0, self._raw[:, k0:k0 + T + 1])
+            # runs of one noise group (imagined futures) share truth and odometry: once each
+            lead = slice(None) if self._groups is None else self._lead
+            truth = _compose_chain(self._pose0[lead], self._raw[:, k0:k0 + T + 1])
             if self.current is not None:
                 # the drift since the mission start: current * t (the water moves the team)
                 t_abs = (k0 + np.arange(T + 1)) * dt
-                truth[..., :2] += self.current[:, None, None, :] * t_abs[None, :, None, None]
-        u_meas, raw = measured_controls(u_src, self._odo_bank.take(T), self._odo_sq, self.bias,
-                                        dt)
+                truth[..., :2] += self.current[lead][:, None, None, :] * \
+                    t_abs[None, :, None, None]
+        if self._groups is not None and not self.mission.closed_loop:
+            u_meas, raw = measured_controls(u_src, self._odo_bank.take(T, expand=False),
+                                            self._odo_sq, self.bias[self._lead], dt)
+            truth, u_meas, raw = truth[self._groups], u_meas[self._groups], raw[self._groups]
+        else:
+            u_meas, raw = measured_controls(u_src, self._odo_bank.take(T), self._odo_sq,
+                                            self.bias, dt)
         events: list = []
 
         # ---- surfacing and GPS: fixes of surfaced vehicles every gps.period
@@ -730,6 +741,8 @@ class World:
             self.bias = np.asarray(bias, float).copy()
         if current is not None and self.current is not None:
             self.current = np.asarray(current, float).copy()
+        self._groups, self._lead = (None, None) if noise is None else \
+            self._shared_groups(noise)
         if not self.mission.closed_loop:
             # pose0 o raw[k] = pose: th0 = th - Theta_k, p0 = p - R(th0) P_k
             raw = self._raw[0, k]
@@ -742,6 +755,22 @@ class World:
             p0[..., 1] = p0[..., 1] - (s * raw[:, 0] + c * raw[:, 1])
             p0[..., 2] = th0
             self._pose0 = p0
+
+    def _shared_groups(self, noise: dict[str, Any]
+                       ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(rows, lead) when the odometry draws come in groups (a DrawBuffer with ``rows``)
+        whose runs start alike (pose, gyro bias, current) on an open-loop mission: their
+        truth and measured controls are then equal, computed once per group."""
+        odo = noise["odometry"]
+        rows = getattr(odo, "rows", None)
+        if rows is None or self.mission.closed_loop or not isinstance(odo, DrawBuffer):
+            return None, None
+        _, lead = np.unique(rows, return_index=True)
+        if len(lead) != odo.draws.shape[0] or len(lead) == len(rows):
+            return None, None
+        same = [a is None or np.array_equal(a, a[lead][rows])
+                for a in (self.pose, self.bias, self.current)]
+        return (rows, lead) if all(same) else (None, None)
 
     # ------------------------------------------------------------------ helpers
     def _check_target(self, target) -> np.ndarray:

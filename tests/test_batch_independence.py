@@ -283,10 +283,13 @@ def test_sync_events_sets_the_holds_and_refuses_bad_ones():
     from coopnav_env.schedules import SurfacingEvents
 
     planner = make_policy("planner", {"task": "coopnav/Paper-v1"})
+    core = Core(make_env_config(task="coopnav/Paper-v1"), 1)
+    core.reset([np.random.SeedSequence(0)])
     events = SurfacingEvents(planner.spec)
-    events._left = np.array([[0, 2, 0]])
+    events(core.obs, np.array([[1, 0, 1, 0]]))  # FAUV 2 starts an event
+    assert events.holds_left[0, 1] > 0
     planner.sync_events(events)
-    np.testing.assert_array_equal(planner.holds, [[0, 2, 0]])
+    np.testing.assert_array_equal(planner.holds, events.holds_left)
     planner.sync_events(np.array([[1, 0, 0]]))
     np.testing.assert_array_equal(planner.holds, [[1, 0, 0]])
     for bad in (np.array([[1, 0]]), np.array([[0.5, 0, 0]]), np.array([[-1, 0, 0]])):
