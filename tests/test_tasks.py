@@ -174,13 +174,14 @@ def test_planner_reads_no_truth():
     """The same beliefs with another truth give the same decisions."""
     core = _core_after("coopnav/Spread-v1", 3)
     a1 = LookaheadPlanner(core.config, samples=2, seed=4)
-    a1.reset(0)
-    first = a1.act_core(core)
+    first = a1.act(core.belief_view())
     core.world.pose = core.world.pose + 500.0  # move the true team far away
     core.world.bias = core.world.bias + 1.0
     a2 = LookaheadPlanner(core.config, samples=2, seed=4)
-    a2.reset(0)
-    np.testing.assert_array_equal(a2.act_core(core), first)
+    np.testing.assert_array_equal(a2.act(core.belief_view()), first)
+    # the compatibility call of the training code decides the same
+    np.testing.assert_array_equal(LookaheadPlanner(core.config, samples=2, seed=4)
+                                  .act_core(core), first)
 
 
 def test_privileged_reads_the_truth_now_but_not_the_episode_noise():
@@ -189,10 +190,9 @@ def test_privileged_reads_the_truth_now_but_not_the_episode_noise():
     ref = _core_after("coopnav/Spread-v1", 3)
     twin = _core_after("coopnav/Spread-v1", 3)
     pr = PrivilegedReference(ref.config, samples=2, seed=4)
-    pr.reset(0)
     fixed = np.array([[1, 0, 0, 0], [2, 0, 0, 0]])
     for _ in range(3):
-        pr.act_core(ref)  # looks ahead, but the episode keeps its fixed actions
+        pr.act(ref.privileged_view())  # looks ahead, but the episode keeps its fixed actions
         for c in (ref, twin):
             c.step(fixed[:, 0], fixed[:, 1:] == 1)
     np.testing.assert_array_equal(ref.obs, twin.obs)
