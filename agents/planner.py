@@ -116,6 +116,18 @@ def first_min(copy: np.ndarray, score: np.ndarray, B: int) -> np.ndarray:
     return order[np.searchsorted(copy[order], np.arange(B))]
 
 
+def ranked_targets(stage: dict[str, np.ndarray], B: int) -> np.ndarray:
+    """(B, K) each copy's range targets of a comparison by score, best first (ties: the
+    greedy's order; -1 pads)."""
+    copy = stage["copy"]
+    order = np.lexsort((np.arange(len(copy)), stage["score"], copy))
+    counts = np.bincount(copy, minlength=B)
+    pos = np.arange(len(copy)) - np.repeat(np.cumsum(counts) - counts, counts)
+    out = np.full((B, int(counts.max()) if len(copy) else 1), -1, np.int64)
+    out[copy[order], pos] = stage["target"][order]
+    return out
+
+
 class LookaheadPlanner(GeometricGreedy):
     """Rollout planner in belief space (module docstring).
 
@@ -146,9 +158,10 @@ class LookaheadPlanner(GeometricGreedy):
     search : "staged" or "joint"
         How range targets and surfacing starts are weighed together: ``staged`` (the
         default) compares the targets (no event) over ``range_horizon`` slots, then, where
-        an event may start, the starts ("none" included) with the best target over
-        ``horizon`` slots; ``joint`` compares every (target, start) pair over ``horizon``
-        (targets x starts long rollouts instead of targets short + starts long ones).
+        an event may start, the starts over ``horizon`` slots: "none" with the best target,
+        FAUV i's event with the best target other than FAUV i (it is about to leave
+        depth); ``joint`` compares every (target, start) pair over ``horizon`` (targets x
+        starts long rollouts instead of targets short + starts long ones).
     cost : "belief" or "error"
         What a rollout scores per slot: the CAUV's belief position std
         sqrt(P_xx + P_yy) at the slot end (``belief``, the default: the filter's
@@ -239,9 +252,16 @@ class LookaheadPlanner(GeometricGreedy):
         else:  # the targets with no event, then the starts with the best of them
             cb, ti = np.nonzero(tv)
             parts = [self._stage(view, cb, tg[cb, ti], none(cb), 0, left)]
-            best_t = parts[0]["target"][first_min(cb, parts[0]["score"], B)]
+            ranked = ranked_targets(parts[0], B)
             cb, si = np.nonzero(sv & starts[:, None])
-            parts.append(self._stage(view, cb, best_t[cb], sf[cb, si], 1, left))
+            s = sf[cb, si]
+            # an event goes with the best target other than the FAUV that starts it (it
+            # is about to leave depth); "none" with the best target of all
+            R = ranked[cb]
+            ok = (R >= 0) & (R != s[:, None])
+            t = np.where(ok.any(axis=1), R[np.arange(len(cb)), np.argmax(ok, axis=1)],
+                         R[:, 0])
+            parts.append(self._stage(view, cb, t, s, 1, left))
         cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
         order = np.argsort(cat["copy"], kind="stable")
         cat = {k: v[order] for k, v in cat.items()}

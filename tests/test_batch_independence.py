@@ -231,8 +231,9 @@ def test_the_planner_weighs_no_duplicate_and_skips_copies_with_nothing_to_decide
     """last_decision(): per copy and comparison, distinct (target, start) candidates; a
     comparison with one candidate is not simulated (horizon 0, NaN score); starts are
     weighed only every surface_stride slots of a copy's episode, over the long horizon,
-    the range targets alone over the range horizon; staged: the starts all go with the
-    best target; the choice has the lowest score of its comparison."""
+    the range targets alone over the range horizon; staged: "none" goes with the best
+    target, FAUV i's event with the best other than i; the choice has the lowest score of
+    its comparison."""
     kw = {"task": "coopnav/Paper-v1", "mission_time": 300.0, "n_fauvs": 2}
     venv = CoopNavVectorEnv(num_envs=4, **kw)
     venv.reset(seed=[11, 12, 13, 14])
@@ -260,10 +261,13 @@ def test_the_planner_weighs_no_duplicate_and_skips_copies_with_nothing_to_decide
                 else:
                     assert d.weighs_surfacing[b] and view.slot[b] % 2 == 0
                     assert (d.start[c] == 0).any() and (d.start[c] > 0).any()
-                    if search == "staged":
+                    if search == "staged":  # "none": the best target; i: the best but i
                         c0 = np.nonzero((d.copy == b) & (d.stage == 0))[0]
-                        best = c0[np.nanargmin(d.score[c0])] if len(c0) > 1 else c0[0]
-                        assert (d.target[c] == d.target[best]).all()
+                        ranked = d.target[c0[np.argsort(d.score[c0], kind="stable")]] \
+                            if len(c0) > 1 else d.target[c0]
+                        for t, st in zip(d.target[c], d.start[c]):
+                            others = [r for r in ranked if r != st]
+                            assert t == (others[0] if others else ranked[0])
                 if len(c) == 1:
                     seen.add("single")
                     assert d.horizon[c[0]] == 0 and np.isnan(d.score[c[0]])
