@@ -71,8 +71,9 @@ class PlannerDecision:
     Candidate ``c`` belongs to copy ``copy[c]`` (ascending) and is a first decision:
     range ``target[c]`` and surfacing ``start[c]`` (0: no event, i: FAUV i's). ``stage[c]``
     is the comparison it was part of: 0, the range targets (no event; ``range_horizon``
-    slots), 1, the surfacing starts (``horizon`` slots; with ``search="staged"`` all with
-    the target stage 0 chose). ``horizon[c]`` is the slots simulated (0: a copy's only
+    slots), 1, the (target, start) pairs of a copy that may start an event (``horizon``
+    slots; with ``search="staged"`` the starts, with the targets stage 0 ranked first).
+    ``horizon[c]`` is the slots simulated (0: a copy's only
     candidate, nothing to decide) and ``score[c]`` its mean cost over the samples (lower
     is better; NaN where not simulated). Per copy: ``chosen`` (B,) the index of its choice
     in the flat arrays and ``weighs_surfacing`` (B,) whether this slot was one where it
@@ -155,13 +156,16 @@ class LookaheadPlanner(GeometricGreedy):
         Surfacing events are considered every this many slots of a copy's episode
         (default: a third of an event's held slots, at least 1); in between only range
         targets.
-    search : "staged" or "joint"
-        How range targets and surfacing starts are weighed together: ``staged`` (the
-        default) compares the targets (no event) over ``range_horizon`` slots, then, where
-        an event may start, the starts over ``horizon`` slots: "none" with the best target,
-        FAUV i's event with the best target other than FAUV i (it is about to leave
-        depth); ``joint`` compares every (target, start) pair over ``horizon`` (targets x
-        starts long rollouts instead of targets short + starts long ones).
+    search : "joint" or "staged"
+        How range targets and surfacing starts are weighed where an event may start:
+        ``joint`` (the default) compares every (target, start) pair over ``horizon`` slots;
+        ``staged`` compares the targets (no event) over ``range_horizon`` slots, then the
+        starts over ``horizon``: "none" with the best target, FAUV i's event with the best
+        target other than FAUV i (it is about to leave depth); targets short + starts long
+        rollouts instead of targets x starts long ones. On Heterogeneous-v1 (training
+        seeds 0..99) ``joint`` was 11.6 +- 7.1 % lower in CAUV error than ``staged``
+        (benchmarks/RESULTS.md). Where no event may start, both compare the targets over
+        ``range_horizon``.
     cost : "belief" or "error"
         What a rollout scores per slot: the CAUV's belief position std
         sqrt(P_xx + P_yy) at the slot end (``belief``, the default: the filter's
@@ -183,7 +187,7 @@ class LookaheadPlanner(GeometricGreedy):
     def __init__(self, env: Any, horizon: int | None = None, samples: int = 2,
                  targets: int = 3, surface_options: int = 2, terminal_weight: float = 0.2,
                  range_horizon: int = 3, surface_stride: int | None = None,
-                 search: str = "staged", cost: str | None = None, seed: int = 0,
+                 search: str = "joint", cost: str | None = None, seed: int = 0,
                  **greedy: Any) -> None:
         self.seed = integer("seed", seed, 0)
         super().__init__(env, **greedy)
