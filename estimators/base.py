@@ -292,8 +292,8 @@ class Estimator:
                 src.name != self.name or src.N != self.N:
             got = f"{src.name} ({src.kind.__name__})" if isinstance(src, FilterRuns) else \
                 type(src).__name__
-            raise ValueError(f"load_runs needs the save_runs() value of a reset {self.name} "
-                             f"({type(self).__name__}) with N={self.N}, got {got}")
+            raise ValueError(f"load_runs needs a reset {self.name} ({type(self).__name__}) "
+                             f"with N={self.N} or its save_runs() value, got {got}")
         runs = np.asarray(runs, np.int64)
         if runs.ndim != 1 or (runs.size and not 0 <= runs.min() <= runs.max() < src.B):
             raise ValueError(f"load_runs: runs must be indices in [0, {src.B}), got {runs!r}")
