@@ -41,10 +41,12 @@ unknown agent, a missing live agent, a value out of range, a non-integer
 agent and the allowed values, *before* anything changes: the env stays usable.
 
 **Action masks.** ``infos[agent]["action_mask"]`` (``int8``, 1 = allowed) is
-always provided (the PettingZoo convention ``api_test`` and
+provided by default (the PettingZoo convention ``api_test`` and
 ``parallel_seed_test`` read); with ``action_masks="observation"`` each
 observation is additionally a dict ``{"observation": Box, "action_mask": Box}``
-(the convention of PettingZoo's classic envs). Masked entries:
+(the convention of PettingZoo's classic envs), and with
+``action_masks="observation_only"`` the masks are in that dict only, not in the
+infos (for wrappers that pad or stack the infos). Masked entries:
 
 * `cauv` action i is masked while FAUV i is *in transit* (ascending or diving)
   at the start of the slot: a vehicle changing depth cannot hold an acoustic
@@ -185,8 +187,9 @@ convention) and ``step`` raises until ``reset``.
 | `team_reward`       | False       | bool: average the error over all vehicles                |
 | `surfacing_cost`    | 0.01        | >= 0, metres per vehicle-second away from depth          |
 | `surfacing_budget`  | inf         | > 0 vehicle-seconds per episode for the whole team       |
-| `action_masks`      | `"info"`    | `"info"`, `"observation"` (also a Dict observation)      |
-| `render_mode`       | None        | None, `"rgb_array"`, `"human"`                           |
+| `action_masks`      | `"info"`    | `"info"`, `"observation"` (+ a Dict), `"observation_only"` |
+| `truth_infos`       | None        | bool: truth keys in the infos (None: on v0 only)         |
+| `render_mode`       | None        | None, `"rgb_array"`, `"human"` (both need matplotlib)    |
 | `scenario`          | None        | None (preset `"default"`), preset name, ScenarioConfig |
 | `**overrides`       |             | scenario fields, nested: `acoustic__packet_loss=0.1`  |
 
@@ -199,10 +202,17 @@ from the env's own ``np_random`` (seeded by the last seeded reset).
 
 Info keys (per agent, every step): ``action_mask``, ``invalid_action``,
 ``range_delivered`` (this slot's exchange reached the CAUV), ``surfaced``,
-``position_std_m`` (own belief), and the **truth-based evaluation keys**
-``cauv_error_m`` (CAUV true error over the slot, m) and ``position_error_m``
-(this vehicle's true error over the slot, m). Policies must not use the
-truth-based keys as inputs.
+``position_std_m`` (own belief), and on ``coopnav/coopnav_v0`` (or with
+``truth_infos=True``) the **truth-based evaluation keys** ``cauv_error_m`` (CAUV
+true error over the slot, m) and ``position_error_m`` (this vehicle's true error
+over the slot, m). Policies must not use them as inputs: on the v1 tasks they
+are kept out of the per-agent infos by default, where MARL libraries copy infos
+beside the observations; read them with :meth:`CoopNavParallelEnv.truth_metrics`
+(evaluation only).
+
+``metadata["name"]`` and ``str(env)`` name the task (``spread_v1``; ``coopnav_v0``
+without a task); ``metadata["render_modes"]`` lists the modes that can work in
+this installation (none without matplotlib).
 
 ```python
 >>> from coopnav_env import parallel_env
@@ -218,8 +228,10 @@ True
 ```
 
 Registered as ``"coopnav/coopnav_v0"`` in PettingZoo's registries
-(``pettingzoo.make("parallel", "coopnav/coopnav_v0")``; ``"aec"`` gives the
-``parallel_to_aec`` conversion). The single-agent central scheduler for SB3 is
+(``pettingzoo.make("parallel", "coopnav/coopnav_v0")``; ``"aec"`` gives the AEC view
+:func:`coopnav_env.env.env`, PettingZoo's ``parallel_to_aec`` conversion whose ``step``
+checks each agent's action at its own turn, before anything changes). The single-agent
+central scheduler for SB3 is
 :class:`coopnav_env.wrappers.SchedulingEnv` (``gymnasium.make("coopnav/Scheduling-v0")``)
 and the batched version :class:`coopnav_env.vector_env.CoopNavVectorEnv`.
 
@@ -228,12 +240,15 @@ and the batched version :class:`coopnav_env.vector_env.CoopNavVectorEnv`.
 * v0: initial version (coopnav 0.1); ``coopnav/coopnav_v0`` and
   ``coopnav/Scheduling-v0`` keep it, bit for bit.
 * v1: the task suite (``coopnav tasks``; ``coopnav/<Task>-v1`` in Gymnasium,
-  ``coopnav/<task>_v1`` in PettingZoo) with the v1 observations above.
+  ``coopnav/<task>_v1`` in PettingZoo) with the v1 observations above; the
+  truth-based keys left the per-agent infos (``truth_infos``, ``truth_metrics()``;
+  observations and rewards unchanged).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -243,7 +258,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from estimators import available, drive_block
 from estimators.events import GpsEvent, RangeEvent
@@ -251,17 +267,32 @@ from estimators.validation import integer
 
 from .config import PRESETS, ScenarioConfig, preset
 from .observation import ObservationSpec, ObservationState, make_spec
+from .render import EnvRenderer, Trail
 from .rng import episode_keys
 from .runner import estimator_from_config
 from .views import BeliefView, CoreSnapshot, PrivilegedView
 from .world import World
 
-__all__ = ["CoopNavParallelEnv", "parallel_env", "env", "EnvConfig", "make_env_config",
-           "episode_seed", "Core", "CoreSnapshot", "BeliefView", "PrivilegedView"]
+__all__ = ["CoopNavParallelEnv", "CoopNavAECEnv", "parallel_env", "env", "EnvConfig",
+           "make_env_config", "episode_seed", "render_modes", "one_of", "Core",
+           "CoreSnapshot", "BeliefView", "PrivilegedView"]
 
 REWARD_MODES = ("error", "uncertainty")
-MASK_MODES = ("info", "observation")
+MASK_MODES = ("info", "observation", "observation_only")
 RENDER_MODES = (None, "rgb_array", "human")
+
+
+def one_of(name: str, value: Any, allowed: Sequence[Any]) -> Any:
+    """``value`` if it is one of ``allowed``, else ``ValueError`` naming ``name`` and them."""
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}, "
+                         f"got {value!r}")
+    return value
+
+
+def render_modes() -> list[str]:
+    """The render modes that can work here: both need matplotlib (``coopnav[plot]``)."""
+    return ["human", "rgb_array"] if importlib.util.find_spec("matplotlib") else []
 _ENV_ARGS = ("n_fauvs", "estimator", "observation_time", "mission_time", "reward_mode",
              "team_reward", "surfacing_cost", "surfacing_budget", "action_masks", "render_mode",
              "scenario", "task")
@@ -435,12 +466,11 @@ def make_env_config(*, task: Any = None, n_fauvs: int | None = None,
         raise ValueError(f"team_reward must be True or False, got {team_reward!r}")
     cost = _positive("surfacing_cost", surfacing_cost, allow_zero=True)
     budget = _positive("surfacing_budget", surfacing_budget, allow_inf=True)
-    if action_masks not in MASK_MODES:
-        raise ValueError(f"action_masks must be one of {', '.join(map(repr, MASK_MODES))}, "
-                         f"got {action_masks!r}")
-    if render_mode not in RENDER_MODES:
-        raise ValueError(f"render_mode must be one of {', '.join(map(repr, RENDER_MODES))}, "
-                         f"got {render_mode!r}")
+    one_of("action_masks", action_masks, MASK_MODES)
+    one_of("render_mode", render_mode, RENDER_MODES)
+    if render_mode is not None and render_mode not in render_modes():
+        raise ValueError(f"render_mode={render_mode!r} needs matplotlib, which is not "
+                         f"installed: pip install 'coopnav[plot]', or render_mode=None")
     return EnvConfig(scenario=cfg, n_fauvs=n_fauvs, estimator=estimator,
                      reward_mode=reward_mode, team_reward=bool(team_reward),
                      surfacing_cost=cost, surfacing_budget=budget, action_masks=action_masks,
@@ -560,8 +590,8 @@ class Core:
         self.invalid_cauv = np.zeros(B, bool)
         self.invalid_fauv = np.zeros((B, n), bool)
         self._observe(cov, mean)
-        self.history = {b: {"truth": [self.world.pose[b].copy()], "est": [mean[b].copy()]}
-                        for b in self.record}
+        self.history = {b: Trail.for_scenario(self.world.pose[b], mean[b], self.cfg)
+                        for b in self.record}  # fixed size: what a frame shows
         self.cov = cov
 
     def step(self, target: np.ndarray, surface: np.ndarray) -> None:
@@ -617,9 +647,7 @@ class Core:
         self.reward = -e - ec.surfacing_cost * ss_total
         self.cov = cov
         for b in self.record:
-            h = self.history[b]
-            h["truth"].append(block.truth[b, 1:].copy())
-            h["est"].append(track.array[b].copy())
+            self.history[b].add(block.truth[b, 1:], track.array[b])
 
     # ------------------------------------------------------------------ views
     def snapshot(self) -> CoreSnapshot:
@@ -750,11 +778,7 @@ class Core:
 
     def frame(self, b: int = 0) -> dict[str, Any]:
         """What the renderer draws for copy ``b`` (must be in ``record``)."""
-        h = self.history[b]
-        truth = np.concatenate([h["truth"][0][None]] + h["truth"][1:]) if len(h["truth"]) > 1 \
-            else h["truth"][0][None]
-        est = np.concatenate([h["est"][0][None]] + h["est"][1:]) if len(h["est"]) > 1 \
-            else h["est"][0][None]
+        truth, est = self.history[b].arrays()
         mean, _ = self.est.beliefs()
         return {"truth": truth, "est": est, "mean": mean[b].copy(), "cov": self.cov[b].copy(),
                 "target": int(self.target[b]), "delivered": bool(self.delivered[b]),
@@ -783,13 +807,28 @@ def _as_action(value: Any, agent: str, k: int, meaning: str) -> int:
 
 
 class CoopNavParallelEnv(ParallelEnv):
-    """PettingZoo ``ParallelEnv`` for cooperative AUV localization (see the module docstring)."""
+    """PettingZoo ``ParallelEnv`` for cooperative AUV localization (see the module docstring).
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4, "name": "coopnav_v0",
+    ``truth_infos`` (None: True on v0, False on the v1 tasks) keeps the truth-based keys
+    ``cauv_error_m`` and ``position_error_m`` in the per-agent infos;
+    :meth:`truth_metrics` reads them either way (evaluation only).
+    """
+
+    metadata = {"render_modes": render_modes(), "render_fps": 4, "name": "coopnav_v0",
                 "is_parallelizable": True}
 
-    def __init__(self, **config: Any) -> None:
+    def __init__(self, truth_infos: bool | None = None, **config: Any) -> None:
         self.config = make_env_config(**config)
+        if truth_infos is None:
+            truth_infos = self.config.task is None
+        if not isinstance(truth_infos, (bool, np.bool_)):
+            raise ValueError(f"truth_infos must be None, True or False, got {truth_infos!r}")
+        self.truth_infos = bool(truth_infos)
+        task = self.config.task
+        # per task: loggers label runs by metadata["name"] and str(env)
+        self.metadata = dict(type(self).metadata,
+                             name="coopnav_v0" if task is None else
+                             task.pettingzoo_id.split("/", 1)[1])
         self.render_mode = self.config.render_mode
         n = self.n_fauvs = self.config.n_fauvs
         self.possible_agents = ["cauv"] + [f"fauv_{i}" for i in range(1, n + 1)]
@@ -798,7 +837,10 @@ class CoopNavParallelEnv(ParallelEnv):
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._cauv_meaning = f"0 = silence, i = range fauv_i for i in 1..{n}"
         self._fauv_meaning = "0 = stay at depth, 1 = surface"
-        self._masks_in_obs = self.config.action_masks == "observation"
+        self._masks_in_obs = self.config.action_masks in ("observation", "observation_only")
+        self._masks_in_infos = self.config.action_masks != "observation_only"
+        spec = self._core.spec
+        self._slices = [(a, spec.agent_slice(a)) for a in self.possible_agents]
         # every agent gets its own space objects (seeding one must not seed another)
         self._obs_spaces = {a: self._make_obs_space(a) for a in self.possible_agents}
         self._act_spaces = {a: spaces.Discrete(n + 1 if a == "cauv" else 2)
@@ -807,7 +849,8 @@ class CoopNavParallelEnv(ParallelEnv):
                                       dtype=np.float32)
         self._np_random: np.random.Generator | None = None
         self._np_random_seed: int | None = None
-        self._renderer = None
+        self._renderer = EnvRenderer(self.render_mode, self.metadata["render_fps"],
+                                     " to parallel_env()")
 
     # ------------------------------------------------------------------ spaces
     def _make_obs_space(self, agent: str) -> spaces.Space:
@@ -868,11 +911,10 @@ class CoopNavParallelEnv(ParallelEnv):
                                "never started)")
         target, surface = self._parse(actions)
         core = self._core
-        core.step(np.array([target]), surface[None])
+        core.step(np.array([target]), surface)
         agents = self.agents
         obs = self._observations()
-        r = float(core.reward[0])
-        rewards = dict.fromkeys(agents, r)
+        rewards = dict.fromkeys(agents, float(core.reward[0]))
         trunc = core.truncated
         terminations = dict.fromkeys(agents, False)
         truncations = dict.fromkeys(agents, trunc)
@@ -884,6 +926,17 @@ class CoopNavParallelEnv(ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
     def _parse(self, actions: Any) -> tuple[int, np.ndarray]:
+        if type(actions) is dict and len(actions) == len(self.possible_agents):
+            try:  # the common case: every agent, plain ints in range
+                vals = [actions[a] for a in self.possible_agents]
+            except KeyError:
+                vals = None
+            if vals is not None and all(type(v) is int for v in vals) and \
+                    0 <= vals[0] <= self.n_fauvs and all(v == 0 or v == 1 for v in vals[1:]):
+                return vals[0], np.array([vals[1:]], bool)
+        return self._parse_checked(actions)
+
+    def _parse_checked(self, actions: Any) -> tuple[int, np.ndarray]:
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict {{agent: action}} for the agents "
                              f"{', '.join(self.agents)}, got {type(actions).__name__}")
@@ -895,16 +948,25 @@ class CoopNavParallelEnv(ParallelEnv):
         if missing:
             raise ValueError(f"missing action for agent(s) {', '.join(missing)}: every live "
                              f"agent must act every step (agents: {', '.join(self.agents)})")
-        target = _as_action(actions["cauv"], "cauv", self.n_fauvs + 1, self._cauv_meaning)
-        surface = np.array([_as_action(actions[a], a, 2, self._fauv_meaning) == 1
-                            for a in self.possible_agents[1:]], bool)
+        target = self.check_action("cauv", actions["cauv"])
+        surface = np.array([[self.check_action(a, actions[a]) == 1
+                             for a in self.possible_agents[1:]]], bool)
         return target, surface
+
+    def check_action(self, agent: str, action: Any) -> int:
+        """``action`` of ``agent`` as a validated int, or ``ValueError`` naming the agent and
+        the allowed values (nothing changes: the AEC view checks each step with it)."""
+        if agent == "cauv":
+            return _as_action(action, "cauv", self.n_fauvs + 1, self._cauv_meaning)
+        if agent not in self._index:
+            raise ValueError(f"unknown agent {agent!r}; agents are "
+                             f"{', '.join(self.possible_agents)}")
+        return _as_action(action, agent, 2, self._fauv_meaning)
 
     def _observations(self) -> dict[str, Any]:
         core = self._core
         flat = core.obs[0]
-        spec = core.spec
-        obs = {a: flat[spec.agent_slice(a)] for a in self.possible_agents}
+        obs = {a: flat[sl] for a, sl in self._slices}
         if self._masks_in_obs:
             cm, fm = core.cauv_mask[0], core.fauv_mask[0]
             obs = {a: {"observation": o, "action_mask": (cm if a == "cauv" else fm[i - 1]).copy()}
@@ -913,23 +975,24 @@ class CoopNavParallelEnv(ParallelEnv):
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         core = self._core
-        err = core.err[0].tolist()
         std = core.pos_std[0].tolist()
         surf = core.surfaced[0].tolist()
         deliv = bool(core.delivered[0])
-        inv_f = core.invalid_fauv[0].tolist()
-        cauv_err = err[0]
-        infos = {"cauv": {"action_mask": core.cauv_mask[0].copy(),
-                          "invalid_action": bool(core.invalid_cauv[0]),
-                          "range_delivered": deliv, "surfaced": surf[0],
-                          "position_std_m": std[0], "cauv_error_m": cauv_err,
-                          "position_error_m": err[0]}}
-        fm = core.fauv_mask[0]
-        for i, a in enumerate(self.possible_agents[1:]):
-            infos[a] = {"action_mask": fm[i].copy(), "invalid_action": inv_f[i],
-                        "range_delivered": deliv and int(core.target[0]) == i + 1,
-                        "surfaced": surf[i + 1], "position_std_m": std[i + 1],
-                        "cauv_error_m": cauv_err, "position_error_m": err[i + 1]}
+        invalid = [bool(core.invalid_cauv[0])] + core.invalid_fauv[0].tolist()
+        tgt = int(core.target[0]) if deliv else -1
+        ranged = [deliv] + [tgt == i for i in range(1, len(std))]
+        infos = {a: {"invalid_action": inv, "range_delivered": r, "surfaced": su,
+                     "position_std_m": sd}
+                 for a, inv, r, su, sd in zip(self.possible_agents, invalid, ranged, surf, std)}
+        if self._masks_in_infos:
+            infos["cauv"]["action_mask"] = core.cauv_mask[0].copy()
+            for a, m in zip(self.possible_agents[1:], core.fauv_mask[0].copy()):
+                infos[a]["action_mask"] = m
+        if self.truth_infos:
+            err = core.err[0].tolist()
+            for a, e in zip(self.possible_agents, err):
+                infos[a]["cauv_error_m"] = err[0]
+                infos[a]["position_error_m"] = e
         return infos
 
     def belief_view(self) -> BeliefView:
@@ -940,6 +1003,16 @@ class CoopNavParallelEnv(ParallelEnv):
             raise RuntimeError("no live agents: call reset() before belief_view()")
         return self._core.belief_view()
 
+    def truth_metrics(self) -> dict[str, Any]:
+        """The last slot's truth-based metrics (evaluation only, never a policy input):
+        ``cauv_error_m`` (the CAUV's true error over the slot, m), ``team_error_m`` (its
+        mean over vehicles) and ``position_error_m`` ({agent: m})."""
+        if self._core.world is None:
+            raise RuntimeError("call reset() before truth_metrics()")
+        err = self._core.err[0].tolist()
+        return {"cauv_error_m": err[0], "team_error_m": float(np.mean(err)),
+                "position_error_m": dict(zip(self.possible_agents, err))}
+
     def state(self) -> np.ndarray:
         """Global state for centralized critics: all observations concatenated (no truth)."""
         if self._core.world is None:
@@ -948,14 +1021,10 @@ class CoopNavParallelEnv(ParallelEnv):
 
     def render(self):
         """rgb_array: uint8 (H, W, 3) frame; human: draw in a matplotlib window (None)."""
-        from .render import render_env
-
-        return render_env(self, " to parallel_env()")
+        return self._renderer.render(self._core)
 
     def close(self) -> None:
-        from .render import close_env
-
-        close_env(self)
+        self._renderer.close()
 
     def __str__(self) -> str:
         return self.metadata["name"]
@@ -966,6 +1035,21 @@ def parallel_env(**config: Any) -> CoopNavParallelEnv:
     return CoopNavParallelEnv(**config)
 
 
-def env(**config: Any):
-    """The AEC version (``parallel_to_aec(parallel_env(**config))``)."""
-    return parallel_to_aec(parallel_env(**config))
+class CoopNavAECEnv(parallel_to_aec_wrapper):
+    """The AEC view of :class:`CoopNavParallelEnv` (PettingZoo's ``parallel_to_aec``
+    conversion) whose ``step`` checks the acting agent's action *before* anything changes:
+    a bad action raises ``ValueError`` at that agent's turn (not at the last agent's,
+    where the parallel step runs), the turn stays with it and the env stays usable."""
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        if not (self.terminations[agent] or self.truncations[agent]):
+            action = self.env.check_action(agent, action)
+        super().step(action)
+
+
+def env(**config: Any) -> OrderEnforcingWrapper:
+    """The AEC version: :class:`CoopNavAECEnv` over ``parallel_env(**config)``, wrapped as
+    PettingZoo's ``parallel_to_aec`` wraps it (order enforcing: ``step`` before ``reset``
+    is an error)."""
+    return OrderEnforcingWrapper(CoopNavAECEnv(parallel_env(**config)))

@@ -56,7 +56,9 @@ from gymnasium.vector.utils import batch_space
 from estimators.validation import integer
 
 from .env import Core, check_seed, episode_seed, make_env_config
+from .render import EnvRenderer
 from .views import BeliefView, PrivilegedView
+from .world import check_scenario_memory
 from .wrappers import check_flat_actions, flat_action_mask
 
 __all__ = ["CoopNavVectorEnv", "SB3VecEnv"]  # noqa: F822 (SB3VecEnv: module __getattr__)
@@ -71,7 +73,8 @@ class CoopNavVectorEnv(VectorEnv):
     Parameters
     ----------
     num_envs : int
-        Number of copies B.
+        Number of copies B (checked against the machine's available memory before
+        anything is allocated: :func:`coopnav_env.world.check_memory`).
     render_mode : None or "rgb_array"
         ``render()`` returns a tuple with the frame of copy 0 (rendering every
         copy of a large batch would dominate the run time).
@@ -93,6 +96,7 @@ class CoopNavVectorEnv(VectorEnv):
             raise ValueError(f"render_mode must be None or 'rgb_array' for the vector env, "
                              f"got {render_mode!r}")
         self.config = make_env_config(render_mode=render_mode, **config)
+        check_scenario_memory(self.config.scenario, int(num_envs), "num_envs", "mission_time")
         self.render_mode = render_mode
         self.num_envs = int(num_envs)
         self.n_fauvs = n = self.config.n_fauvs
@@ -103,7 +107,7 @@ class CoopNavVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
-        self._renderer = None
+        self._renderer = EnvRenderer(render_mode, self.metadata["render_fps"])
 
     @property
     def scenario(self):
@@ -204,23 +208,16 @@ class CoopNavVectorEnv(VectorEnv):
         return flat_action_mask(self._core).astype(bool)
 
     def render(self):
+        """A tuple with the frame of copy 0 (rgb_array), or None without a render mode."""
         if self.render_mode is None:
             from gymnasium import logger
 
             logger.warn("render() called without render_mode='rgb_array'")
             return None
-        if self._core.world is None:
-            raise RuntimeError("call reset() before render()")
-        if self._renderer is None:
-            from .render import Renderer
-
-            self._renderer = Renderer("rgb_array", fps=self.metadata["render_fps"])
-        return (self._renderer.draw(self._core.frame(0)),)
+        return (self._renderer.render(self._core),)
 
     def close_extras(self, **kwargs: Any) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._renderer.close()
 
 
 # --------------------------------------------------------------------------
