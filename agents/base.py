@@ -12,14 +12,20 @@ One call, four input formats (:meth:`Policy.act`):
 =====================================  =======================================
 input                                  actions
 =====================================  =======================================
-a :class:`~coopnav_env.views.          ``(B, 1 + n)`` int64
-BeliefView` (``venv.belief_view()``)
+a ``BeliefView`` (below)               ``(B, 1 + n)`` int64
 PettingZoo dict ``{agent: obs}``       ``{agent: int}`` (``cauv``, ``fauv_i``)
 (ParallelEnv; the dicts of             for every agent in the dict
 ``action_masks`` are unwrapped)
 flat ``(D,)`` (``SchedulingEnv``)      ``(1 + n,)`` int64 MultiDiscrete action
 batched ``(B, D)`` (vector env)        ``(B, 1 + n)`` int64
 =====================================  =======================================
+
+with ``D`` features laid out as the flat observation of
+:class:`coopnav_env.wrappers.SchedulingEnv` (CAUV block, CAUV table, then each
+FAUV's block). Policies read them **by name** through the env's
+:class:`coopnav_env.observation.ObservationSpec` (``self.layout``), never by
+position, so one policy runs on every observation version. Subclasses
+implement :meth:`Policy.act_batch` only.
 
 **Belief views.** The :class:`~coopnav_env.views.BeliefView` is what every policy
 decides from: the observations plus the beliefs, the contact table, the schedule state,
@@ -35,13 +41,6 @@ state now) by :func:`agents.evaluation.evaluate_policy`.
 **Seeds.** A policy's random draws depend on its own seed and the episode (its key), never
 on the batch it runs in, the other copies or where an evaluation starts: Fig. 8's picks
 and the planner's imagined futures are keyed by (policy seed, episode key, slot or event).
-
-with ``D`` features laid out as the flat observation of
-:class:`coopnav_env.wrappers.SchedulingEnv` (CAUV block, CAUV table, then each
-FAUV's block). Policies read them **by name** through the env's
-:class:`coopnav_env.observation.ObservationSpec` (``self.layout``), never by
-position, so one policy runs on every observation version. Subclasses
-implement :meth:`Policy.act_batch` only.
 
 **Slot index.** Every observation carries the mission time remaining
 (feature 6, ``1 - k / max_steps``), so a policy recovers the slot index ``k``
