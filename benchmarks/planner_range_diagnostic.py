@@ -82,7 +82,8 @@ def joint_gains(view, range_var: float, team_weights: tuple[float, float] = (3.1
         # its REKF window, or its full covariance after a GPS fix), or with none
         m_cov = np.where(absolute[:, None, None], cov[:, i], est.rekf_P[:, i])
         common = (est.x, est.P, est.anchor, est.rekf_d, est.rekf_P, mean[:, 0, 2], est.table, s)
-        fej = (est.first, est.fej)  # the SEKF's own Jacobians (first estimates with FEJ)
+        # the SEKF's own Jacobians (first estimates with FEJ: a setting, named by the variant)
+        fej = (est.first, "fej" in filters.name.split("_"))
         variants = {
             "joint": sekf_predict_reference(*common, True, est.rekf_d[:, i],
                                             wrap(mean[:, i, 2]), m_cov, absolute,

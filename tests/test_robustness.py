@@ -489,8 +489,13 @@ def test_non_finite_observations_are_a_value_error_for_every_policy(name):
     pol = make_policy(name, {"task": "coopnav/Spread-v1"}, seed=0)
     env = parallel_env(task="coopnav/Spread-v1")
     obs, _ = env.reset(seed=0)
-    if not getattr(pol, "uses_core", False):  # the planners decide from the env's core
-        pol.act(obs)  # finite: fine
+    if pol.needs_view:  # the planners decide from a belief view, never from bare arrays
+        for given in (obs, np.zeros((2, pol.spec.obs_dim), np.float32)):
+            with pytest.raises(ValueError, match="decides from the env's beliefs, not from "
+                                                 "observations alone: pass a view"):
+                pol.act(given)
+        return
+    pol.act(obs)  # finite: fine
     for bad in (np.nan, np.inf, -np.inf):
         broken = {a: o.copy() for a, o in obs.items()}
         broken["fauv_2"][1] = bad

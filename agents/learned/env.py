@@ -286,6 +286,15 @@ class TrainingVectorEnv(VectorWrapper):
     def action_masks(self) -> np.ndarray:
         return self.unwrapped.action_masks()
 
+    def belief_view(self) -> Any:
+        """The vector env's truth-free view of every copy (the env's own observations,
+        without advice features): what a planner teaching the student decides from."""
+        return self.unwrapped.belief_view()
+
+    def privileged_view(self) -> Any:
+        """The vector env's privileged view (the privileged reference only)."""
+        return self.unwrapped.privileged_view()
+
     # ------------------------------------------------------------------ API
     def step(self, actions):
         t0 = time.perf_counter()
