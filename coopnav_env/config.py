@@ -101,7 +101,13 @@ class OdometryNoise:
     (deg/s)^2. See the README section "Parameter interpretation".
     ``gyro_bias`` (rad/s) is a constant bias added to every vehicle's measured
     turn rate, and ``gyro_bias_std`` draws an extra per-run, per-vehicle bias;
-    the filters do not model either.
+    the standard filters do not model either. ``speed_scale`` is a scale-factor
+    error of the speed sensor: the measured body velocity is ``(1 + speed_scale)``
+    times the true one (before the noise), and ``speed_scale_std`` draws an extra
+    per-run, per-vehicle scale error (stream ``"bias"``, after the gyro biases).
+    Both are off by default (0: the measured controls are bit-identical to a
+    sensor without them); the bias-augmented filters (:mod:`estimators.bias_augmented`)
+    estimate the speed scale and the gyro bias as states.
     """
 
     var_vx: float = 0.02
@@ -109,12 +115,16 @@ class OdometryNoise:
     var_turn: float = 0.35 * DEG**2
     gyro_bias: float = 0.0
     gyro_bias_std: float = 0.0
+    speed_scale: float = 0.0
+    speed_scale_std: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("var_vx", "var_vy", "var_turn"):
             _check(f"odometry.{name}", getattr(self, name), 0.0, 100.0)
         _check("odometry.gyro_bias", self.gyro_bias, -1.0, 1.0)
         _check("odometry.gyro_bias_std", self.gyro_bias_std, 0.0, 1.0)
+        _check("odometry.speed_scale", self.speed_scale, -0.5, 0.5)
+        _check("odometry.speed_scale_std", self.speed_scale_std, 0.0, 0.2)
 
     @property
     def q(self) -> tuple[float, float, float]:

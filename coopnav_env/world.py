@@ -151,37 +151,46 @@ def _compose_chain(pose0: np.ndarray, raw: np.ndarray) -> np.ndarray:
     return out
 
 
-@batch_kernel("ab-b-bb", work="8 * out.size // 3")  # u_true: (B or 1, T, N, 3)
+@batch_kernel("ab-bb-bb", work="8 * out.size // 3")  # u_true: (B or 1, T, N, 3)
 @njit(cache=True, nogil=True)
-def _measure_kernel(u_true, noise, sq, bias, dt, out, raw):
-    """Measured controls: u_true + sqrt(q_n) * standard normal draws (``sq`` (N, 3): each
-    vehicle's own noise), gyro bias on the turn rate; and their raw chain from the origin
-    (:func:`estimators.models.integrate`)."""
+def _measure_kernel(u_true, noise, sq, bias, scale, dt, out, raw):
+    """Measured controls: (1 + scale) u_true + sqrt(q_n) * standard normal draws on the
+    velocities (``scale`` (B, N): speed scale errors; 0 leaves u_true exactly), u_true +
+    noise + the gyro bias on the turn rate (``sq`` (N, 3): each vehicle's own noise); and
+    their raw chain from the origin (:func:`estimators.models.integrate`)."""
     B, T, N, _ = out.shape
     shared = u_true.shape[0] == 1
     for b in range(B):
         ub = 0 if shared else b
         for t in range(T):
             for n in range(N):
-                for i in range(3):
-                    out[b, t, n, i] = u_true[ub, t, n, i] + np.float64(noise[b, t, n, i]) * sq[n, i]
+                f = 1.0 + scale[b, n]
+                for i in range(2):
+                    out[b, t, n, i] = u_true[ub, t, n, i] * f \
+                        + np.float64(noise[b, t, n, i]) * sq[n, i]
+                out[b, t, n, 2] = u_true[ub, t, n, 2] + np.float64(noise[b, t, n, 2]) * sq[n, 2]
                 out[b, t, n, 2] += bias[b, n]
         for n in range(N):
             integrate_vehicle(out, b, n, 0.0, 0.0, 0.0, dt, raw)
 
 
 def measured_controls(u_src: np.ndarray, noise: np.ndarray, sq: np.ndarray, bias: np.ndarray,
-                      dt: float) -> tuple[np.ndarray, np.ndarray]:
+                      dt: float, scale: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Measured controls (B, T, N, 3) from true ones ``u_src`` (B or 1, T, N, 3), standard
     normal ``noise`` (B, T, N, 3) scaled by ``sq`` (N, 3) (each vehicle's standard
-    deviations; a (3,) row is used for every vehicle) and the gyro ``bias`` (B, N); and
-    their raw chain from the origin (B, T + 1, N, 3): the odometry every estimator reads."""
+    deviations; a (3,) row is used for every vehicle), the gyro ``bias`` (B, N) and the
+    speed ``scale`` errors (B, N) (None: no scale error); and their raw chain from the
+    origin (B, T + 1, N, 3): the odometry every estimator reads."""
     B, T, N, _ = noise.shape
     if sq.shape != (N, 3):
         sq = np.ascontiguousarray(np.broadcast_to(sq, (N, 3)), dtype=np.float64)
+    if scale is None:
+        scale = np.zeros((B, N))
     u_meas = np.empty((B, T, N, 3))
     raw = np.empty((B, T + 1, N, 3))
-    _measure_kernel(u_src, noise, sq, bias, dt, u_meas, raw)
+    _measure_kernel(u_src, noise, sq, bias, np.ascontiguousarray(scale, dtype=np.float64), dt,
+                    u_meas, raw)
     return u_meas, raw
 
 
@@ -449,6 +458,13 @@ class World:
                 bias += od.gyro_bias_std * self.streams.normal("bias", (N,))
             self._odo_sq = np.tile(np.sqrt(np.array(od.q, float)), (N, 1))
         self.bias = bias
+        #: (B, N) speed scale errors: measured velocity = (1 + scale) true velocity
+        scale = np.tile(np.array([o.speed_scale for o in cfg.odometry_per_vehicle], float),
+                        (B, 1))
+        scale_std = np.array([o.speed_scale_std for o in cfg.odometry_per_vehicle], float)
+        if np.any(scale_std > 0):  # drawn after the gyro biases: they are unchanged
+            scale += scale_std * self.streams.normal("bias", (N,))
+        self.speed_scale = scale
         #: the Q of each block's odometry: the scenario's tuple, or (N, 3) per vehicle
         self._block_q = cfg.q_per_vehicle if cfg.vehicle_odometry else od.q
         #: (B, 2) ocean current of each run (m/s, east/north), None without one: the
@@ -582,7 +598,7 @@ class World:
                 t_abs = (k0 + np.arange(T + 1)) * dt
                 truth[..., :2] += self.current[:, None, None, :] * t_abs[None, :, None, None]
         u_meas, raw = measured_controls(u_src, self._odo_bank.take(T), self._odo_sq, self.bias,
-                                        dt)
+                                        dt, self.speed_scale)
         events: list = []
 
         # ---- surfacing and GPS: fixes of surfaced vehicles every gps.period

@@ -45,7 +45,11 @@ def estimator_class(name: str) -> type[Estimator]:
 
 def family(name: str) -> str:
     """The most basic registered estimator whose class ``name``'s class derives from
-    (``alg2`` for ``alg2_fej_so``), or ``name`` itself."""
+    (``alg2`` for ``alg2_fej_so``), or ``name`` itself. A class that declares
+    ``variant_of = "<name>"`` belongs to that estimator's family without deriving from it."""
+    declared = getattr(estimator_class(name), "variant_of", None)
+    if declared and declared != name and declared in REGISTRY:
+        return family(declared)
     mro = estimator_class(name).__mro__
     return max((n for n in available() if estimator_class(n) in mro),
                key=lambda n: mro.index(estimator_class(n)))

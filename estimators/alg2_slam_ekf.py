@@ -367,6 +367,12 @@ class Alg2SlamEKF(Estimator):
         ((1, 1) or (B, 1, 1)) of the SEKF update at the prior ``P``. Default: none, ``r_var``."""
         return None, np.array([[ev.r_var]])
 
+    def _sekf_update(self, x_p: np.ndarray, P_p: np.ndarray, H: np.ndarray, y: np.ndarray,
+                     R: np.ndarray, valid: np.ndarray):
+        """Hook: the SEKF range update of step iv) (default: the Joseph-form EKF update,
+        gated); returns ``(x, P, UpdateResult)`` as :func:`~estimators.ekf.joseph_update`."""
+        return joseph_update(x_p, P_p, H, y, R, mask=valid, gate=self.gate)
+
     def on_range(self, ev: RangeEvent) -> None:
         """Algorithm 2, step 2a (i-vi) in every run with a valid range."""
         valid = np.asarray(ev.valid, bool)
@@ -385,7 +391,7 @@ class Alg2SlamEKF(Estimator):
         _range_row_kernel(Ha, Hb, s, H)
         corr, R = self._range_terms(ev, P_p, s, h, Ha)
         y = (ev.z - h if corr is None else ev.z - h - corr)[:, None]
-        x_new, P_new, res = joseph_update(x_p, P_p, H, y, R, mask=valid, gate=self.gate)
+        x_new, P_new, res = self._sekf_update(x_p, P_p, H, y, R, valid)
         ok = res.applied
         self.rejected += valid & ~ok
         self.updates += ok

@@ -194,13 +194,19 @@ class CentralizedEKF(Estimator):
         cols = 3 * ev.sender[:, None] + np.arange(3)
         H[b[:, None], 0, cols] += Hb
         x = self.mean.reshape(B, 3 * N)
-        x_new, P_new, res = joseph_update(x, self.P, H, y, R, mask=valid, gate=self.gate)
+        x_new, P_new, res = self._joint_update(x, self.P, H, y, R, valid)
         self.rejected += valid & ~res.applied
         self.updates += res.applied
         self.mean = x_new.reshape(B, N, 3)
         self.P = P_new
         self._sync_cov()
         return H, res.applied
+
+    def _joint_update(self, x: np.ndarray, P: np.ndarray, H: np.ndarray, y: np.ndarray,
+                      R: np.ndarray, valid: np.ndarray):
+        """Hook: the joint range update (default: the Joseph-form EKF update, gated); returns
+        ``(x, P, UpdateResult)`` as :func:`~estimators.ekf.joseph_update`."""
+        return joseph_update(x, P, H, y, R, mask=valid, gate=self.gate)
 
     def on_gps(self, ev: GpsEvent) -> None:
         """Pose fixes update the joint state (one 3-row update per surfaced vehicle)."""

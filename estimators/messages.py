@@ -19,6 +19,8 @@ kind      bytes  encoding
 ``vec2``  6      two int24 at 1 cm (e.g. the 2 Jacobian parameters)
 ``cov3``  9      3x3 pose covariance as 3 float16 standard deviations (rounded
                  up) + 3 int8 correlations (rounded toward zero, |rho|<=0.99)
+``cov2``  5      2x2 covariance (e.g. of the odometry biases) as 2 float16
+                 standard deviations (rounded up) + 1 int8 correlation
 ``f16``   2      IEEE half float
 ``f32``   4      IEEE single float
 ========  =====  =============================================================
@@ -44,7 +46,7 @@ from .models import f64
 __all__ = ["MessageLayout", "FIELD_BYTES", "POS_RES", "ANGLE_RES"]
 
 FIELD_BYTES = {"id": 1, "time": 2, "flags": 1, "pos": 3, "angle": 2, "vec2": 6, "cov3": 9,
-               "f16": 2, "f32": 4}
+               "cov2": 5, "f16": 2, "f32": 4}
 POS_RES = 0.01
 ANGLE_RES = 2 * np.pi / 65536
 _INT24_MAX = 2**23 - 1
@@ -184,6 +186,40 @@ def _decode_cov_kernel(data, off, half, pos_qvar, angle_qvar, out):
         out[b, 2, 2] += angle_qvar
 
 
+@njit(cache=True)
+def _encode_cov2_kernel(P, half_pos, out, off):
+    """cov2: 2 float16 standard deviations rounded up, 1 int8 correlation rounded toward
+    zero (|rho| <= 0.99: the decoded matrix is positive definite). Returns False if a
+    standard deviation exceeds float16."""
+    sd = np.empty(2)
+    for b in range(P.shape[0]):
+        for i in range(2):
+            sd[i] = math.sqrt(max(P[b, i, i], 0.0))
+            if not sd[i] <= 65504.0:  # also NaN
+                return False
+            h = _half_ceil(sd[i], half_pos)
+            out[b, off + 2 * i] = h & 0xFF
+            out[b, off + 2 * i + 1] = h >> 8
+        rho = P[b, 0, 1] / max(sd[0] * sd[1], 1e-300)
+        rho = min(max(rho, -0.99), 0.99)
+        out[b, off + 4] = np.int64(rho * 127) & 0xFF
+    return True
+
+
+@njit(cache=True)
+def _decode_cov2_kernel(data, off, half, out):
+    """Inverse of :func:`_encode_cov2_kernel`."""
+    for b in range(data.shape[0]):
+        s0 = half[np.int64(data[b, off]) | (np.int64(data[b, off + 1]) << 8)]
+        s1 = half[np.int64(data[b, off + 2]) | (np.int64(data[b, off + 3]) << 8)]
+        r8 = np.int64(data[b, off + 4])
+        r = (r8 - 256 if r8 >= 128 else r8) / 127.0
+        out[b, 0, 0] = s0 * s0
+        out[b, 1, 1] = s1 * s1
+        out[b, 0, 1] = r * s0 * s1
+        out[b, 1, 0] = r * s0 * s1
+
+
 _SCALAR_KINDS = {"id": 0, "flags": 0, "time": 1, "pos": 2, "angle": 3}
 
 
@@ -238,7 +274,8 @@ class MessageLayout:
 
     @cached_property
     def _others(self) -> tuple[tuple[str, str, int], ...]:
-        """(field, kind, offset) of the fields not in the scalar kernel (cov3, f16, f32)."""
+        """(field, kind, offset) of the fields not in the scalar kernel (cov3, cov2, f16,
+        f32)."""
         offsets = self._plan[0]
         return tuple((f, k, o) for (f, k), o in zip(self.fields, offsets)
                      if k not in _SCALAR_KINDS and k != "vec2")
@@ -270,6 +307,11 @@ class MessageLayout:
                     raise ValueError("message field of kind 'cov3' must have standard "
                                      "deviations below 65504 (float16), got a larger or "
                                      "non-finite value")
+            elif kind == "cov2":
+                if not _encode_cov2_kernel(f64(msg[fname]), _HALF_POS, out, off):
+                    raise ValueError("message field of kind 'cov2' must have standard "
+                                     "deviations below 65504 (float16), got a larger or "
+                                     "non-finite value")
             elif kind in ("f16", "f32"):
                 v = np.asarray(msg[fname])
                 out[:, off:off + FIELD_BYTES[kind]] = \
@@ -299,6 +341,10 @@ class MessageLayout:
             elif kind == "cov3":
                 P = np.empty((B, 3, 3))
                 _decode_cov_kernel(data, off, _HALF, POS_QVAR, ANGLE_QVAR, P)
+                out[fname] = P
+            elif kind == "cov2":
+                P = np.empty((B, 2, 2))
+                _decode_cov2_kernel(data, off, _HALF, P)
                 out[fname] = P
             else:
                 n = FIELD_BYTES[kind]

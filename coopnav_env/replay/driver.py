@@ -90,6 +90,7 @@ from pathlib import Path
 import numpy as np
 
 from estimators import available, drive_block, estimator_class, family, make_estimator
+from estimators.bias_augmented import DEFAULT_BIAS_RW, DEFAULT_BIAS_STD, BiasAugmented
 from estimators.events import RangeEvent, TxEvent
 from estimators.models import OdometryBlock, wrap
 from estimators.validation import integer, number
@@ -157,6 +158,15 @@ class ReplaySettings:
         Pass messages through their byte encoding (as the simulator does).
     frame_bytes : int
         Acoustic frame size given to the estimators.
+    odometry_correction : tuple of (subject, speed_scale, turn_scale, gyro_bias, crab_angle)
+        A calibrated odometry model per robot (:mod:`coopnav_env.calibration`): the
+        commanded velocity of robot ``subject`` is rotated by ``crab_angle`` and divided by
+        ``1 + speed_scale``, its turn rate becomes ``(w - gyro_bias) / (1 + turn_scale)``,
+        for every estimator (robots not listed are left as recorded).
+    bias_std, bias_rw : (2,) floats
+        The bias-augmented filters' prior standard deviations and random-walk densities
+        of (speed scale error, gyro bias) (:mod:`estimators.bias_augmented`); other
+        estimators ignore them.
     """
 
     dt: float = 0.1
@@ -174,6 +184,9 @@ class ReplaySettings:
     max_truth_gap: float = 0.5
     quantize: bool = True
     frame_bytes: int = 32
+    odometry_correction: tuple[tuple[int, float, float, float, float], ...] = ()
+    bias_std: tuple[float, float] = DEFAULT_BIAS_STD
+    bias_rw: tuple[float, float] = DEFAULT_BIAS_RW
 
     def __post_init__(self) -> None:
         _positive("dt", self.dt, 1.0)
@@ -205,6 +218,23 @@ class ReplaySettings:
         _positive("init_pos_std", self.init_pos_std, 100.0, allow_zero=True)
         _positive("init_heading_std", self.init_heading_std, math.pi, allow_zero=True)
         _positive("max_truth_gap", self.max_truth_gap, 60.0)
+        rows = []
+        for i, row in enumerate(self.odometry_correction):
+            if len(row) != 5:
+                raise ValueError(f"odometry_correction[{i}] must be (subject, speed_scale, "
+                                 f"turn_scale, gyro_bias, crab_angle), got {row!r}")
+            rows.append((integer(f"odometry_correction[{i}] subject", row[0], 0),
+                         number(f"odometry_correction[{i}] speed_scale", row[1], -0.5, 0.5),
+                         number(f"odometry_correction[{i}] turn_scale", row[2], -0.5, 0.5),
+                         number(f"odometry_correction[{i}] gyro_bias", row[3], -1.0, 1.0),
+                         number(f"odometry_correction[{i}] crab_angle", row[4], -0.5, 0.5)))
+        object.__setattr__(self, "odometry_correction", tuple(rows))
+        for name, hi in (("bias_std", 0.5), ("bias_rw", 1.0)):
+            v = tuple(getattr(self, name))
+            if len(v) != 2:
+                raise ValueError(f"{name} must be 2 numbers (speed scale, gyro bias), got {v!r}")
+            object.__setattr__(self, name, tuple(number(f"{name}[{i}]", x, 0.0, hi)
+                                                 for i, x in enumerate(v)))
 
     @property
     def q(self) -> tuple[float, float, float]:
@@ -223,7 +253,9 @@ class ReplaySettings:
                 "duration": self.duration, "init_pos_std": self.init_pos_std,
                 "init_heading_std": self.init_heading_std,
                 "max_truth_gap": self.max_truth_gap, "quantize": self.quantize,
-                "frame_bytes": self.frame_bytes}
+                "frame_bytes": self.frame_bytes,
+                "odometry_correction": [list(r) for r in self.odometry_correction],
+                "bias_std": list(self.bias_std), "bias_rw": list(self.bias_rw)}
 
 
 # --------------------------------------------------------------------------
@@ -429,6 +461,7 @@ def prepare(ds: MrclamDataset, cauv: int, settings: ReplaySettings | None = None
         raise ValueError(_no_time_message(ds, s, t_first, t_last))
     times = np.arange(K + 1) * s.dt
     N = len(subjects)
+    correction = {int(r[0]): r[1:] for r in s.odometry_correction}
     u = np.zeros((K, N, 3))
     truth = np.empty((K + 1, N, 3))
     ok = np.empty((K + 1, N), bool)
@@ -437,6 +470,12 @@ def prepare(ds: MrclamDataset, cauv: int, settings: ReplaySettings | None = None
         vw = _hold_average(rec.odometry, rec.odometry[:, 0] - t0, times[:-1], s.dt)
         u[:, n, 0] = vw[:, 0]
         u[:, n, 2] = vw[:, 1]
+        if subj in correction:  # the calibrated odometry model, inverted
+            sc, ts, gb, crab = correction[subj]
+            v = u[:, n, 0] / (1.0 + sc)
+            u[:, n, 0] = v * math.cos(crab)
+            u[:, n, 1] = v * math.sin(crab)
+            u[:, n, 2] = (u[:, n, 2] - gb) / (1.0 + ts)
         truth[:, n], ok[:, n] = _truth_on_grid(rec.groundtruth, rec.groundtruth[:, 0] - t0,
                                                times, s.max_truth_gap)
     if not ok[0].all():
@@ -506,6 +545,13 @@ class ReplayResult:
         return out
 
 
+def _bias_kwargs(name: str, s: ReplaySettings) -> dict:
+    """The bias model of the settings, for the estimators that estimate odometry biases."""
+    if issubclass(estimator_class(name), BiasAugmented):
+        return {"bias_std": s.bias_std, "bias_rw": s.bias_rw}
+    return {}
+
+
 def _counter(est, name: str) -> int | None:
     v = getattr(est, name, None)
     return None if v is None else int(np.sum(v))
@@ -535,7 +581,8 @@ def replay(inp: ReplayInput, estimators: Sequence[str] | dict[str, Callable] | N
             raise ValueError("estimators must name at least one estimator")
         for n in names:
             estimator_class(n)  # a ValueError naming the registered ones
-        factories = {n: (lambda n=n, **kw: make_estimator(n, **kw)) for n in names}
+        factories = {n: (lambda n=n, **kw: make_estimator(n, **_bias_kwargs(n, s), **kw))
+                     for n in names}
     kw = dict(n_vehicles=inp.N, dt=s.dt, q=s.q, range_var=s.range_var, gate_prob=s.gate_prob,
               quantize=s.quantize, frame_bytes=s.frame_bytes)
     blocks = inp.blocks()
