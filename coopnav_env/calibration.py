@@ -578,7 +578,8 @@ def calibration_settings(cal: dict, **overrides) -> Any:
 
 
 # --------------------------------------------------------------------------- simulation
-def replay_input_from_world(cfg, seed: int = 0, range_every: int = 1, range_std: float | None = None):
+def replay_input_from_world(cfg, seed: int = 0, range_every: int = 1,
+                            range_std: float | None = None):
     """A simulated recording as a :class:`~coopnav_env.replay.driver.ReplayInput` (one run of
     ``cfg``): the measured controls, the truth, and a range between the CAUV and the slot's
     FAUV at the end of every ``range_every``-th slot (true distance + N(0, range_std^2),

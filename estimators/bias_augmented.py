@@ -1,4 +1,4 @@
-r"""Bias-augmented estimators: every vehicle also estimates its odometry's speed scale and gyro bias.
+r"""Bias-augmented estimators: every vehicle also estimates its speed scale and gyro bias.
 
 Real dead reckoning is biased: a robot that drives 8 % slower than commanded, or a
 gyro that reads 0.003 rad/s too much, drifts in a way that the white noise Q of
@@ -313,8 +313,8 @@ def _window_move(x, o, a, d0, d1, g0, g1, s_a, b_a, dth, nT, pose_cov, rw, Phi, 
         for q in range(3):
             acc = 0.0
             for i in range(3):
-                for l in range(3):
-                    acc += T[r, i] * pose_cov[i, l] * T[q, l]
+                for c2 in range(3):
+                    acc += T[r, i] * pose_cov[i, c2] * T[q, c2]
             Q[r, q] = acc
     Q[3, 3] = rw[0] * nT
     Q[4, 4] = rw[1] * nT

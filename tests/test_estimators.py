@@ -245,7 +245,13 @@ def test_alg1_delay_update_hand_computed():
 # ---------------------------------------------------------------------------- loss, gating
 @pytest.mark.parametrize("name", available())
 def test_lost_packet_changes_nothing(name):
-    est = make(name)
+    from estimators.bias_augmented import BiasAugmented
+
+    # standing still with q = 0 keeps the covariance, unless the odometry biases are uncertain
+    # (a gyro bias then integrates into the heading): the bias filters with none
+    no_bias = {"bias_std": (0.0, 0.0), "bias_rw": (0.0, 0.0)} \
+        if issubclass(estimator_class(name), BiasAugmented) else {}
+    est = make(name, **no_bias)
     mean, cov = prior_case()
     est.reset(mean, cov)
     drive_block(est, still(1, 2, 10), exchange(10, 1, 9.0, valid=False))

@@ -55,7 +55,12 @@ def test_a_new_estimator_runs_everywhere(tmp_path, capsys):
     # a variant of alg2: an extra row of Table I and of coopnav consistency by default
     every = table1_estimators(variants=True)
     assert "alg2_inflated_test" not in table1_estimators()
-    assert every.index("alg2_inflated_test") == every.index("alg2_fej_so") + 1  # alg2's family
+    # in alg2's family, after the variants the package's own files register
+    from estimators import family
+
+    last_alg2 = max(i for i, n in enumerate(every)
+                    if family(n) == "alg2" and n != "alg2_inflated_test")
+    assert every.index("alg2_inflated_test") == last_alg2 + 1
     with pytest.raises(ValueError, match="already registered"):
         register_estimator("alg2", InflatedAlg2)
     with pytest.raises(ValueError, match="must subclass"):

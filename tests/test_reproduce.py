@@ -48,7 +48,10 @@ def test_table1_command_writes_the_documented_json(tmp_path, capsys):
     assert table1_estimators()[:5] == list(PAPER_TABLE1)
     assert table1_estimators() == ["prediction", "cona", "cona_modified", "alg1", "alg2", "cekf",
                                    "ci"]
-    assert table1_estimators(variants=True).index("prediction_som") == 7
+    # the variants follow the rows, prediction's first
+    from estimators import family
+
+    assert family(table1_estimators(variants=True)[7]) == "prediction"
     for s in data["algorithms"].values():
         assert s["mean_error_m"] > 0 and s["variance"] >= 0
     meta = json.loads((out / "run.json").read_text())

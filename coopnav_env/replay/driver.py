@@ -99,7 +99,8 @@ from ..metrics import pose_nees
 from .mrclam import MrclamDataset
 
 __all__ = ["ReplaySettings", "ReplayInput", "EstimatorScore", "ReplayResult", "prepare",
-           "replay", "replay_dataset", "result_key", "default_estimators", "DIRECTIONS",
+           "replay", "replay_dataset", "result_key", "default_estimators", "effective_samples",
+           "DIRECTIONS",
            "SCHEDULES"]
 
 DIRECTIONS = ("both", "cauv", "fauv")
@@ -506,10 +507,34 @@ class EstimatorScore:
     bytes_sent: int
     updates: int | None
     rejected: int | None
+    nees_series: np.ndarray | None = None  # (M, N) pose NEES at the block ends (NaN: no truth)
 
     @property
     def key(self) -> str:
         return result_key(self.name)
+
+    @property
+    def nees_samples(self) -> np.ndarray:
+        """(N,) effective number of independent block-end NEES samples of each robot."""
+        return np.array([effective_samples(self.nees_series[:, n])
+                         for n in range(self.nees_series.shape[1])])
+
+    @property
+    def nees_bounds(self) -> np.ndarray:
+        """(N, 2) 95 % chi-square bounds of each robot's average pose NEES (3 dof) for its
+        effective number of samples."""
+        from ..metrics import nees_bounds
+
+        return np.array([nees_bounds(3, max(m, 1.0)) for m in self.nees_samples])
+
+    @property
+    def nees_verdict(self) -> list[str]:
+        """Each robot's verdict, as ``coopnav consistency``: consistent, overconfident or
+        conservative."""
+        from ..commands.consistency import verdict
+
+        return [verdict(float(v), *b) if np.isfinite(v) else "no truth"
+                for v, b in zip(self.nees, self.nees_bounds)]
 
 
 @dataclass
@@ -528,12 +553,17 @@ class ReplayResult:
         subj = self.input.subjects
         out = {}
         for sc in self.scores.values():
+            bounds, verdicts, eff = sc.nees_bounds, sc.nees_verdict, sc.nees_samples
             per = {str(subj[n]): {"mean_error_m": float(sc.mean_error[n]),
                                   "nees": float(sc.nees[n]), "nees_pos": float(sc.nees_pos[n]),
+                                  "nees_bounds_95": bounds[n].tolist(),
+                                  "nees_verdict": verdicts[n],
+                                  "nees_samples_effective": float(eff[n]),
                                   "scored_s": float(sc.scored_seconds[n])}
                    for n in range(len(subj))}
             entry = {"mean_error_m": float(sc.mean_error[0]), "nees": float(sc.nees[0]),
-                     "nees_pos": float(sc.nees_pos[0]),
+                     "nees_pos": float(sc.nees_pos[0]), "nees_bounds_95": bounds[0].tolist(),
+                     "nees_verdict": verdicts[0],
                      "fauv_mean_error_m": float(np.mean(sc.mean_error[1:])),
                      "per_robot": per, "ranges_fed": sc.ranges_fed,
                      "bytes_sent": sc.bytes_sent}
@@ -550,6 +580,27 @@ def _bias_kwargs(name: str, s: ReplaySettings) -> dict:
     if issubclass(estimator_class(name), BiasAugmented):
         return {"bias_std": s.bias_std, "bias_rw": s.bias_rw}
     return {}
+
+
+def effective_samples(x: np.ndarray) -> float:
+    r"""Effective number of independent samples of a correlated sequence (NaN dropped):
+    :math:`n / (1 + 2 \sum_{k \ge 1} \rho_k)`, the sum of the sample autocorrelations
+    stopped at the first pair :math:`\rho_k + \rho_{k+1} \le 0` (Geyer's initial positive
+    sequence). 1 for a constant or one-sample sequence."""
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    n = x.size
+    if n < 3 or np.var(x) == 0:
+        return float(max(n, 1))
+    d = x - x.mean()
+    ac = np.correlate(d, d, mode="full")[n - 1:] / (np.arange(n, 0, -1) * np.var(x))
+    tau = 1.0
+    for k in range(1, n - 1, 2):
+        pair = ac[k] + ac[k + 1]
+        if pair <= 0:
+            break
+        tau += 2.0 * pair
+    return float(min(n, max(1.0, n / tau)))
 
 
 def _counter(est, name: str) -> int | None:
@@ -623,7 +674,7 @@ def replay(inp: ReplayInput, estimators: Sequence[str] | dict[str, Callable] | N
             name=name, mean_error=mean_err, nees=n_mean, nees_pos=np_mean,
             scored_seconds=cnt * s.dt, traj=traj, ranges_fed=fed,
             bytes_sent=int(np.sum(est.bytes_sent)), updates=_counter(est, "updates"),
-            rejected=_counter(est, "rejected"))
+            rejected=_counter(est, "rejected"), nees_series=np.where(ok_end, nees, np.nan))
     return ReplayResult(input=inp, scores=scores)
 
 
