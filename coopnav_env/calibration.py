@@ -271,23 +271,52 @@ def _residuals(sums: dict[str, np.ndarray], r: RobotOdometry, T: float) -> tuple
     return fwd, lat, turn
 
 
-def _density_fit(T: np.ndarray, var: np.ndarray, n: np.ndarray, cubic: bool):
-    """Weighted least squares of Var(T) = c + q T (+ r T^3, r >= 0): (q, r) and their
-    covariance; weights from the chi-square variance 2 Var^2 / n of each Var(T)."""
-    w = n / (2.0 * np.maximum(var, 1e-300) ** 2)
-    cols = [np.ones_like(T), T] + ([T ** 3] if cubic else [])
-    X = np.column_stack(cols)
-    sw = np.sqrt(w)
-    A = X * sw[:, None]
-    coef, *_ = np.linalg.lstsq(A, var * sw, rcond=None)
-    cov = np.linalg.pinv(A.T @ A)
+def _density_fit(T: np.ndarray, var: np.ndarray, n: np.ndarray, cubic: bool) -> tuple:
+    """Weighted least squares of Var(T) = c + q T (+ r T^3, r >= 0): (q, r); weights from
+    the chi-square variance 2 Var^2 / n of each Var(T)."""
+    w = np.sqrt(n / (2.0 * np.maximum(var, 1e-300) ** 2))
+    X = np.column_stack([np.ones_like(T), T] + ([T ** 3] if cubic else []))
+    coef, *_ = np.linalg.lstsq(X * w[:, None], var * w, rcond=None)
     if cubic and coef[2] < 0:  # no random walk visible: the linear fit
-        q, _, cq = _density_fit(T, var, n, False)
-        return q, 0.0, np.array([[cq[0, 0], 0.0], [0.0, cov[2, 2]]])
-    q = float(coef[1])
-    r = float(coef[2]) if cubic else 0.0
-    c2 = cov[1:, 1:] if cubic else np.array([[cov[1, 1], 0.0], [0.0, 0.0]])
-    return q, r, c2
+        return _density_fit(T, var, n, False)
+    return float(coef[1]), float(coef[2]) if cubic else 0.0
+
+
+def _densities(inp, robots: dict, lo: int, hi: int, dws: list[float], dt: float,
+               drop: np.ndarray | None):
+    """Noise densities q (3,) and bias random walks (2,) from Var(T) of the residuals at
+    each window length (module docstring, 2.), pooled over robots; the windows touching
+    ``drop`` (K+1,) are left out. Also returns the lengths and the Var(T) per component."""
+    Ts, var, cnt, v2 = [], {"fwd": [], "lat": [], "turn": []}, [], []
+    for Tw in dws:
+        Wc = max(1, int(round(Tw / dt)))
+        acc = {"fwd": [], "lat": [], "turn": []}
+        for n, subj in enumerate(inp.subjects):
+            ok = inp.truth_ok[:, n] if drop is None else inp.truth_ok[:, n] & ~drop
+            st = _windows(ok, lo, hi, Wc)
+            if st.size == 0:
+                continue
+            sm = _window_sums(inp.u, inp.truth, n, st, Wc, dt)
+            for key, r in zip(("fwd", "lat", "turn"), _residuals(sm, robots[subj], Wc * dt)):
+                acc[key].append(r)
+            v2.append(np.mean((sm["true_fwd"] / (Wc * dt)) ** 2))
+        if not acc["fwd"]:
+            raise ValueError(f"no window of {Tw:g} s with ground truth in the fit window")
+        Ts.append(Wc * dt)
+        cnt.append(sum(a.size for a in acc["fwd"]))
+        for key in var:
+            var[key].append(float(np.mean(np.concatenate(acc[key]) ** 2)))
+    Ts_a, cnt_a = np.array(Ts), np.array(cnt, float)
+    mean_v2 = max(float(np.mean(v2)), 1e-12)
+    q, rw = [], [0.0, 0.0]
+    for key in ("fwd", "lat", "turn"):
+        qk, rk = _density_fit(Ts_a, np.array(var[key]), cnt_a, key != "lat")
+        q.append(qk)
+        if key == "fwd":
+            rw[0] = rk * 3.0 / mean_v2
+        elif key == "turn":
+            rw[1] = rk * 3.0
+    return np.array(q), np.array(rw), Ts, var
 
 
 def fit_calibration(inp, fit_start: float = 0.0, fit_duration: float | None = None, *,
@@ -356,42 +385,32 @@ def fit_calibration(inp, fit_start: float = 0.0, fit_duration: float | None = No
                              f"windows of {window:g} s") from None
         robots[subj] = RobotOdometry(*est, *se, int(starts.size))
         used += int(starts.size)
-    # Var(T) of the residuals at each density window, pooled over robots
-    Ts, var, cnt, v2 = [], {"fwd": [], "lat": [], "turn": []}, [], []
-    for Tw in dws:
-        Wc = max(1, int(round(Tw / dt)))
-        acc = {"fwd": [], "lat": [], "turn": []}
-        for n, subj in enumerate(inp.subjects):
-            st = _windows(inp.truth_ok[:, n], lo, hi, Wc)
-            if st.size == 0:
-                continue
-            sm = _window_sums(inp.u, inp.truth, n, st, Wc, dt)
-            for key, r in zip(("fwd", "lat", "turn"), _residuals(sm, robots[subj], Wc * dt)):
-                acc[key].append(r)
-            v2.append(np.mean((sm["true_fwd"] / (Wc * dt)) ** 2))
-        if not acc["fwd"]:
-            raise ValueError(f"no window of {Tw:g} s with ground truth in the fit window")
-        Ts.append(Wc * dt)
-        cnt.append(sum(a.size for a in acc["fwd"]))
-        for key in var:
-            var[key].append(float(np.mean(np.concatenate(acc[key]) ** 2)))
-    Ts_a, cnt_a = np.array(Ts), np.array(cnt, float)
-    q, q_ci, rw, rw_ci = [], [], [0.0, 0.0], [(0.0, 0.0), (0.0, 0.0)]
-    mean_v2 = max(float(np.mean(v2)), 1e-12)
-    for key in ("fwd", "lat", "turn"):
-        cubic = key != "lat"
-        qk, rk, cov = _density_fit(Ts_a, np.array(var[key]), cnt_a, cubic)
-        sq = math.sqrt(max(cov[0, 0], 0.0))
-        q.append(max(qk, 0.0))
-        q_ci.append((max(qk - 1.96 * sq, 0.0), qk + 1.96 * sq))
-        if cubic:
-            i = 0 if key == "fwd" else 1
-            f = 3.0 / mean_v2 if key == "fwd" else 3.0
-            sr = math.sqrt(max(cov[1, 1], 0.0))
-            rw[i] = rk * f
-            rw_ci[i] = (max(rk - 1.96 * sr, 0.0) * f, (rk + 1.96 * sr) * f)
+    q, rw, Ts, var = _densities(inp, robots, lo, hi, dws, dt, None)
+    # 95 % intervals: jackknife over 10 contiguous pieces of the fit window (the window
+    # lengths share their data and the residuals may be correlated in time)
+    J = 10
+    edges = np.linspace(lo, hi, J + 1).round().astype(int)
+    reps = []
+    for i in range(J):
+        drop = np.zeros(inp.K + 1, bool)
+        drop[edges[i]:edges[i + 1] + 1] = True
+        try:
+            qi, rwi, _, _ = _densities(inp, robots, lo, hi, dws, dt, drop)
+        except ValueError:
+            continue
+        reps.append(np.concatenate([qi, rwi]))
+    reps = np.array(reps)
+    if len(reps) >= 3:
+        jse = np.sqrt((len(reps) - 1) / len(reps) * np.sum((reps - reps.mean(0)) ** 2, axis=0))
+    else:
+        jse = np.full(5, math.nan)
+    est = np.concatenate([q, rw])
+    ci = [(max(v - 1.96 * e, 0.0), v + 1.96 * e) for v, e in zip(est, jse)]
+    q_ci, rw_ci = ci[:3], ci[3:]
+    q = [max(v, 0.0) for v in q]
     var_over_t = {f"{t:g}": [var[k][i] / t for k in ("fwd", "lat", "turn")]
                   for i, t in enumerate(Ts)}
+    rw = [max(float(v), 0.0) for v in rw]
     rstd, rci, rrob, rbias, rn, rout = _range_noise(inp, fit_start, fit_start + fit_duration)
     prior = _bias_prior(inp, robots, lo, hi, W, chunk, dt, apply_odometry)
     return Calibration(
