@@ -35,10 +35,18 @@ odometry, the ranges and the ground truth *inside that window*:
    with r >= 0, and gives q and the bias random walks with 95 % confidence intervals
    (a white residual has the same Var(T) / T at every length: ``[fit]`` lists them).
 3. **Range noise** R: the residuals of the robot-robot ranges against the ground-truth
-   distance at their time stamps (the innovations of a filter that knows the truth):
-   the inliers' standard deviation (residuals within 4 robust standard deviations,
-   1.4826 x MAD, of the median; outliers are left to the estimators' chi-square gate),
-   with a 95 % interval.
+   distance at their time stamps (the innovations of a filter that knows the truth),
+   inliers only (within 4 robust standard deviations, 1.4826 x MAD, of the median;
+   outliers are left to the estimators' chi-square gate). Their variance is fitted as
+   :math:`R(d) = \sigma_0^2 + (k\,d)^2` (a camera's range error grows with the
+   distance; least squares of the squared residuals on :math:`(1, d^2)`), and the
+   correlation of the normalized residuals of the same observer and target at lags of
+   1-8 s as :math:`\rho(\tau) = e^{-\tau/\tau_c}`. ``coopnav replay`` then gives each
+   range the variance :math:`R(z)\,\coth(\Delta / 2\tau_c)`, :math:`\Delta` the time since
+   the previous range of the same pair that it uses: the variance of the mean of an
+   exponentially correlated sequence sampled every :math:`\Delta` is
+   :math:`R \coth(\Delta / 2\tau_c)` times that of independent samples, so ranges taken
+   faster than the errors decorrelate count for what they are worth.
 4. **The bias filters' prior**: with the fitted odometry model applied to the controls
    (``[odometry] apply = true``, the default), what is left is the model's error at
    another time: the prior standard deviations of s and b are the RMS over robots of
@@ -70,7 +78,8 @@ __all__ = ["Calibration", "fit_calibration", "load_calibration", "calibration_se
 CALIBRATION_KEYS = {
     "calibration": ("dataset", "fit_start", "fit_duration", "window", "chunk", "dt",
                     "coopnav_version", "source"),
-    "replay": ("q_density", "range_std", "start", "duration", "gate_prob", "dt"),
+    "replay": ("q_density", "range_std", "range_rel", "range_corr_time", "start", "duration",
+               "gate_prob", "dt"),
     "bias": ("prior_std", "random_walk"),
     "odometry": ("apply", "robots"),
     "fit": None,  # diagnostics: free-form, not read
@@ -123,6 +132,9 @@ class Calibration:
     range_bias: float
     ranges_used: int
     range_outliers: int
+    range_rel: float
+    range_corr_time: float
+    range_corr: dict[str, float]
     robots: dict[int, RobotOdometry]
     bias_rw: tuple[float, float]
     bias_rw_ci95: tuple[tuple[float, float], ...]
@@ -137,7 +149,8 @@ class Calibration:
         from . import __version__
 
         replay: dict[str, Any] = {"q_density": list(self.q_density), "range_std": self.range_std,
-                                  "dt": self.dt}
+                                  "range_rel": self.range_rel,
+                                  "range_corr_time": self.range_corr_time, "dt": self.dt}
         if self.score_start is not None:
             replay["start"] = self.score_start
         robots = {str(k): {f: getattr(r, f) for f in _ROBOT_KEYS}
@@ -156,6 +169,7 @@ class Calibration:
                     "range_std_ci95": list(self.range_std_ci95),
                     "range_robust_std": self.range_robust_std, "range_bias": self.range_bias,
                     "ranges_used": self.ranges_used, "range_outliers": self.range_outliers,
+                    "range_correlation": self.range_corr,
                     "bias_random_walk_ci95": [list(c) for c in self.bias_rw_ci95],
                     "robot_windows": {str(k): r.windows for k, r in sorted(self.robots.items())}},
         }
@@ -411,14 +425,16 @@ def fit_calibration(inp, fit_start: float = 0.0, fit_duration: float | None = No
     var_over_t = {f"{t:g}": [var[k][i] / t for k in ("fwd", "lat", "turn")]
                   for i, t in enumerate(Ts)}
     rw = [max(float(v), 0.0) for v in rw]
-    rstd, rci, rrob, rbias, rn, rout = _range_noise(inp, fit_start, fit_start + fit_duration)
+    rn = _range_noise(inp, fit_start, fit_start + fit_duration)
     prior = _bias_prior(inp, robots, lo, hi, W, chunk, dt, apply_odometry)
     return Calibration(
         dataset=inp.dataset, fit_start=float(fit_start), fit_duration=float(fit_duration),
         dt=float(dt), window=float(T), chunk=float(chunk), q_density=tuple(q),
         q_density_ci95=tuple(q_ci), var_over_t=var_over_t, windows_used=used,
-        range_std=rstd, range_std_ci95=rci, range_robust_std=rrob, range_bias=rbias,
-        ranges_used=rn, range_outliers=rout, robots=robots, bias_rw=tuple(rw),
+        range_std=rn["std"], range_std_ci95=rn["ci"], range_robust_std=rn["robust"],
+        range_bias=rn["bias"], ranges_used=rn["n"], range_outliers=rn["outliers"],
+        range_rel=rn["rel"], range_corr_time=rn["corr_time"], range_corr=rn["corr"],
+        robots=robots, bias_rw=tuple(rw),
         bias_rw_ci95=tuple(rw_ci), bias_prior_std=prior, apply_odometry=bool(apply_odometry),
         score_start=float(fit_start + fit_duration) if score_start is None else score_start)
 
@@ -444,14 +460,16 @@ def _bias_prior(inp, robots: dict, lo: int, hi: int, W: int, chunk: float, dt: f
     return tuple(float(v) for v in np.sqrt(np.mean(np.array(dev) ** 2, axis=0)))
 
 
-def _range_noise(inp, t_lo: float, t_hi: float):
-    """Robot-robot range residuals against the true distance inside [t_lo, t_hi]."""
+def _range_noise(inp, t_lo: float, t_hi: float, lags: tuple[float, ...] = (1.0, 2.0, 3.0, 5.0,
+                                                                           8.0)) -> dict:
+    """Robot-robot range residuals against the true distance inside [t_lo, t_hi]: the
+    variance model R(d) = std^2 + (rel d)^2 and the residuals' correlation time."""
     r = inp.ranges
     sel = (r["time"] >= t_lo) & (r["time"] <= t_hi)
     if not sel.any():
         raise ValueError(f"no robot-robot range in the fit window [{t_lo:g}, {t_hi:g}] s")
     vehicle = {subj: n for n, subj in enumerate(inp.subjects)}
-    res = []
+    rows = []
     for row in r[sel]:
         t = float(row["time"])
         i = min(int(t / inp.settings.dt), inp.K - 1)
@@ -461,18 +479,51 @@ def _range_noise(inp, t_lo: float, t_hi: float):
             continue
         pa = (1 - w) * inp.truth[i, a, :2] + w * inp.truth[i + 1, a, :2]
         pb = (1 - w) * inp.truth[i, b, :2] + w * inp.truth[i + 1, b, :2]
-        res.append(float(row["z"]) - float(np.hypot(*(pa - pb))))
-    res = np.array(res)
-    if res.size < 3:
-        raise ValueError(f"only {res.size} ranges with ground truth in the fit window; need >= 3")
-    med = float(np.median(res))
-    robust = 1.4826 * float(np.median(np.abs(res - med)))
-    inl = np.abs(res - med) <= 4.0 * max(robust, 1e-6)
-    ri = res[inl]
-    var = float(np.mean((ri - ri.mean()) ** 2))
-    lo_ci, hi_ci = _chi2_ci(var, max(int(ri.size) - 1, 1))
-    return (math.sqrt(var), (math.sqrt(lo_ci), math.sqrt(hi_ci)), robust, float(ri.mean()),
-            int(ri.size), int((~inl).sum()))
+        d = float(np.hypot(*(pa - pb)))
+        rows.append((t, a * 1000 + b, float(row["z"]) - d, d))
+    if len(rows) < 3:
+        raise ValueError(f"only {len(rows)} ranges with ground truth in the fit window; "
+                         f"need >= 3")
+    res = np.array(rows)
+    e = res[:, 2]
+    med = float(np.median(e))
+    robust = 1.4826 * float(np.median(np.abs(e - med)))
+    inl = np.abs(e - med) <= 4.0 * max(robust, 1e-6)
+    ri, di, ti, pi = e[inl], res[inl, 3], res[inl, 0], res[inl, 1]
+    mean = float(ri.mean())
+    c2 = (ri - mean) ** 2
+    # R(d) = s0^2 + (rel d)^2: least squares of the squared residuals on (1, d^2), rel^2 >= 0
+    X = np.column_stack([np.ones_like(di), di ** 2])
+    coef = np.linalg.lstsq(X, c2, rcond=None)[0]
+    if coef[1] <= 0 or coef[0] <= 0:
+        coef = np.array([c2.mean(), 0.0])
+    s0, rel = math.sqrt(coef[0]), math.sqrt(coef[1])
+    lo_ci, hi_ci = _chi2_ci(float(coef[0]), max(int(ri.size) - 1, 1))
+    # correlation of the normalized residuals of the same (observer, target) at each lag
+    z = (ri - mean) / np.sqrt(coef[0] + coef[1] * di ** 2)
+    rho, used_lags = [], []
+    for L in lags:
+        pairs = []
+        for key in np.unique(pi):
+            m = pi == key
+            t, zz = ti[m], z[m]
+            j = np.searchsorted(t, t + L)
+            ok = j < t.size
+            j = np.minimum(j, t.size - 1)
+            ok &= np.abs(t[j] - t - L) <= max(0.3, 0.15 * L)
+            pairs += list(zip(zz[ok], zz[j[ok]]))
+        if len(pairs) >= 20:
+            p = np.array(pairs)
+            rho.append(float(np.mean(p[:, 0] * p[:, 1])))
+            used_lags.append(L)
+    tau = 0.0
+    if rho and rho[0] > 0:
+        grid = np.geomspace(0.05, 120.0, 400)
+        err = [np.sum((np.array(rho) - np.exp(-np.array(used_lags) / g)) ** 2) for g in grid]
+        tau = float(grid[int(np.argmin(err))])
+    return {"std": s0, "ci": (math.sqrt(lo_ci), math.sqrt(hi_ci)), "rel": rel,
+            "robust": robust, "bias": mean, "n": int(ri.size), "outliers": int((~inl).sum()),
+            "corr_time": tau, "corr": dict(zip((f"{L:g}" for L in used_lags), rho))}
 
 
 # --------------------------------------------------------------------------- reading
@@ -530,8 +581,9 @@ def _check(data: dict) -> dict:
             raise ValueError(f"[replay] q_density must be a list of 3 numbers, got {q!r}")
         out_rep["q_density"] = tuple(_number(f"[replay] q_density[{i}]", x, 0.0, 100.0)
                                      for i, x in enumerate(q))
-    for key, lo, hi in (("range_std", 1e-9, 100.0), ("start", 0.0, 1e6), ("duration", 1e-9, 1e6),
-                        ("dt", 1e-9, 1.0)):
+    for key, lo, hi in (("range_std", 1e-9, 100.0), ("range_rel", 0.0, 1.0),
+                        ("range_corr_time", 0.0, 3600.0), ("start", 0.0, 1e6),
+                        ("duration", 1e-9, 1e6), ("dt", 1e-9, 1.0)):
         if key in rep:
             out_rep[key] = _number(f"[replay] {key}", rep[key], lo, hi)
     if "gate_prob" in rep:

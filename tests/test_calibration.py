@@ -48,6 +48,8 @@ def test_calibration_recovers_the_simulators_noise_and_biases(sim_fits):
             assert abs(r.crab_angle) <= 1.96 * r.crab_angle_se + 1e-12
         lo, hi = cal.range_std_ci95
         assert lo <= math.sqrt(SIM.acoustic.range_var) <= hi
+        # the simulated range noise is white and does not grow with the distance
+        assert cal.range_corr_time < 0.5 and cal.range_rel < 0.01
         for lo, hi in cal.bias_rw_ci95:  # the simulated biases are constant
             assert lo == 0.0 <= hi
     # 95 % intervals: at least 8 of the 9 (3 seeds x 3 densities) hold the truth
@@ -61,6 +63,7 @@ def test_calibration_toml_round_trip(tmp_path, sim_fits):
     got = load_calibration(path)
     assert got["replay"]["q_density"] == cal.q_density
     assert got["replay"]["range_std"] == cal.range_std
+    assert got["replay"]["range_corr_time"] == cal.range_corr_time
     assert got["replay"]["start"] == cal.fit_start + cal.fit_duration
     assert got["bias"] == {"bias_std": cal.bias_prior_std, "bias_rw": cal.bias_rw}
     for subj, r in cal.robots.items():
@@ -182,6 +185,27 @@ def test_calibrate_rejects_bad_input(tmp_path, capsys):
     assert "at least 3 lengths" in capsys.readouterr().err
     assert main(["calibrate", "mrclam", str(ds), "--out", str(tmp_path), "--quiet"]) == 2
     assert "is an existing folder" in capsys.readouterr().err
+
+
+def test_correlated_ranges_count_for_less():
+    """A range taken soon after the previous one of its pair gets R coth(Delta / 2 tau)."""
+    inp = replay_input_from_world(preset("paper_table1", duration=60.0), seed=0)
+    import dataclasses
+
+    base = inp.range_variances()
+    assert np.allclose(base, inp.settings.range_var)
+    inp.settings = dataclasses.replace(inp.settings, range_corr_time=5.0, range_rel=0.01)
+    R = inp.range_variances()
+    z = inp.ranges["z"]
+    first = {}
+    for i, r in enumerate(inp.ranges):
+        key = (int(r["observer"]), int(r["target"]))
+        expect = inp.settings.range_var + (0.01 * z[i]) ** 2
+        if key in first:
+            expect /= math.tanh((r["time"] - first[key]) / 10.0)
+        first[key] = r["time"]
+        assert R[i] == pytest.approx(expect)
+    assert R.max() > 1.5 * base.max()
 
 
 def test_effective_samples():

@@ -17,7 +17,9 @@ import json
 import sys
 
 NAME = "calibrate"
-OUT_KIND = "file"
+#: ``--out`` is checked in :func:`run` (before any work): ``io.check_output_file`` refuses
+#: an existing file, and a calibration is often written again over the last one
+OUT_KIND = None
 USES_KERNELS = False
 HELP = "fit Q, R and each robot's odometry biases on one window of a recording (TOML out)"
 DESCRIPTION = __doc__.split("\n\n", 1)[1] if __doc__ else HELP
@@ -82,11 +84,23 @@ def format_summary(cal) -> str:
     return "\n".join(lines)
 
 
+def _check_out(path: str) -> None:
+    """``--out`` must be a file name in a writable folder (an existing file is replaced)."""
+    from pathlib import Path
+
+    from ..io import check_output_file
+
+    out = Path(path)
+    check_output_file(out.with_name(f".{out.name}.probe") if out.is_file() else out)
+
+
 def run(args: argparse.Namespace) -> int:
     from ..calibration import fit_calibration
     from ..io import atomic_write_text, to_jsonable
     from ..replay.driver import ReplaySettings, prepare
     from ..replay.mrclam import load_mrclam
+
+    _check_out(args.out)
 
     if len(args.density_windows) < 3:
         raise ValueError(f"--density-windows must give at least 3 lengths, got "

@@ -140,6 +140,13 @@ class ReplaySettings:
         the per-step Q of eq. 2 is ``q_density / dt``.
     range_std : float
         Standard deviation of the range noise the filters assume [m] (R = range_std^2).
+    range_rel : float
+        Range noise growing with the distance: a range z gets
+        R = range_std^2 + (range_rel z)^2 (0: constant R).
+    range_corr_time : float
+        Correlation time [s] of the range errors of one observer-target pair (0:
+        independent): a range taken Delta s after the previous one of its pair gets R
+        times coth(Delta / (2 range_corr_time)) (:mod:`coopnav_env.calibration`).
     gate_prob : float or None
         Chi-square gate probability for range innovations (None: no gate).
     slot : float or None
@@ -174,6 +181,8 @@ class ReplaySettings:
     block_steps: int = 50
     q_density: tuple[float, float, float] = (9e-4, 1e-4, 1.6e-3)
     range_std: float = 0.17
+    range_rel: float = 0.0
+    range_corr_time: float = 0.0
     gate_prob: float | None = 0.99
     slot: float | None = None
     schedule: str = "first"
@@ -200,6 +209,8 @@ class ReplaySettings:
             _positive(f"q_density[{name}]", v, 100.0, allow_zero=True)
         object.__setattr__(self, "q_density", tuple(float(v) for v in q))
         _positive("range_std", self.range_std, 100.0)
+        _positive("range_rel", self.range_rel, 1.0, allow_zero=True)
+        _positive("range_corr_time", self.range_corr_time, 3600.0, allow_zero=True)
         if self.gate_prob is not None and not (
                 isinstance(self.gate_prob, (int, float)) and 0.0 < self.gate_prob < 1.0):
             raise ValueError(f"gate_prob must be in (0, 1) or None, got {self.gate_prob!r}")
@@ -249,7 +260,9 @@ class ReplaySettings:
     def to_dict(self) -> dict:
         return {"dt": self.dt, "block_steps": int(self.block_steps),
                 "q_density": list(self.q_density), "q_per_step": list(self.q),
-                "range_std": self.range_std, "gate_prob": self.gate_prob, "slot": self.slot,
+                "range_std": self.range_std, "range_rel": self.range_rel,
+                "range_corr_time": self.range_corr_time, "gate_prob": self.gate_prob,
+                "slot": self.slot,
                 "schedule": self.schedule, "direction": self.direction, "start": self.start,
                 "duration": self.duration, "init_pos_std": self.init_pos_std,
                 "init_heading_std": self.init_heading_std,
@@ -337,26 +350,43 @@ class ReplayInput:
         cov0 = np.broadcast_to(np.diag(std ** 2), (1, self.N, 3, 3)).copy()
         return mean0, cov0
 
+    def range_variances(self) -> np.ndarray:
+        """The variance R the filters get with each used range (settings ``range_std``,
+        ``range_rel``, ``range_corr_time``): (n,) in the order of ``ranges``."""
+        s = self.settings
+        z = self.ranges["z"]
+        R = s.range_var + (s.range_rel * z) ** 2
+        if s.range_corr_time > 0 and z.size:
+            last: dict[tuple[int, int], float] = {}
+            for i, r in enumerate(self.ranges):
+                key = (int(r["observer"]), int(r["target"]))
+                t = float(r["time"])
+                if key in last:
+                    x = max(t - last[key], 1e-3) / (2.0 * s.range_corr_time)
+                    R[i] *= 1.0 / math.tanh(x)
+                last[key] = t
+        return R
+
     def blocks(self) -> list[tuple[int, OdometryBlock, list]]:
         """(k0, odometry block, events) of every block, in time order."""
         s = self.settings
         T = int(s.block_steps)
         out = []
         steps = self.ranges["step"]
-        r_var = s.range_var
+        r_vars = self.range_variances()
         for k0 in range(0, self.K, T):
             Tb = min(T, self.K - k0)
             odo = OdometryBlock(self.u[None, k0:k0 + Tb], s.dt, s.q)
             lo, hi = np.searchsorted(steps, [k0 + 1, k0 + Tb + 1], side="left")
             events: list = []
-            for r in self.ranges[lo:hi]:
+            for r, r_var in zip(self.ranges[lo:hi], r_vars[lo:hi]):
                 idx = int(r["step"] - k0)
                 snd = np.array([int(r["sender"])])
                 tm = float(self.times[r["step"]])
                 events.append(TxEvent(index=idx, time=tm, sender=snd, active=np.ones(1, bool)))
                 events.append(RangeEvent(index=idx, time=tm, receiver=0, sender=snd.copy(),
                                          valid=np.ones(1, bool), z=np.array([float(r["z"])]),
-                                         r_var=r_var, rx_lag=np.zeros(1), tx_lag=0.0,
+                                         r_var=float(r_var), rx_lag=np.zeros(1), tx_lag=0.0,
                                          tx_index=idx))
             out.append((k0, odo, events))
         return out
