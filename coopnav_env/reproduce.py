@@ -55,7 +55,12 @@ LABELS = {"prediction": "Prediction", "cona": "CONA", "cona_modified": "CONA, mo
           "alg2_fej": "Alg2, FEJ", "alg2_fej_som": "Alg2, FEJ + 2nd-moment window",
           "alg2_fej_so": "Alg2, FEJ + 2nd-order window and range",
           "cekf_fej": "Centralized EKF, FEJ", "cekf_fej_som": "CEKF, FEJ + 2nd-moment window",
-          "cekf_fej_so": "CEKF, FEJ + 2nd-order window and range"}
+          "cekf_fej_so": "CEKF, FEJ + 2nd-order window and range",
+          "prediction_bias": "Prediction, odometry-bias states",
+          "alg2_bias": "Alg2, odometry-bias states", "cekf_bias": "CEKF, odometry-bias states",
+          "alg2_inv": "Alg2, invariant EKF", "cekf_inv": "CEKF, invariant EKF",
+          "alg2_bias_inv": "Alg2, invariant EKF + bias states",
+          "cekf_bias_inv": "CEKF, invariant EKF + bias states"}
 
 #: Observation times of the Fig. 3/4 sweep (s).
 OBS_TIMES = (1.0, 2.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0)
@@ -209,7 +214,7 @@ def shift_factor(sweep: dict, name: str = "alg2") -> dict[str, float]:
 
 def fig3(runs: int = 200, seed: int = 0, out=None, progress: bool = True,
          names: Sequence[str] = ("prediction", "alg1", "alg2", "cekf", "ci", "alg2_fej",
-                                 "alg2_fej_som", "alg2_fej_so", "cekf_fej_so"),
+                                 "alg2_fej_som", "alg2_fej_so", "cekf_fej_so", "alg2_inv"),
          obs_times: Sequence[float] = OBS_TIMES) -> dict:
     """Fig. 3: mean CAUV error against observation time, 4 AUVs, no GPS."""
     t0 = time.perf_counter()

@@ -381,6 +381,25 @@ def _pair(name: str, value, lo: float, hi: float) -> tuple[float, float]:
     return a, c
 
 
+def _range_row(s: np.ndarray, Ha: np.ndarray, Hb: np.ndarray, N: int) -> np.ndarray:
+    """The joint range Jacobian (B, 1, 5N): ``Ha`` on the CAUV's pose, ``Hb`` on FAUV s's."""
+    B = Ha.shape[0]
+    H = np.zeros((B, 1, 5 * N))
+    H[:, 0, :3] = Ha
+    H[np.arange(B)[:, None], 0, 5 * s[:, None] + np.arange(3)] += Hb
+    return H
+
+
+def _pose_fix(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, mask: np.ndarray,
+              v: int):
+    """A GPS pose fix ``z`` (B, 3) of vehicle v's pose rows of the joint (x, P) (5 states per
+    vehicle), in the runs ``mask``: returns the updated (x, P, UpdateResult)."""
+    B, n = x.shape
+    H = np.zeros((B, 3, n))
+    H[:, :, 5 * v:5 * v + 3] = np.eye(3)
+    return joseph_update(x, P, H, z - x[:, 5 * v:5 * v + 3], R, mask=mask, angle_rows=(2,))
+
+
 class BiasAugmented(Estimator):
     """Base of the bias-augmented filters: per-vehicle 5-state local filters (module docstring).
 
@@ -542,11 +561,8 @@ class CentralizedBias(BiasAugmented):
                                               s) * self.lever_scale(s)[:, None]
         m0 = self.mean[:, 0]
         h, Ha, Hb = range_measurement(m0[:, :2], m0[:, 2], lever0, ms[:, :2], ms[:, 2], lever_s)
-        H = np.zeros((B, 1, 5 * N))
-        H[:, 0, :3] = Ha
-        H[b[:, None], 0, 5 * s[:, None] + np.arange(3)] += Hb
-        x_new, P_new, res = self._update(self.x, self.P, H, (ev.z - h)[:, None],
-                                         np.array([[ev.r_var]]), valid)
+        x_new, P_new, res = self._update(self.x, self.P, _range_row(s, Ha, Hb, N),
+                                         (ev.z - h)[:, None], np.array([[ev.r_var]]), valid)
         self.rejected += valid & ~res.applied
         self.updates += res.applied
         self.x, self.P = x_new, P_new
@@ -558,16 +574,9 @@ class CentralizedBias(BiasAugmented):
 
     def on_gps(self, ev: GpsEvent) -> None:
         """Pose fixes update the joint state (one 3-row update per surfaced vehicle)."""
-        B, N = self.B, self.N
-        for n in range(N):
-            m = ev.mask[:, n]
-            if not m.any():
-                continue
-            H = np.zeros((B, 3, 5 * N))
-            H[:, :, 5 * n:5 * n + 3] = np.eye(3)
-            y = ev.z[:, n] - self.x[:, 5 * n:5 * n + 3]
-            self.x, self.P, _ = joseph_update(self.x, self.P, H, y, ev.R, mask=m,
-                                              angle_rows=(2,))
+        for n in range(self.N):
+            if ev.mask[:, n].any():
+                self.x, self.P, _ = _pose_fix(self.x, self.P, ev.z[:, n], ev.R, ev.mask[:, n], n)
         self._sync()
         self._fix_since_tx |= ev.mask
 
@@ -687,11 +696,8 @@ class Alg2Bias(BiasAugmented):
         xr = x_p.reshape(B, N, 5)
         x0, xs = xr[:, 0], xr[b, s]
         h, Ha, Hb = range_measurement(x0[:, :2], x0[:, 2], lever, xs[:, :2], xs[:, 2], None)
-        H = np.zeros((B, 1, 5 * N))
-        H[:, 0, :3] = Ha
-        H[b[:, None], 0, 5 * s[:, None] + np.arange(3)] += Hb
-        x_new, P_new, res = self._update(x_p, P_p, H, (ev.z - h)[:, None],
-                                         np.array([[ev.r_var]]), valid)
+        x_new, P_new, res = self._update(x_p, P_p, _range_row(s, Ha, Hb, N),
+                                         (ev.z - h)[:, None], np.array([[ev.r_var]]), valid)
         ok = res.applied
         self.rejected += valid & ~ok
         self.updates += ok
@@ -747,13 +753,10 @@ class Alg2Bias(BiasAugmented):
             super().on_gps(GpsEvent(ev.index, ev.time, fauv, ev.z, ev.R))
             self.absolute |= fauv
         if m0.any():
-            B, N = self.B, self.N
+            B = self.B
             x_p, P_p = self._sekf_predict(np.ones(B, np.int64), None,
                                           np.full(B, self._step0 + self.k, np.int64))
-            H = np.zeros((B, 3, 5 * N))
-            H[:, :, :3] = np.eye(3)
-            y = ev.z[:, 0] - x_p[:, :3]
-            x_new, P_new, res = joseph_update(x_p, P_p, H, y, ev.R, mask=m0, angle_rows=(2,))
+            x_new, P_new, res = _pose_fix(x_p, P_p, ev.z[:, 0], ev.R, m0, 0)
             ok = res.applied
             self.x = np.where(ok[:, None], x_new, self.x)
             self.P = np.where(ok[:, None, None], P_new, self.P)
