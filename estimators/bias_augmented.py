@@ -80,6 +80,7 @@ exact messages and an instantaneous exchange ``alg2_bias`` equals ``cekf_bias``
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -204,22 +205,24 @@ def vehicle_window(u, b, v, j, k, dt, q, rw, m, P, rekf, d, g, R, nsteps, traj, 
 
 
 @njit(cache=True, nogil=True)
-def _local_kernel(u, dt, j, k, q, rw, xb, Pb, rekf, rd, rg, rP, rn, traj):
-    """Every vehicle's local filter (and REKF) from sub-step j to k (:func:`vehicle_window`)."""
+def _local_kernel(u, dt, js, ks, lo, q, rw, xb, Pb, rekf, rd, rg, rP, rn, traj):
+    """Every vehicle's local filter (and REKF) of run b from sub-step js[b] to ks[b]
+    (:func:`vehicle_window`); the poses at sub-step i go to ``traj[b, i - 1 - lo]``."""
     B, N = xb.shape[0], xb.shape[1]
     for b in range(B):
         for v in range(N):
-            vehicle_window(u, b, v, j, k, dt, q[v], rw[v], xb[b, v], Pb[b, v], rekf, rd[b, v],
-                           rg[b, v], rP[b, v], rn[b, v:v + 1], traj, 0)
+            vehicle_window(u, b, v, js[b], ks[b], dt, q[v], rw[v], xb[b, v], Pb[b, v], rekf,
+                           rd[b, v], rg[b, v], rP[b, v], rn[b, v:v + 1], traj, js[b] - lo)
 
 
 @njit(cache=True, nogil=True)
-def _joint_kernel(u, dt, j, k, q, rw, x, P, traj):
-    """The joint 5N-state filter from sub-step j to k, every vehicle's odometry each step."""
+def _joint_kernel(u, dt, js, ks, lo, q, rw, x, P, traj):
+    """The joint 5N-state filter of run b from sub-step js[b] to ks[b], every vehicle's
+    odometry each step; the poses at sub-step i go to ``traj[b, i - 1 - lo]``."""
     B, n = x.shape
     N = n // 5
     for b in range(B):
-        for i in range(j, k):
+        for i in range(js[b], ks[b]):
             for v in range(N):
                 o = 5 * v
                 _step(u[b, i, v, 0], u[b, i, v, 1], u[b, i, v, 2], dt, q[v, 0], q[v, 1],
@@ -227,7 +230,7 @@ def _joint_kernel(u, dt, j, k, q, rw, x, P, traj):
                 P[b, o + 3, o + 3] += rw[v, 0]
                 P[b, o + 4, o + 4] += rw[v, 1]
                 for c in range(3):
-                    traj[b, i - j, v, c] = x[b, o + c]
+                    traj[b, i - lo, v, c] = x[b, o + c]
         for r in range(n):
             for c in range(r + 1, n):
                 a = 0.5 * (P[b, r, c] + P[b, c, r])
@@ -400,6 +403,17 @@ def _pose_fix(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, mask: 
     return joseph_update(x, P, H, z - x[:, 5 * v:5 * v + 3], R, mask=mask, angle_rows=(2,))
 
 
+@dataclass(frozen=True)
+class _Model:
+    """A bias filter's per-vehicle settings (N rows each; not per-run state)."""
+
+    bias_std: np.ndarray
+    bias_rw: np.ndarray
+    bias0: np.ndarray
+    qn: np.ndarray
+    rw_step: np.ndarray
+
+
 class BiasAugmented(Estimator):
     """Base of the bias-augmented filters: per-vehicle 5-state local filters (module docstring).
 
@@ -426,18 +440,47 @@ class BiasAugmented(Estimator):
     downlink = None
     uses_tx_state = False
     window_covs = ()
+    #: no variant choice (:mod:`estimators.variants`): the bias states replace the window
+    choices: tuple[str, ...] = ()
 
     def __init__(self, n_vehicles: int, dt: float, q, range_var: float, *,
                  bias_std=DEFAULT_BIAS_STD, bias_rw=DEFAULT_BIAS_RW, bias0=(0.0, 0.0),
                  **kwargs) -> None:
         super().__init__(n_vehicles, dt, q, range_var, **kwargs)
+        if self.window.name != "first_order":
+            raise ValueError(f"{type(self).name} has no window choice: window must be "
+                             f"'first_order' (it predicts one step at a time with its bias "
+                             f"states)")
         N = self.N
-        self.bias_std = self._rows("bias_std", bias_std, 0.0, 0.5)
-        self.bias_rw = self._rows("bias_rw", bias_rw, 0.0, 1.0)
-        self.bias0 = self._rows("bias0", bias0, -0.5, 0.5)
-        q = np.asarray(self.q, float)
-        self._qn = np.ascontiguousarray(np.broadcast_to(q, (N, 3)), dtype=np.float64)
-        self._rw_step = np.ascontiguousarray(self.bias_rw * self.dt)
+        q = np.ascontiguousarray(np.broadcast_to(np.asarray(self.q, float), (N, 3)))
+        rw = self._rows("bias_rw", bias_rw, 0.0, 1.0)
+        # per-vehicle settings, kept out of the per-run state that load_runs copies
+        self._model = _Model(bias_std=self._rows("bias_std", bias_std, 0.0, 0.5), bias_rw=rw,
+                             bias0=self._rows("bias0", bias0, -0.5, 0.5), qn=q,
+                             rw_step=np.ascontiguousarray(rw * self.dt))
+
+    @property
+    def bias_std(self) -> np.ndarray:
+        """(N, 2) prior standard deviations of (speed scale error, gyro bias)."""
+        return self._model.bias_std
+
+    @property
+    def bias_rw(self) -> np.ndarray:
+        """(N, 2) random-walk densities of (speed scale error, gyro bias)."""
+        return self._model.bias_rw
+
+    @property
+    def bias0(self) -> np.ndarray:
+        """(N, 2) prior means of (speed scale error, gyro bias)."""
+        return self._model.bias0
+
+    @property
+    def _qn(self) -> np.ndarray:
+        return self._model.qn
+
+    @property
+    def _rw_step(self) -> np.ndarray:
+        return self._model.rw_step
 
     def _rows(self, name: str, value, lo: float, hi: float) -> np.ndarray:
         a = np.asarray(value, dtype=float) if not isinstance(value, str) else None
@@ -470,20 +513,31 @@ class BiasAugmented(Estimator):
         covariances (B, N, 2, 2)."""
         return self.xb[..., 3:].copy(), self.Pb[..., 3:, 3:].copy()
 
-    def _advance_window(self, j: int, k: int) -> None:
+    def _advance_window(self, j, k, shared: tuple[int, int] | None = None) -> None:
+        """Carry every run from sub-step ``j`` to ``k`` (ints, or (B,) arrays: windows of
+        their own, an empty one leaving its run unchanged) one step at a time, and record
+        the poses at every sub-step in the track (the window predictor is not used: the
+        bias states change the motion model)."""
+        B = self.B
+        js = np.ascontiguousarray(np.broadcast_to(np.asarray(j, np.int64), (B,)))
+        ks = np.ascontiguousarray(np.broadcast_to(np.asarray(k, np.int64), (B,)))
+        lo, hi = int(js.min()), int(ks.max())
         start = self.mean
-        traj = np.empty((self.B, k - j, self.N, 3))
-        self._step_window(j, k, traj)
+        traj = np.zeros((B, hi - lo, self.N, 3))
+        self._step_window(js, ks, lo, traj)
         self._sync()
         self.track.add(j, k, start)
-        for t in range(k - j):
-            self.track.mark(j + 1 + t, traj[:, t])
-        self.k = k
+        for t in range(hi - lo):
+            step = lo + 1 + t
+            ok = (js < step) & (step <= ks)
+            if ok.any():
+                self.track.mark(step, traj[:, t], None if ok.all() else ok)
 
-    def _step_window(self, j: int, k: int, traj: np.ndarray) -> None:
+    def _step_window(self, js: np.ndarray, ks: np.ndarray, lo: int, traj: np.ndarray) -> None:
+        """Run b's filters from sub-step js[b] to ks[b] (poses of sub-step i in traj[:, i-1-lo])."""
         z = np.zeros((self.B, self.N, 2))
-        _local_kernel(f64(self.odo.u), self.dt, j, k, self._qn, self._rw_step, self.xb, self.Pb,
-                      False, z, z, np.zeros((self.B, self.N, 3, 3)),
+        _local_kernel(f64(self.odo.u), self.dt, js, ks, lo, self._qn, self._rw_step, self.xb,
+                      self.Pb, False, z, z, np.zeros((self.B, self.N, 3, 3)),
                       np.zeros((self.B, self.N), np.int64), traj)
 
     def lever_scale(self, v) -> np.ndarray:
@@ -542,10 +596,10 @@ class CentralizedBias(BiasAugmented):
         self.Pb = np.ascontiguousarray(np.moveaxis(blocks[:, idx, :, idx, :], 0, 1))
         super()._sync()
 
-    def _step_window(self, j: int, k: int, traj: np.ndarray) -> None:
-        _joint_kernel(f64(self.odo.u), self.dt, j, k, self._qn, self._rw_step, self.x, self.P,
-                      traj)
-        self.bytes_sent += 6 * (self.N - 1) * (k - j)
+    def _step_window(self, js: np.ndarray, ks: np.ndarray, lo: int, traj: np.ndarray) -> None:
+        _joint_kernel(f64(self.odo.u), self.dt, js, ks, lo, self._qn, self._rw_step, self.x,
+                      self.P, traj)
+        self.bytes_sent += 6 * (self.N - 1) * (ks - js)
 
     def on_range(self, ev: RangeEvent) -> None:
         """Joint range update, CAUV and FAUV ``s`` held at the current time (lever arms)."""
@@ -621,9 +675,9 @@ class Alg2Bias(BiasAugmented):
         self._step0 += self._last_T
         self._last_T = odo.T
 
-    def _step_window(self, j: int, k: int, traj: np.ndarray) -> None:
-        _local_kernel(f64(self.odo.u), self.dt, j, k, self._qn, self._rw_step, self.xb, self.Pb,
-                      True, self.rekf_d, self.rekf_g, self.rekf_P, self.rekf_n, traj)
+    def _step_window(self, js: np.ndarray, ks: np.ndarray, lo: int, traj: np.ndarray) -> None:
+        _local_kernel(f64(self.odo.u), self.dt, js, ks, lo, self._qn, self._rw_step, self.xb,
+                      self.Pb, True, self.rekf_d, self.rekf_g, self.rekf_P, self.rekf_n, traj)
 
     # ------------------------------------------------------------------ messages
     def make_message(self, tx: TxEvent) -> dict[str, np.ndarray]:

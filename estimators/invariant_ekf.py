@@ -76,6 +76,7 @@ from .alg2_slam_ekf import Alg2SlamEKF
 from .bias_augmented import Alg2Bias, CentralizedBias
 from .centralized_ekf import CentralizedEKF
 from .ekf import joseph_update
+from .variants import Variant
 
 __all__ = ["invariant_update", "to_invariant", "from_invariant", "Alg2Invariant",
            "CentralizedInvariant", "Alg2BiasInvariant", "CentralizedBiasInvariant"]
@@ -184,6 +185,9 @@ class CentralizedInvariant(CentralizedEKF):
     """The centralized EKF with right-invariant range updates (module docstring)."""
 
     name = "cekf_inv"
+    #: the window predictor and the range updater compose (FEJ is what the invariant
+    #: update replaces)
+    choices = ("window", "ranges")
 
     def _joint_update(self, x, P, H, y, R, valid):
         return invariant_update(x, P, H, y, R, valid, self.gate, 3)
@@ -194,6 +198,7 @@ class Alg2Invariant(Alg2SlamEKF):
     as in Alg2."""
 
     name = "alg2_inv"
+    choices = ("window", "ranges")
 
     def _sekf_update(self, x_p, P_p, H, y, R, valid):
         return invariant_update(x_p, P_p, H, y, R, valid, self.gate, 3)
@@ -218,4 +223,10 @@ class Alg2BiasInvariant(Alg2Bias):
 
 
 ESTIMATORS = {"cekf_inv": CentralizedInvariant, "alg2_inv": Alg2Invariant,
-              "cekf_bias_inv": CentralizedBiasInvariant, "alg2_bias_inv": Alg2BiasInvariant}
+              "cekf_bias_inv": CentralizedBiasInvariant, "alg2_bias_inv": Alg2BiasInvariant,
+              # with the second-moment window and the second-order range update
+              # (estimators.variants): the invariant update in place of FEJ
+              "alg2_inv_smw_sor": Variant("alg2_inv", window="second_moment",
+                                          ranges="second_order"),
+              "cekf_inv_smw_sor": Variant("cekf_inv", window="second_moment",
+                                          ranges="second_order")}

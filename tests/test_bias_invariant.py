@@ -68,12 +68,24 @@ def test_invariant_filters_reduce_to_their_parents_at_small_noise(parent):
     assert np.abs(res.err[name] - res.err[parent]).max() > 1e-4
 
 
-@pytest.mark.parametrize("suffix", ["inv", "bias_inv"])
+@pytest.mark.parametrize("suffix", ["inv", "bias_inv", "inv_smw_sor"])
 def test_two_vehicle_invariant_alg2_is_the_invariant_centralized_filter(suffix):
     a, c = f"alg2_{suffix}", f"cekf_{suffix}"
     kw = {"bias_std": (0.05, 0.01), "bias_rw": (0.0, 0.0)} if "bias" in suffix else {}
     res = _run(EXACT2, [a, c], kwargs={a: kw, c: kw})
     np.testing.assert_allclose(res.err[a], res.err[c], rtol=1e-9)
+
+
+def test_invariant_filters_compose_with_the_window_predictor_and_the_range_updater():
+    kw = dict(n_vehicles=3, dt=0.1, q=(0.02, 0.02, 1e-4), range_var=0.5)
+    e = make_estimator("alg2_inv_smw_sor", **kw)
+    assert (e.window.name, e.ranges.name, e.fej) == ("second_moment", "second_order", False)
+    assert family("alg2_inv_smw_sor") == "alg2" and family("cekf_inv_sor") == "cekf"
+    # FEJ is what the invariant update replaces; the bias filters have no choice at all
+    with pytest.raises(ValueError, match="alg2_inv has no fej choice"):
+        make_estimator("alg2_inv", fej=True, **kw)
+    with pytest.raises(ValueError, match="cekf_bias has no window choice"):
+        make_estimator("cekf_bias", window="second_moment", **kw)
 
 
 def test_invariant_range_jacobian_annihilates_the_team_motion():

@@ -44,7 +44,7 @@ def test_table1_command_writes_the_documented_json(tmp_path, capsys):
     assert data["runs"] == 12
     # every registered estimator: the paper's rows, the references, then the variants
     assert list(data["algorithms"]) == table1_estimators(variants=True)
-    assert sorted(data["algorithms"]) == sorted(available())
+    assert sorted(data["algorithms"]) == sorted(available(aliases=False))
     assert table1_estimators()[:5] == list(PAPER_TABLE1)
     assert table1_estimators() == ["prediction", "cona", "cona_modified", "alg1", "alg2", "cekf",
                                    "ci"]
