@@ -61,7 +61,9 @@ LABELS = {"prediction": "Prediction", "cona": "CONA", "cona_modified": "CONA, mo
           "alg2_bias": "Alg2, odometry-bias states", "cekf_bias": "CEKF, odometry-bias states",
           "alg2_inv": "Alg2, invariant EKF", "cekf_inv": "CEKF, invariant EKF",
           "alg2_bias_inv": "Alg2, invariant EKF + bias states",
-          "cekf_bias_inv": "CEKF, invariant EKF + bias states"}
+          "cekf_bias_inv": "CEKF, invariant EKF + bias states",
+          "alg2_inv_smw_sor": "Alg2, invariant EKF + 2nd-moment window + 2nd-order range",
+          "cekf_inv_smw_sor": "CEKF, invariant EKF + 2nd-moment window + 2nd-order range"}
 
 #: Observation times of the Fig. 3/4 sweep (s).
 OBS_TIMES = (1.0, 2.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0)
@@ -216,7 +218,7 @@ def shift_factor(sweep: dict, name: str = "alg2") -> dict[str, float]:
 def fig3(runs: int = 200, seed: int = 0, out=None, progress: bool = True,
          names: Sequence[str] = ("prediction", "alg1", "alg2", "cekf", "ci", "alg2_fej",
                                  "alg2_fej_smw", "alg2_fej_smw_sor", "cekf_fej_smw_sor",
-                                 "alg2_inv"),
+                                 "alg2_inv_smw_sor"),
          obs_times: Sequence[float] = OBS_TIMES) -> dict:
     """Fig. 3: mean CAUV error against observation time, 4 AUVs, no GPS."""
     t0 = time.perf_counter()
