@@ -655,7 +655,7 @@ def replay_input_from_world(cfg, seed: int = 0, range_every: int = 1,
     ``cfg``): the measured controls, the truth, and a range between the CAUV and the slot's
     FAUV at the end of every ``range_every``-th slot (true distance + N(0, range_std^2),
     default the scenario's). For testing the calibration against known parameters."""
-    from .replay.driver import _RANGE_ROWS, ReplayInput, ReplaySettings
+    from .replay.driver import RANGE_ROWS, ReplayInput, ReplaySettings
     from .world import World
 
     w = World(cfg, seeds=[seed])
@@ -677,7 +677,7 @@ def replay_input_from_world(cfg, seed: int = 0, range_every: int = 1,
     u = np.concatenate(us)
     truth = np.array(truths)
     truth[..., 2] = wrap(truth[..., 2])
-    ranges = np.array(rows, dtype=_RANGE_ROWS)
+    ranges = np.array(rows, dtype=RANGE_ROWS)
     settings = ReplaySettings(dt=cfg.dt, block_steps=cfg.slot_steps)
     subjects = list(range(1, cfg.n_auvs + 1))
     return ReplayInput(dataset=f"simulated {cfg.name}", subjects=subjects, settings=settings,

@@ -26,29 +26,31 @@ DESCRIPTION = __doc__.split("\n\n", 1)[1] if __doc__ else HELP
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from .replay import _float
+    from .replay import number_arg
 
     p.add_argument("format", choices=("mrclam",), help="dataset format")
     p.add_argument("path", metavar="PATH", help="dataset folder (e.g. MRCLAM_Dataset6)")
     p.add_argument("--out", metavar="FILE", required=True,
                    help="calibration TOML to write (atomic); coopnav replay --config reads it")
-    p.add_argument("--fit-start", type=_float("--fit-start", lo_open=False), default=0.0,
+    p.add_argument("--fit-start", type=number_arg("--fit-start", lo_open=False), default=0.0,
                    metavar="S", help="fit window start, s after the first common ground-truth "
                                      "time (default: 0)")
-    p.add_argument("--fit-duration", type=_float("--fit-duration"), default=None, metavar="S",
+    p.add_argument("--fit-duration", type=number_arg("--fit-duration"), default=None,
+                   metavar="S",
                    help="fit window length in s (default: half of the common ground truth)")
-    p.add_argument("--window", type=_float("--window"), default=5.0, metavar="S",
+    p.add_argument("--window", type=number_arg("--window"), default=5.0, metavar="S",
                    help="window of the per-robot odometry fits, s (default: 5)")
-    p.add_argument("--density-windows", type=_float("--density-windows"), nargs="+",
+    p.add_argument("--density-windows", type=number_arg("--density-windows"), nargs="+",
                    default=[5.0, 10.0, 20.0, 40.0], metavar="S",
                    help="window lengths of the noise-density fit, s (at least 3; default: "
                         "5 10 20 40)")
-    p.add_argument("--chunk", type=_float("--chunk"), default=60.0, metavar="S",
+    p.add_argument("--chunk", type=number_arg("--chunk"), default=60.0, metavar="S",
                    help="piece length for the bias filters' prior, s (default: 60)")
     p.add_argument("--no-odometry-model", action="store_true",
                    help="do not correct the replay's controls with the fitted odometry model "
                         "(the bias filters then start from the robots' bias spread)")
-    p.add_argument("--dt", type=_float("--dt"), default=0.1, help="grid step in s (default 0.1)")
+    p.add_argument("--dt", type=number_arg("--dt"), default=0.1,
+                   help="grid step in s (default 0.1)")
     p.add_argument("--json", action="store_true", help="print the calibration as JSON")
     p.add_argument("--quiet", action="store_true", help="no warnings")
 

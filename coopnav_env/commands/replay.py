@@ -38,7 +38,9 @@ DESCRIPTION = __doc__.split("\n\n", 1)[1] if __doc__ else HELP
 _ALIASES = {"dead_reckoning": "prediction"}
 
 
-def _float(name: str, lo_open: bool = True):
+def number_arg(name: str, lo_open: bool = True):
+    """An argparse ``type``: a finite number > 0 (>= 0 with ``lo_open=False``), else an
+    error naming ``name``."""
     def parse(text: str) -> float:
         try:
             v = float(text)
@@ -79,7 +81,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--estimator", nargs="+", default=None, metavar="NAME",
                    help="estimators to run (default: every registered one that is not a "
                         "variant of another); 'dead_reckoning' = prediction")
-    p.add_argument("--slot", type=_float("--slot"), default=None, metavar="SECONDS",
+    p.add_argument("--slot", type=number_arg("--slot"), default=None, metavar="SECONDS",
                    help="TDMA thinning: at most one range every SECONDS (default: all ranges)")
     p.add_argument("--schedule", choices=SCHEDULES, default=None,
                    help="with --slot: keep the first range of each slot, or the first one "
@@ -88,17 +90,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--direction", choices=DIRECTIONS, default=None,
                    help="CAUV-FAUV ranges to use: measured by the CAUV, by the FAUVs, or both "
                         f"(default: {d.direction}); FAUV-FAUV ranges are always dropped")
-    p.add_argument("--start", type=_float("--start", lo_open=False), default=None,
+    p.add_argument("--start", type=number_arg("--start", lo_open=False), default=None,
                    metavar="S", help="start S seconds after the first common ground-truth "
                                      "time (default: 0, or the calibration's start)")
-    p.add_argument("--duration", type=_float("--duration"), default=None, metavar="S",
+    p.add_argument("--duration", type=number_arg("--duration"), default=None, metavar="S",
                    help="replay S seconds (default: to the last common ground-truth time)")
-    p.add_argument("--dt", type=_float("--dt"), default=None,
+    p.add_argument("--dt", type=number_arg("--dt"), default=None,
                    help=f"odometry grid step in seconds (default: {d.dt:g})")
-    p.add_argument("--range-std", type=_float("--range-std"), default=None, metavar="M",
+    p.add_argument("--range-std", type=number_arg("--range-std"), default=None, metavar="M",
                    help=f"range noise std the filters assume, m (default: {d.range_std:g})")
     qd = " ".join(f"{v:g}" for v in d.q_density)
-    p.add_argument("--q", type=_float("--q", lo_open=False), nargs=3, default=None,
+    p.add_argument("--q", type=number_arg("--q", lo_open=False), nargs=3, default=None,
                    metavar=("VX", "VY", "TURN"),
                    help="odometry noise densities (m^2/s, m^2/s, rad^2/s); per-step Q = "
                         f"density / dt (default: {qd})")

@@ -100,6 +100,7 @@ from .mrclam import MrclamDataset
 
 __all__ = ["ReplaySettings", "ReplayInput", "EstimatorScore", "ReplayResult", "prepare",
            "replay", "replay_dataset", "result_key", "default_estimators", "effective_samples",
+           "RANGE_ROWS",
            "DIRECTIONS",
            "SCHEDULES"]
 
@@ -392,7 +393,8 @@ class ReplayInput:
         return out
 
 
-_RANGE_ROWS = np.dtype([("step", np.int64), ("sender", np.int64), ("z", float), ("time", float),
+#: the rows of :attr:`ReplayInput.ranges`
+RANGE_ROWS = np.dtype([("step", np.int64), ("sender", np.int64), ("z", float), ("time", float),
                         ("observer", np.int64), ("target", np.int64)])
 
 
@@ -416,7 +418,7 @@ def _select_ranges(ds: MrclamDataset, subjects: list[int], s: ReplaySettings, t0
     elif s.direction == "fauv":
         use = of_cauv
     sel = np.flatnonzero(inwin & use)
-    a = np.empty(sel.size, _RANGE_ROWS)
+    a = np.empty(sel.size, RANGE_ROWS)
     a["time"] = t[sel]
     a["step"] = np.clip(np.rint(t[sel] / s.dt).astype(np.int64), 1, K)
     fauv = np.where(by_cauv[sel], rr["target"][sel], rr["observer"][sel])
