@@ -474,14 +474,6 @@ class BiasAugmented(Estimator):
         """(N, 2) prior means of (speed scale error, gyro bias)."""
         return self._model.bias0
 
-    @property
-    def _qn(self) -> np.ndarray:
-        return self._model.qn
-
-    @property
-    def _rw_step(self) -> np.ndarray:
-        return self._model.rw_step
-
     def _rows(self, name: str, value, lo: float, hi: float) -> np.ndarray:
         a = np.asarray(value, dtype=float) if not isinstance(value, str) else None
         if a is None or a.shape not in ((2,), (self.N, 2)):
@@ -536,7 +528,8 @@ class BiasAugmented(Estimator):
     def _step_window(self, js: np.ndarray, ks: np.ndarray, lo: int, traj: np.ndarray) -> None:
         """Run b's filters from sub-step js[b] to ks[b] (poses of sub-step i in traj[:, i-1-lo])."""
         z = np.zeros((self.B, self.N, 2))
-        _local_kernel(f64(self.odo.u), self.dt, js, ks, lo, self._qn, self._rw_step, self.xb,
+        m = self._model
+        _local_kernel(f64(self.odo.u), self.dt, js, ks, lo, m.qn, m.rw_step, self.xb,
                       self.Pb, False, z, z, np.zeros((self.B, self.N, 3, 3)),
                       np.zeros((self.B, self.N), np.int64), traj)
 
@@ -597,8 +590,9 @@ class CentralizedBias(BiasAugmented):
         super()._sync()
 
     def _step_window(self, js: np.ndarray, ks: np.ndarray, lo: int, traj: np.ndarray) -> None:
-        _joint_kernel(f64(self.odo.u), self.dt, js, ks, lo, self._qn, self._rw_step, self.x,
-                      self.P, traj)
+        m = self._model
+        _joint_kernel(f64(self.odo.u), self.dt, js, ks, lo, m.qn, m.rw_step, self.x, self.P,
+                      traj)
         self.bytes_sent += 6 * (self.N - 1) * (ks - js)
 
     def on_range(self, ev: RangeEvent) -> None:
@@ -676,7 +670,8 @@ class Alg2Bias(BiasAugmented):
         self._last_T = odo.T
 
     def _step_window(self, js: np.ndarray, ks: np.ndarray, lo: int, traj: np.ndarray) -> None:
-        _local_kernel(f64(self.odo.u), self.dt, js, ks, lo, self._qn, self._rw_step, self.xb,
+        m = self._model
+        _local_kernel(f64(self.odo.u), self.dt, js, ks, lo, m.qn, m.rw_step, self.xb,
                       self.Pb, True, self.rekf_d, self.rekf_g, self.rekf_P, self.rekf_n, traj)
 
     # ------------------------------------------------------------------ messages
@@ -712,7 +707,7 @@ class Alg2Bias(BiasAugmented):
                  f64(msg["x"]), f64(msg["y"]))
         _sekf_predict_kernel(self.x, self.P, self.anchor, self.anchor_bias, self.rekf_d,
                              self.rekf_g, self.rekf_P, f64(self.mean[:, 0, 2]), f64(nT0),
-                             self.table, self.table_bias, s, f64(nTs), *m, self._rw_step
+                             self.table, self.table_bias, s, f64(nTs), *m, self._model.rw_step
                              / self.dt, x_out, P_out)
         return x_out, P_out
 
@@ -790,8 +785,9 @@ class Alg2Bias(BiasAugmented):
         P = np.zeros((self.B, 5, 5))
         P[:, :3, :3] = rec["cov"]
         P[:, 3:, 3:] = rec["bias_cov"]
-        _reply_kernel(f64(self.odo.u), self.dt, ev.tx_index, self.k, self._qn, self._rw_step,
-                      ok, np.ascontiguousarray(s, np.int64), m, P, self.xb, self.Pb,
+        _reply_kernel(f64(self.odo.u), self.dt, ev.tx_index, self.k, self._model.qn,
+                      self._model.rw_step, ok, np.ascontiguousarray(s, np.int64), m, P,
+                      self.xb, self.Pb,
                       self.rekf_d, self.rekf_g, self.rekf_P, self.rekf_n, self.anchor,
                       self.anchor_bias, self.table, self.table_bias, self.table_step, tx_step,
                       self.absolute)
