@@ -8,22 +8,6 @@ larger than the frame (32 bytes for the WHOI Micro-Modem FSK frame).
 
 Field kinds and their quantization
 ----------------------------------
-kind      bytes  encoding
-========  =====  =============================================================
-``id``    1      uint8 vehicle index
-``time``  2      uint16, 0.1 s units modulo 6553.6 s
-``flags`` 1      uint8 bit field
-``pos``   3      int24, 1 cm (range +-83.9 km): one coordinate (x or y)
-``angle`` 2      uint16, 2 pi / 65536 rad
-``vec2``  6      two int24 at 1 cm (e.g. the 2 Jacobian parameters)
-``cov3``  9      3x3 pose covariance as 3 float16 standard deviations (rounded
-                 up) + 3 int8 correlations (rounded toward zero, |rho|<=0.99)
-``cov2``  5      2x2 covariance (e.g. of the odometry biases) as 2 float16
-                 standard deviations (rounded up) + 1 int8 correlation
-``f16``   2      IEEE half float
-``f32``   4      IEEE single float
-========  =====  =============================================================
-=======
 =========  =====  =============================================================
 kind       bytes  encoding
 =========  =====  =============================================================
