@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_write_text", "atomic_write_json", "OutputDir", "to_jsonable",
+__all__ = ["atomic_write_text", "atomic_write_json", "file_mode", "OutputDir", "to_jsonable",
            "check_output_dir", "check_output_file", "MARKER"]
 
 #: the file that marks a folder as published by :class:`OutputDir` (replaceable)
@@ -51,10 +51,18 @@ def to_jsonable(x: Any) -> Any:
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically: a temporary file beside it, renamed over it.
+
+    An existing file is replaced (readers see the old or the new content, never a
+    mix) and keeps its permission bits; a new file gets ``0o666`` less the umask, as
+    ``open(path, "w")`` would (the temporary file's own mode is 0600).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    mode = file_mode(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, mode)
         with os.fdopen(fd, "w") as f:
             f.write(text)
             f.flush()
@@ -63,6 +71,19 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def file_mode(path: str | Path) -> int:
+    """The permission bits a file written (atomically) at ``path`` should get: those of
+    the file it replaces, else ``0o666`` less the umask (what ``open(path, "w")`` gives).
+    Apply them to a ``mkstemp`` file (created 0600) before renaming it over ``path``."""
+    try:
+        p = Path(path)
+        if p.is_file():
+            return p.stat().st_mode & 0o7777
+    except OSError:
+        pass
+    return 0o666 & ~_umask()
 
 
 def atomic_write_json(path: str | Path, data: Any) -> None:
@@ -84,6 +105,8 @@ def _probe_writable(path: Path, arg: str) -> None:
     virtual file system still does), so it answers what the write itself would.
     """
     base = _nearest_existing(path)
+    if base == path.absolute() and base.is_file():  # an existing output file: replaced
+        base = base.parent
     if not base.is_dir():
         raise ValueError(f"{arg} {path}: {base} is a file, not a folder; choose a path in "
                          f"a folder")
@@ -132,7 +155,8 @@ def check_output_dir(path: str | Path, arg: str = "--out", replace: bool = True)
 
 
 def check_output_file(path: str | Path, arg: str = "--out") -> Path:
-    """Check, before any work, that a file can be written (atomically) at ``path``.
+    """Check, before any work, that a file can be written (atomically) at ``path``;
+    an existing file there is fine (the write replaces it).
 
     Raises
     ------
@@ -208,6 +232,14 @@ class OutputDir:
 
 
 def _umask() -> int:
+    """The process's umask (read from ``/proc`` where it can be, without changing it)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
     mask = os.umask(0)
     os.umask(mask)
     return mask

@@ -55,8 +55,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "'fig8' or 'task' (default inf, or the model's)")
     p.add_argument("--mission-time", type=float, default=None, metavar="SECONDS",
                    help="episode length in s (default: the env's 600 s, or the model's)")
-    p.add_argument("--surfacing-per-hour", type=float, default=750.0,
-                   help="budget of --policy periodic in vehicle-seconds per hour (default 750)")
+    p.add_argument("--surfacing-per-hour", type=float, default=None,
+                   help="--policy periodic: its budget in vehicle-seconds per hour (default "
+                        "750; with --task: the task's budget)")
     p.add_argument("--threshold", type=float, default=None,
                    help="--policy greedy: FAUV position std (m) that triggers surfacing")
     p.add_argument("--policy-seed", type=int, default=0, metavar="SEED",
@@ -106,6 +107,11 @@ def env_kwargs_for(args: argparse.Namespace) -> tuple[dict, dict | None]:
     return kw, meta
 
 
+#: flags only some policies read (argument name -> those policies): given with another
+#: policy, such a flag is refused, never silently ignored
+POLICY_FLAGS = {"surfacing_per_hour": ("periodic",), "threshold": ("greedy",)}
+
+
 def policy_model_meta(policy: str, task: str | None) -> dict | None:
     """The ``model.json`` of a model policy (a ``.zip`` path, or ``pretrained`` /
     ``pretrained-decentralized`` of ``task``); None for other policies."""
@@ -133,13 +139,24 @@ def check_training_seeds(meta: dict, seed: int, episodes: int) -> None:
                          f"training seeds [{rng[0]}, {rng[1]}); use seeds >= 10**9")
 
 
-def run(args: argparse.Namespace) -> int:
-    from coopnav_env.io import atomic_write_json
+def _setup(args: argparse.Namespace) -> tuple[int, dict, dict | None, dict]:
+    """The first seed, env arguments, model metadata and policy arguments of ``args``,
+    each checked (``ValueError`` naming the flag)."""
+    from estimators.validation import number
 
-    from ..evaluation import EVAL_SEED, evaluate_policy, format_table, make_policy
+    from ..evaluation import EVAL_SEED, policy_names
 
-    if args.policy.endswith(".zip") or args.policy.startswith("pretrained"):
+    for name, users in POLICY_FLAGS.items():
+        if getattr(args, name) is not None and args.policy not in users:
+            flag = "--" + name.replace("_", "-")
+            raise ValueError(f"{flag} applies to --policy {' or '.join(users)} only, got "
+                             f"--policy {args.policy}")
+    model = args.policy.endswith(".zip") or args.policy.startswith("pretrained")
+    if model:
         require_extra("rl", "torch", "stable_baselines3", what="coopnav evaluate --policy MODEL")
+    elif args.policy not in policy_names():
+        raise ValueError(f"--policy must be one of {', '.join(policy_names())} or a path to "
+                         f"a model .zip, got {args.policy!r}")
     seed = EVAL_SEED if args.seed is None else args.seed
     if seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, got {seed}")
@@ -151,14 +168,36 @@ def run(args: argparse.Namespace) -> int:
         check_training_seeds(meta, seed, args.episodes)
     extra: dict = {}
     if args.policy == "periodic":
-        if "task" in kw:
-            extra["surfacing_seconds_per_hour"] = "budget"
-        else:
-            extra["surfacing_seconds_per_hour"] = args.surfacing_per_hour
+        rate = args.surfacing_per_hour
+        extra["surfacing_seconds_per_hour"] = (
+            ("budget" if "task" in kw else 750.0) if rate is None else
+            number("--surfacing-per-hour", rate, 0.0, lo_open=True))
     if args.threshold is not None:
-        if args.policy != "greedy":
-            raise ValueError("--threshold applies to --policy greedy only")
-        extra["threshold_m"] = args.threshold
+        extra["threshold_m"] = number("--threshold", args.threshold, 0.0)
+    return seed, kw, meta, extra
+
+
+def check(args: argparse.Namespace) -> None:
+    """Every flag, before any output exists: the policy and its flags, the env arguments
+    (as the env checks them), the model's seeds, and the memory the episodes need."""
+    from coopnav_env.env import make_env_config
+    from coopnav_env.world import check_memory, check_scenario_memory, run_bytes
+
+    _, kw, _, _ = _setup(args)
+    config = make_env_config(**kw)
+    copies = min(args.n_envs, args.episodes)
+    check_scenario_memory(config.scenario, copies, "--n-envs", "--mission-time")
+    # the per-episode metrics (6 float64 columns, gathered then joined)
+    check_memory("--episodes", args.episodes, 6 * 8 * 2,
+                 fixed=copies * run_bytes(config.scenario))
+
+
+def run(args: argparse.Namespace) -> int:
+    from coopnav_env.io import atomic_write_json
+
+    from ..evaluation import evaluate_policy, format_table, make_policy
+
+    seed, kw, meta, extra = _setup(args)
     policy = make_policy(args.policy, kw, seed=args.policy_seed, **extra)
     res = evaluate_policy(policy, episodes=args.episodes, seed=seed, env_kwargs=kw,
                           n_envs=args.n_envs, progress=show_progress(args), name=args.policy)
