@@ -17,9 +17,7 @@ import json
 import sys
 
 NAME = "calibrate"
-#: ``--out`` is checked in :func:`run` (before any work): ``io.check_output_file`` refuses
-#: an existing file, and a calibration is often written again over the last one
-OUT_KIND = None
+OUT_KIND = "file"
 USES_KERNELS = False
 HELP = "fit Q, R and each robot's odometry biases on one window of a recording (TOML out)"
 DESCRIPTION = __doc__.split("\n\n", 1)[1] if __doc__ else HELP
@@ -86,14 +84,11 @@ def format_summary(cal) -> str:
     return "\n".join(lines)
 
 
-def _check_out(path: str) -> None:
-    """``--out`` must be a file name in a writable folder (an existing file is replaced)."""
-    from pathlib import Path
-
-    from ..io import check_output_file
-
-    out = Path(path)
-    check_output_file(out.with_name(f".{out.name}.probe") if out.is_file() else out)
+def check(args: argparse.Namespace) -> None:
+    """The options that need no data (before any output or work)."""
+    if len(args.density_windows) < 3:
+        raise ValueError(f"--density-windows must give at least 3 lengths, got "
+                         f"{args.density_windows}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -102,11 +97,7 @@ def run(args: argparse.Namespace) -> int:
     from ..replay.driver import ReplaySettings, prepare
     from ..replay.mrclam import load_mrclam
 
-    _check_out(args.out)
-
-    if len(args.density_windows) < 3:
-        raise ValueError(f"--density-windows must give at least 3 lengths, got "
-                         f"{args.density_windows}")
+    check(args)
     ds = load_mrclam(args.path)
     if not args.quiet:
         for w in ds.warnings:
