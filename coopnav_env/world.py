@@ -269,37 +269,46 @@ def _compose_chain(pose0: np.ndarray, raw: np.ndarray) -> np.ndarray:
     return out
 
 
-@batch_kernel("ab-b-bb", work="8 * out.size // 3")  # u_true: (B or 1, T, N, 3)
+@batch_kernel("ab-bb-bb", work="8 * out.size // 3")  # u_true: (B or 1, T, N, 3)
 @njit(cache=True, nogil=True)
-def _measure_kernel(u_true, noise, sq, bias, dt, out, raw):
-    """Measured controls: u_true + sqrt(q_n) * standard normal draws (``sq`` (N, 3): each
-    vehicle's own noise), gyro bias on the turn rate; and their raw chain from the origin
-    (:func:`estimators.models.integrate`)."""
+def _measure_kernel(u_true, noise, sq, bias, scale, dt, out, raw):
+    """Measured controls: (1 + scale) u_true + sqrt(q_n) * standard normal draws on the
+    velocities (``scale`` (B, N): speed scale errors; 0 leaves u_true exactly), u_true +
+    noise + the gyro bias on the turn rate (``sq`` (N, 3): each vehicle's own noise); and
+    their raw chain from the origin (:func:`estimators.models.integrate`)."""
     B, T, N, _ = out.shape
     shared = u_true.shape[0] == 1
     for b in range(B):
         ub = 0 if shared else b
         for t in range(T):
             for n in range(N):
-                for i in range(3):
-                    out[b, t, n, i] = u_true[ub, t, n, i] + np.float64(noise[b, t, n, i]) * sq[n, i]
+                f = 1.0 + scale[b, n]
+                for i in range(2):
+                    out[b, t, n, i] = u_true[ub, t, n, i] * f \
+                        + np.float64(noise[b, t, n, i]) * sq[n, i]
+                out[b, t, n, 2] = u_true[ub, t, n, 2] + np.float64(noise[b, t, n, 2]) * sq[n, 2]
                 out[b, t, n, 2] += bias[b, n]
         for n in range(N):
             integrate_vehicle(out, b, n, 0.0, 0.0, 0.0, dt, raw)
 
 
 def measured_controls(u_src: np.ndarray, noise: np.ndarray, sq: np.ndarray, bias: np.ndarray,
-                      dt: float) -> tuple[np.ndarray, np.ndarray]:
+                      dt: float, scale: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Measured controls (B, T, N, 3) from true ones ``u_src`` (B or 1, T, N, 3), standard
     normal ``noise`` (B, T, N, 3) scaled by ``sq`` (N, 3) (each vehicle's standard
-    deviations; a (3,) row is used for every vehicle) and the gyro ``bias`` (B, N); and
-    their raw chain from the origin (B, T + 1, N, 3): the odometry every estimator reads."""
+    deviations; a (3,) row is used for every vehicle), the gyro ``bias`` (B, N) and the
+    speed ``scale`` errors (B, N) (None: no scale error); and their raw chain from the
+    origin (B, T + 1, N, 3): the odometry every estimator reads."""
     B, T, N, _ = noise.shape
     if sq.shape != (N, 3):
         sq = np.ascontiguousarray(np.broadcast_to(sq, (N, 3)), dtype=np.float64)
+    if scale is None:
+        scale = np.zeros((B, N))
     u_meas = np.empty((B, T, N, 3))
     raw = np.empty((B, T + 1, N, 3))
-    _measure_kernel(u_src, noise, sq, bias, dt, u_meas, raw)
+    _measure_kernel(u_src, noise, sq, bias, np.ascontiguousarray(scale, dtype=np.float64), dt,
+                    u_meas, raw)
     return u_meas, raw
 
 
@@ -566,6 +575,12 @@ class World:
         self._odo_sq = np.sqrt(cfg.q_per_vehicle) if cfg.vehicle_odometry else \
             np.tile(np.sqrt(np.array(od.q, float)), (N, 1))
         self.bias = bias
+        #: (B, N) speed scale errors: measured velocity = (1 + scale) true velocity
+        scale = self._speed_scale_mean(B)
+        scale_std = np.array([o.speed_scale_std for o in cfg.odometry_per_vehicle], float)
+        if np.any(scale_std > 0):  # drawn after the gyro biases: they are unchanged
+            scale += scale_std * self.streams.normal("bias", (N,))
+        self.speed_scale = scale
         #: the Q of each block's odometry: the scenario's tuple, or (N, 3) per vehicle
         self._block_q = cfg.q_per_vehicle if cfg.vehicle_odometry else od.q
         #: (B, 2) ocean current of each run (m/s, east/north), None without one: the
@@ -747,11 +762,12 @@ class World:
                     t_abs[None, :, None, None]
         if self._groups is not None and not self.mission.closed_loop:
             u_meas, raw = measured_controls(u_src, self._odo_bank.take(T, expand=False),
-                                            self._odo_sq, self.bias[self._lead], dt)
+                                            self._odo_sq, self.bias[self._lead], dt,
+                                            self.speed_scale[self._lead])
             truth, u_meas, raw = truth[self._groups], u_meas[self._groups], raw[self._groups]
         else:
             u_meas, raw = measured_controls(u_src, self._odo_bank.take(T), self._odo_sq,
-                                            self.bias, dt)
+                                            self.bias, dt, self.speed_scale)
         events: list = []
 
         # ---- surfacing and GPS: fixes of surfaced vehicles every gps.period
@@ -852,6 +868,7 @@ class World:
             self._odo_bank, self._range_bank = noise["odometry"], noise["range"]
             self._chan_bank, self._gps_bank = noise["channel"], noise["gps"]
             self.bias = np.tile(bias_mean, (B, 1))
+            self.speed_scale = self._speed_scale_mean(B)
             self.current = np.tile(cur_mean, (B, 1)) if cfg.has_current else None
             self.total_bytes = np.zeros(B, np.int64)
             self._mission_state = {}
@@ -892,10 +909,15 @@ class World:
         if len(lead) != odo.draws.shape[0] or len(lead) == len(rows):
             return None, None
         same = [a is None or np.array_equal(a, a[lead][rows])
-                for a in (self.pose, self.bias, self.current)]
+                for a in (self.pose, self.bias, self.speed_scale, self.current)]
         return (rows, lead) if all(same) else (None, None)
 
     # ------------------------------------------------------------------ helpers
+    def _speed_scale_mean(self, B: int) -> np.ndarray:
+        """(B, N) the speed scale errors' prior means (the vehicles' odometry models)."""
+        return np.tile(np.array([o.speed_scale for o in self.cfg.odometry_per_vehicle],
+                                float), (B, 1))
+
     def _check_target(self, target) -> np.ndarray:
         if target is None:
             return self.scheduled_target()

@@ -83,10 +83,15 @@ def canonical_name(name: str) -> str:
 
 def family(name: str) -> str:
     """The most basic registered estimator class ``name``'s class derives from (``alg2``
-    for ``alg2_fej_smw_sor`` and for a registered subclass of Alg2), or ``name`` itself."""
+    for ``alg2_fej_smw_sor`` and for a registered subclass of Alg2), or ``name`` itself. A
+    class that declares ``variant_of = "<name>"`` belongs to that estimator's family
+    without deriving from it."""
     found = _variant(name)
     if found is not None:
         return family(found.base)
+    declared = getattr(estimator_class(name), "variant_of", None)
+    if declared and declared != name and declared in REGISTRY:
+        return family(declared)
     mro = estimator_class(name).__mro__
     return max((n for n in available() if _is_class(n) and estimator_class(n) in mro),
                key=lambda n: mro.index(estimator_class(n)))

@@ -497,6 +497,12 @@ class Alg2SlamEKF(Estimator):
         _commit_cauv_kernel(ok, self.x, self.P, self.mean, self.cov, self.anchor, self.rekf_P,
                             self.rekf_d)
 
+    def _sekf_update(self, x_p: np.ndarray, P_p: np.ndarray, H: np.ndarray, y: np.ndarray,
+                     R: np.ndarray, valid: np.ndarray):
+        """Hook: the SEKF range update of step iv) (default: the Joseph-form EKF update,
+        gated); returns ``(x, P, UpdateResult)`` as :func:`~estimators.ekf.joseph_update`."""
+        return joseph_update(x_p, P_p, H, y, R, mask=valid, gate=self.gate)
+
     def on_range(self, ev: RangeEvent) -> None:
         """Algorithm 2, step 2a (i-vi) in every run with a valid range."""
         valid = np.asarray(ev.valid, bool)
@@ -515,7 +521,7 @@ class Alg2SlamEKF(Estimator):
         _range_row_kernel(Ha, Hb, s, H)
         corr, R = self.ranges.terms(ev, P_p, s, h, Ha)
         y = (ev.z - h if corr is None else ev.z - h - corr)[:, None]
-        x_new, P_new, res = joseph_update(x_p, P_p, H, y, R, mask=valid, gate=self.gate)
+        x_new, P_new, res = self._sekf_update(x_p, P_p, H, y, R, valid)
         ok = res.applied
         self.rejected += valid & ~ok
         self.updates += ok

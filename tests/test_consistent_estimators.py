@@ -42,7 +42,7 @@ def _combinations() -> list[Variant]:
             continue
         choices = estimator_class(base).choices
         for fej in (False, True) if "fej" in choices else (False,):
-            for window in WINDOWS:
+            for window in WINDOWS if "window" in choices else ("first_order",):
                 for ranges in RANGES if "ranges" in choices else ("linear",):
                     out.append(Variant(base, fej, window, ranges))
     return out
@@ -93,8 +93,11 @@ def _every_combination(setting: str):
 
 
 def test_every_combination_is_built_and_named_by_the_grammar():
-    assert len(COMBOS) == 28  # 2 windows x (prediction, ci, cona, cona_modified), 4 alg1,
-    assert len(set(NAMES)) == len(NAMES)  # 8 alg2, 8 cekf
+    # the paper's architectures: 2 windows x (prediction, ci, cona, cona_modified), 4 alg1,
+    # 8 alg2, 8 cekf; the invariant EKFs: 4 alg2_inv, 4 cekf_inv (window x ranges); the
+    # bias filters have no choice: 5
+    assert len(COMBOS) == 28 + 8 + 5
+    assert len(set(NAMES)) == len(NAMES)
     for v in COMBOS:
         by_args = make_estimator(v.base, **KW, **v.options())
         by_name = make_estimator(v.name, **KW)
@@ -231,7 +234,9 @@ def test_every_combination_splits_windows_run_by_run():
 
     batch = run_monte_carlo(cfg, {n: recording(n) for n in NAMES}, runs=5, seed=7,
                             policy=_surfacing, progress=False, record=True)
-    assert seen == set(NAMES)  # every one was given windows of their own
+    # every one with a window predictor was given windows of their own (the bias filters
+    # have none: they predict one step at a time, per run)
+    assert seen == {n for n in NAMES if "window" in estimator_class(n).choices}
     for r in (0, 3):
         alone = run_monte_carlo(cfg, NAMES, runs=1, seed=7, run_offset=r, policy=_surfacing,
                                 progress=False, record=True)
@@ -418,7 +423,8 @@ def test_table1_extra_rows_leave_the_papers_rows_bit_identical():
     alone = table1(runs=16, seed=0, estimators=rows, progress=False)
     both = table1(runs=16, seed=0, progress=False)
     assert list(both["algorithms"]) == table1_estimators(variants=True)
-    assert both["algorithms"].keys() - rows == {v.name for v, _ in PRESETS}  # no alias
+    extra = both["algorithms"].keys() - rows
+    assert extra >= {v.name for v, _ in PRESETS} and not extra & set(ALIASES)  # no alias
     for n in rows:
         for key in ("mean_error_m", "variance", "nees_cauv", "fauv_mean_error_m"):
             assert both["algorithms"][n][key] == alone["algorithms"][n][key], (n, key)

@@ -90,6 +90,7 @@ from pathlib import Path
 import numpy as np
 
 from estimators import available, drive_block, estimator_class, family, make_estimator
+from estimators.bias_augmented import DEFAULT_BIAS_RW, DEFAULT_BIAS_STD, BiasAugmented
 from estimators.events import RangeEvent, TxEvent
 from estimators.models import OdometryBlock, wrap
 from estimators.validation import integer, number
@@ -98,7 +99,9 @@ from ..metrics import pose_nees
 from .mrclam import MrclamDataset
 
 __all__ = ["ReplaySettings", "ReplayInput", "EstimatorScore", "ReplayResult", "prepare",
-           "replay", "replay_dataset", "result_key", "default_estimators", "DIRECTIONS",
+           "replay", "replay_dataset", "result_key", "default_estimators", "effective_samples",
+           "RANGE_ROWS",
+           "DIRECTIONS",
            "SCHEDULES"]
 
 DIRECTIONS = ("both", "cauv", "fauv")
@@ -138,6 +141,13 @@ class ReplaySettings:
         the per-step Q of eq. 2 is ``q_density / dt``.
     range_std : float
         Standard deviation of the range noise the filters assume [m] (R = range_std^2).
+    range_rel : float
+        Range noise growing with the distance: a range z gets
+        R = range_std^2 + (range_rel z)^2 (0: constant R).
+    range_corr_time : float
+        Correlation time [s] of the range errors of one observer-target pair (0:
+        independent): a range taken Delta s after the previous one of its pair gets R
+        times coth(Delta / (2 range_corr_time)) (:mod:`coopnav_env.calibration`).
     gate_prob : float or None
         Chi-square gate probability for range innovations (None: no gate).
     slot : float or None
@@ -157,12 +167,23 @@ class ReplaySettings:
         Pass messages through their byte encoding (as the simulator does).
     frame_bytes : int
         Acoustic frame size given to the estimators.
+    odometry_correction : tuple of (subject, speed_scale, turn_scale, gyro_bias, crab_angle)
+        A calibrated odometry model per robot (:mod:`coopnav_env.calibration`): the
+        commanded velocity of robot ``subject`` is rotated by ``crab_angle`` and divided by
+        ``1 + speed_scale``, its turn rate becomes ``(w - gyro_bias) / (1 + turn_scale)``,
+        for every estimator (robots not listed are left as recorded).
+    bias_std, bias_rw : (2,) floats
+        The bias-augmented filters' prior standard deviations and random-walk densities
+        of (speed scale error, gyro bias) (:mod:`estimators.bias_augmented`); other
+        estimators ignore them.
     """
 
     dt: float = 0.1
     block_steps: int = 50
     q_density: tuple[float, float, float] = (9e-4, 1e-4, 1.6e-3)
     range_std: float = 0.17
+    range_rel: float = 0.0
+    range_corr_time: float = 0.0
     gate_prob: float | None = 0.99
     slot: float | None = None
     schedule: str = "first"
@@ -174,6 +195,9 @@ class ReplaySettings:
     max_truth_gap: float = 0.5
     quantize: bool = True
     frame_bytes: int = 32
+    odometry_correction: tuple[tuple[int, float, float, float, float], ...] = ()
+    bias_std: tuple[float, float] = DEFAULT_BIAS_STD
+    bias_rw: tuple[float, float] = DEFAULT_BIAS_RW
 
     def __post_init__(self) -> None:
         _positive("dt", self.dt, 1.0)
@@ -186,6 +210,8 @@ class ReplaySettings:
             _positive(f"q_density[{name}]", v, 100.0, allow_zero=True)
         object.__setattr__(self, "q_density", tuple(float(v) for v in q))
         _positive("range_std", self.range_std, 100.0)
+        _positive("range_rel", self.range_rel, 1.0, allow_zero=True)
+        _positive("range_corr_time", self.range_corr_time, 3600.0, allow_zero=True)
         if self.gate_prob is not None and not (
                 isinstance(self.gate_prob, (int, float)) and 0.0 < self.gate_prob < 1.0):
             raise ValueError(f"gate_prob must be in (0, 1) or None, got {self.gate_prob!r}")
@@ -205,6 +231,23 @@ class ReplaySettings:
         _positive("init_pos_std", self.init_pos_std, 100.0, allow_zero=True)
         _positive("init_heading_std", self.init_heading_std, math.pi, allow_zero=True)
         _positive("max_truth_gap", self.max_truth_gap, 60.0)
+        rows = []
+        for i, row in enumerate(self.odometry_correction):
+            if len(row) != 5:
+                raise ValueError(f"odometry_correction[{i}] must be (subject, speed_scale, "
+                                 f"turn_scale, gyro_bias, crab_angle), got {row!r}")
+            rows.append((integer(f"odometry_correction[{i}] subject", row[0], 0),
+                         number(f"odometry_correction[{i}] speed_scale", row[1], -0.5, 0.5),
+                         number(f"odometry_correction[{i}] turn_scale", row[2], -0.5, 0.5),
+                         number(f"odometry_correction[{i}] gyro_bias", row[3], -1.0, 1.0),
+                         number(f"odometry_correction[{i}] crab_angle", row[4], -0.5, 0.5)))
+        object.__setattr__(self, "odometry_correction", tuple(rows))
+        for name, hi in (("bias_std", 0.5), ("bias_rw", 1.0)):
+            v = tuple(getattr(self, name))
+            if len(v) != 2:
+                raise ValueError(f"{name} must be 2 numbers (speed scale, gyro bias), got {v!r}")
+            object.__setattr__(self, name, tuple(number(f"{name}[{i}]", x, 0.0, hi)
+                                                 for i, x in enumerate(v)))
 
     @property
     def q(self) -> tuple[float, float, float]:
@@ -218,12 +261,16 @@ class ReplaySettings:
     def to_dict(self) -> dict:
         return {"dt": self.dt, "block_steps": int(self.block_steps),
                 "q_density": list(self.q_density), "q_per_step": list(self.q),
-                "range_std": self.range_std, "gate_prob": self.gate_prob, "slot": self.slot,
+                "range_std": self.range_std, "range_rel": self.range_rel,
+                "range_corr_time": self.range_corr_time, "gate_prob": self.gate_prob,
+                "slot": self.slot,
                 "schedule": self.schedule, "direction": self.direction, "start": self.start,
                 "duration": self.duration, "init_pos_std": self.init_pos_std,
                 "init_heading_std": self.init_heading_std,
                 "max_truth_gap": self.max_truth_gap, "quantize": self.quantize,
-                "frame_bytes": self.frame_bytes}
+                "frame_bytes": self.frame_bytes,
+                "odometry_correction": [list(r) for r in self.odometry_correction],
+                "bias_std": list(self.bias_std), "bias_rw": list(self.bias_rw)}
 
 
 # --------------------------------------------------------------------------
@@ -304,32 +351,50 @@ class ReplayInput:
         cov0 = np.broadcast_to(np.diag(std ** 2), (1, self.N, 3, 3)).copy()
         return mean0, cov0
 
+    def range_variances(self) -> np.ndarray:
+        """The variance R the filters get with each used range (settings ``range_std``,
+        ``range_rel``, ``range_corr_time``): (n,) in the order of ``ranges``."""
+        s = self.settings
+        z = self.ranges["z"]
+        R = s.range_var + (s.range_rel * z) ** 2
+        if s.range_corr_time > 0 and z.size:
+            last: dict[tuple[int, int], float] = {}
+            for i, r in enumerate(self.ranges):
+                key = (int(r["observer"]), int(r["target"]))
+                t = float(r["time"])
+                if key in last:
+                    x = max(t - last[key], 1e-3) / (2.0 * s.range_corr_time)
+                    R[i] *= 1.0 / math.tanh(x)
+                last[key] = t
+        return R
+
     def blocks(self) -> list[tuple[int, OdometryBlock, list]]:
         """(k0, odometry block, events) of every block, in time order."""
         s = self.settings
         T = int(s.block_steps)
         out = []
         steps = self.ranges["step"]
-        r_var = s.range_var
+        r_vars = self.range_variances()
         for k0 in range(0, self.K, T):
             Tb = min(T, self.K - k0)
             odo = OdometryBlock(self.u[None, k0:k0 + Tb], s.dt, s.q)
             lo, hi = np.searchsorted(steps, [k0 + 1, k0 + Tb + 1], side="left")
             events: list = []
-            for r in self.ranges[lo:hi]:
+            for r, r_var in zip(self.ranges[lo:hi], r_vars[lo:hi]):
                 idx = int(r["step"] - k0)
                 snd = np.array([int(r["sender"])])
                 tm = float(self.times[r["step"]])
                 events.append(TxEvent(index=idx, time=tm, sender=snd, active=np.ones(1, bool)))
                 events.append(RangeEvent(index=idx, time=tm, receiver=0, sender=snd.copy(),
                                          valid=np.ones(1, bool), z=np.array([float(r["z"])]),
-                                         r_var=r_var, rx_lag=np.zeros(1), tx_lag=0.0,
+                                         r_var=float(r_var), rx_lag=np.zeros(1), tx_lag=0.0,
                                          tx_index=idx))
             out.append((k0, odo, events))
         return out
 
 
-_RANGE_ROWS = np.dtype([("step", np.int64), ("sender", np.int64), ("z", float), ("time", float),
+#: the rows of :attr:`ReplayInput.ranges`
+RANGE_ROWS = np.dtype([("step", np.int64), ("sender", np.int64), ("z", float), ("time", float),
                         ("observer", np.int64), ("target", np.int64)])
 
 
@@ -353,7 +418,7 @@ def _select_ranges(ds: MrclamDataset, subjects: list[int], s: ReplaySettings, t0
     elif s.direction == "fauv":
         use = of_cauv
     sel = np.flatnonzero(inwin & use)
-    a = np.empty(sel.size, _RANGE_ROWS)
+    a = np.empty(sel.size, RANGE_ROWS)
     a["time"] = t[sel]
     a["step"] = np.clip(np.rint(t[sel] / s.dt).astype(np.int64), 1, K)
     fauv = np.where(by_cauv[sel], rr["target"][sel], rr["observer"][sel])
@@ -429,6 +494,7 @@ def prepare(ds: MrclamDataset, cauv: int, settings: ReplaySettings | None = None
         raise ValueError(_no_time_message(ds, s, t_first, t_last))
     times = np.arange(K + 1) * s.dt
     N = len(subjects)
+    correction = {int(r[0]): r[1:] for r in s.odometry_correction}
     u = np.zeros((K, N, 3))
     truth = np.empty((K + 1, N, 3))
     ok = np.empty((K + 1, N), bool)
@@ -437,6 +503,12 @@ def prepare(ds: MrclamDataset, cauv: int, settings: ReplaySettings | None = None
         vw = _hold_average(rec.odometry, rec.odometry[:, 0] - t0, times[:-1], s.dt)
         u[:, n, 0] = vw[:, 0]
         u[:, n, 2] = vw[:, 1]
+        if subj in correction:  # the calibrated odometry model, inverted
+            sc, ts, gb, crab = correction[subj]
+            v = u[:, n, 0] / (1.0 + sc)
+            u[:, n, 0] = v * math.cos(crab)
+            u[:, n, 1] = v * math.sin(crab)
+            u[:, n, 2] = (u[:, n, 2] - gb) / (1.0 + ts)
         truth[:, n], ok[:, n] = _truth_on_grid(rec.groundtruth, rec.groundtruth[:, 0] - t0,
                                                times, s.max_truth_gap)
     if not ok[0].all():
@@ -467,10 +539,34 @@ class EstimatorScore:
     bytes_sent: int
     updates: int | None
     rejected: int | None
+    nees_series: np.ndarray | None = None  # (M, N) pose NEES at the block ends (NaN: no truth)
 
     @property
     def key(self) -> str:
         return result_key(self.name)
+
+    @property
+    def nees_samples(self) -> np.ndarray:
+        """(N,) effective number of independent block-end NEES samples of each robot."""
+        return np.array([effective_samples(self.nees_series[:, n])
+                         for n in range(self.nees_series.shape[1])])
+
+    @property
+    def nees_bounds(self) -> np.ndarray:
+        """(N, 2) 95 % chi-square bounds of each robot's average pose NEES (3 dof) for its
+        effective number of samples."""
+        from ..metrics import nees_bounds
+
+        return np.array([nees_bounds(3, max(m, 1.0)) for m in self.nees_samples])
+
+    @property
+    def nees_verdict(self) -> list[str]:
+        """Each robot's verdict, as ``coopnav consistency``: consistent, overconfident or
+        conservative."""
+        from ..commands.consistency import verdict
+
+        return [verdict(float(v), *b) if np.isfinite(v) else "no truth"
+                for v, b in zip(self.nees, self.nees_bounds)]
 
 
 @dataclass
@@ -489,12 +585,17 @@ class ReplayResult:
         subj = self.input.subjects
         out = {}
         for sc in self.scores.values():
+            bounds, verdicts, eff = sc.nees_bounds, sc.nees_verdict, sc.nees_samples
             per = {str(subj[n]): {"mean_error_m": float(sc.mean_error[n]),
                                   "nees": float(sc.nees[n]), "nees_pos": float(sc.nees_pos[n]),
+                                  "nees_bounds_95": bounds[n].tolist(),
+                                  "nees_verdict": verdicts[n],
+                                  "nees_samples_effective": float(eff[n]),
                                   "scored_s": float(sc.scored_seconds[n])}
                    for n in range(len(subj))}
             entry = {"mean_error_m": float(sc.mean_error[0]), "nees": float(sc.nees[0]),
-                     "nees_pos": float(sc.nees_pos[0]),
+                     "nees_pos": float(sc.nees_pos[0]), "nees_bounds_95": bounds[0].tolist(),
+                     "nees_verdict": verdicts[0],
                      "fauv_mean_error_m": float(np.mean(sc.mean_error[1:])),
                      "per_robot": per, "ranges_fed": sc.ranges_fed,
                      "bytes_sent": sc.bytes_sent}
@@ -504,6 +605,34 @@ class ReplayResult:
                 entry["rejected"] = sc.rejected
             out[sc.key] = entry
         return out
+
+
+def _bias_kwargs(name: str, s: ReplaySettings) -> dict:
+    """The bias model of the settings, for the estimators that estimate odometry biases."""
+    if issubclass(estimator_class(name), BiasAugmented):
+        return {"bias_std": s.bias_std, "bias_rw": s.bias_rw}
+    return {}
+
+
+def effective_samples(x: np.ndarray) -> float:
+    r"""Effective number of independent samples of a correlated sequence (NaN dropped):
+    :math:`n / (1 + 2 \sum_{k \ge 1} \rho_k)`, the sum of the sample autocorrelations
+    stopped at the first pair :math:`\rho_k + \rho_{k+1} \le 0` (Geyer's initial positive
+    sequence). 1 for a constant or one-sample sequence."""
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    n = x.size
+    if n < 3 or np.var(x) == 0:
+        return float(max(n, 1))
+    d = x - x.mean()
+    ac = np.correlate(d, d, mode="full")[n - 1:] / (np.arange(n, 0, -1) * np.var(x))
+    tau = 1.0
+    for k in range(1, n - 1, 2):
+        pair = ac[k] + ac[k + 1]
+        if pair <= 0:
+            break
+        tau += 2.0 * pair
+    return float(min(n, max(1.0, n / tau)))
 
 
 def _counter(est, name: str) -> int | None:
@@ -535,7 +664,8 @@ def replay(inp: ReplayInput, estimators: Sequence[str] | dict[str, Callable] | N
             raise ValueError("estimators must name at least one estimator")
         for n in names:
             estimator_class(n)  # a ValueError naming the registered ones
-        factories = {n: (lambda n=n, **kw: make_estimator(n, **kw)) for n in names}
+        factories = {n: (lambda n=n, **kw: make_estimator(n, **_bias_kwargs(n, s), **kw))
+                     for n in names}
     kw = dict(n_vehicles=inp.N, dt=s.dt, q=s.q, range_var=s.range_var, gate_prob=s.gate_prob,
               quantize=s.quantize, frame_bytes=s.frame_bytes)
     blocks = inp.blocks()
@@ -576,7 +706,7 @@ def replay(inp: ReplayInput, estimators: Sequence[str] | dict[str, Callable] | N
             name=name, mean_error=mean_err, nees=n_mean, nees_pos=np_mean,
             scored_seconds=cnt * s.dt, traj=traj, ranges_fed=fed,
             bytes_sent=int(np.sum(est.bytes_sent)), updates=_counter(est, "updates"),
-            rejected=_counter(est, "rejected"))
+            rejected=_counter(est, "rejected"), nees_series=np.where(ok_end, nees, np.nan))
     return ReplayResult(input=inp, scores=scores)
 
 
