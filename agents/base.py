@@ -70,6 +70,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -79,8 +80,10 @@ from coopnav_env.schedules import SurfacingEvents, event_cost, event_hold, shiel
 from coopnav_env.views import BeliefView
 from estimators.validation import integer, number
 
+from .seeds import training_seed_range
+
 __all__ = ["Policy", "PolicySpec", "shield_surfacing", "check_surfacing_rule", "spec_of",
-           "SurfacingEvents"]
+           "task_of", "SurfacingEvents"]
 
 
 @dataclass(frozen=True)
@@ -167,6 +170,18 @@ def spec_of(source: Any) -> PolicySpec:
                       range_var=sc.acoustic.range_var, obs_spec=cfg.obs_spec)
 
 
+def task_of(env: Any) -> Any:
+    """The task of ``env`` (an env, EnvConfig or dict of env arguments); None for v0."""
+    from coopnav_env.env import make_env_config
+
+    if isinstance(env, Mapping):
+        env = make_env_config(**env)
+    cfg = getattr(env, "config", env)
+    if not hasattr(cfg, "task"):
+        cfg = getattr(getattr(env, "unwrapped", None), "config", None)
+    return getattr(cfg, "task", None)
+
+
 def check_surfacing_rule(spec: PolicySpec, threshold_m: Any, dwell: Any, max_away: Any,
                          pace_events: Any) -> None:
     """``ValueError`` naming the argument unless the heuristics' surfacing parameters are
@@ -198,6 +213,8 @@ class Policy:
     #: True for the privileged reference only: it is given a
     #: :class:`~coopnav_env.views.PrivilegedView` (the true state now)
     privileged = False
+    #: what the policy records about itself (a trained model: its ``model.json``)
+    meta: Mapping[str, Any] = MappingProxyType({})
 
     def __init__(self, env: Any) -> None:
         self.spec = spec_of(env)
@@ -207,6 +224,12 @@ class Policy:
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | None = None) -> None:
         """Start over (clears state; reseeds random schedules). Default: nothing to do."""
+
+    def training_seeds(self) -> tuple[int, int] | None:
+        """[lo, hi) of the episode seeds the policy was trained on, from :attr:`meta`
+        (:func:`agents.seeds.training_seed_range`; None: none recorded). Evaluation on
+        them is refused (:func:`agents.seeds.check_disjoint`)."""
+        return training_seed_range(self.meta)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """(B, D) float observations -> (B, 1 + n) int64 actions. Implemented by subclasses."""

@@ -21,7 +21,9 @@ def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     wall seconds of ``episodes`` episodes in one batch (quick: 2 episodes of 4 slots)."""
     from coopnav_env.tasks import get_task, task_ids
 
-    from .evaluation import EVAL_SEED, evaluate_policy, make_policy
+    from .evaluation import evaluate_policy
+    from .registry import make_policy
+    from .seeds import EVAL_SEED
 
     episodes = 2 if quick else 8
     rows = []

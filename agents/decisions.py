@@ -55,6 +55,25 @@ class PlannerDecision:
             out[name][copy, pos] = getattr(self, name)[keep]
         return out
 
+    def start_values(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(B, n) how much lower the best score of starting FAUV i's event is than the best
+        score of starting none in the :meth:`final` comparison (positive: the start is
+        better), and (B, n) whether that start was a candidate at all (else the value is
+        0); ``n`` the team's FAUVs."""
+        ls = self.padded(np.inf)
+        sc, st = ls["score"], ls["start"]
+        B = sc.shape[0]
+        best = lambda m: np.where(m, sc, np.inf).min(axis=1)  # noqa: E731
+        none = best(st == 0)
+        value = np.zeros((B, n))
+        cand = np.zeros((B, n), bool)
+        for i in range(1, n + 1):
+            m = st == i
+            has = m.any(axis=1)
+            cand[:, i - 1] = has
+            value[has, i - 1] = (none - best(m))[has]
+        return value, cand
+
 
 def first_min(copy: np.ndarray, score: np.ndarray, B: int) -> np.ndarray:
     """(B,) index of the lowest score of each copy (``copy`` ascending, every copy present;

@@ -4,7 +4,7 @@ r"""Belief-space look-ahead planners: the ``planner`` and the ``privileged`` ref
 Every slot, for each copy it scores candidate first decisions (the range target
 and whether to start a surfacing event, jointly) by simulating ``samples``
 imagined futures over a horizon on a Core of its own, continuing with the greedy
-policy (:class:`~agents.geometric_greedy.GeometricGreedy`) after the first slot, and
+policy (:class:`~agents.greedy.GeometricGreedy`) after the first slot, and
 keeps the decision with the lowest mean cost over the horizon (the CAUV's belief
 std per slot, plus a terminal term on the team's uncertainty). Imagined truths are
 drawn from the estimator beliefs, N(mean, P) per vehicle: the planner decides from
@@ -53,13 +53,12 @@ from typing import Any
 import numpy as np
 
 from coopnav_env.rng import DrawBuffer, KeyedDraws
-from coopnav_env.schedules import SurfacingEvents
 from coopnav_env.views import BeliefView, PrivilegedView
 from coopnav_env.world import World
 from estimators.validation import integer, number
 
 from .decisions import PlannerDecision, first_min, ranked_targets
-from .geometric_greedy import GeometricGreedy
+from .greedy import GeometricGreedy
 
 __all__ = ["GeometricGreedy", "LookaheadPlanner", "PrivilegedReference", "PlannerDecision"]
 
@@ -114,9 +113,6 @@ class LookaheadPlanner(GeometricGreedy):
 
     name = "planner"
     needs_view = True
-    #: compatibility for drivers written before the views (``agents.training``): the
-    #: planner can be driven with :meth:`act_core` (it builds the view itself)
-    uses_core = True
     default_cost = "belief"
 
     def __init__(self, env: Any, horizon: int | None = None, samples: int = 2,
@@ -386,58 +382,9 @@ class LookaheadPlanner(GeometricGreedy):
         """The candidates and scores of the last decision (None before any)."""
         return self._last
 
-    def sync_events(self, events: SurfacingEvents | np.ndarray) -> None:
-        """Set the planner's event holds (B, n: slots each FAUV's running event still
-        holds its command) to those of the env's event tracker (a
-        :class:`~coopnav_env.schedules.SurfacingEvents` or its ``holds_left``), e.g. when
-        the events the env runs are another policy's (DAgger)."""
-        h = events.holds_left if isinstance(events, SurfacingEvents) else events
-        h = np.asarray(h)
-        if h.ndim != 2 or h.shape[1] != self.spec.n_fauvs or h.dtype.kind not in "iu" \
-                or (h.size and h.min() < 0):
-            raise ValueError(f"event holds must be non-negative integers of shape (B, "
-                             f"{self.spec.n_fauvs}), got {h.dtype} {h.shape}")
-        self.holds = h.astype(np.int64)
-
-    def start_values(self) -> tuple[np.ndarray, np.ndarray]:
-        """From the last decision: (B, n) how much lower the best score of starting FAUV
-        i's event is than the best score of starting none (positive: the start is better),
-        and (B, n) whether that start was a candidate at all (else the value is 0)."""
-        ls = self._last.padded(np.inf)
-        sc, st = ls["score"], ls["start"]
-        B, n = sc.shape[0], self.spec.n_fauvs
-        best = lambda m: np.where(m, sc, np.inf).min(axis=1)  # noqa: E731
-        none = best(st == 0)
-        value = np.zeros((B, n))
-        cand = np.zeros((B, n), bool)
-        for i in range(1, n + 1):
-            m = st == i
-            has = m.any(axis=1)
-            cand[:, i - 1] = has
-            value[has, i - 1] = (none - best(m))[has]
-        return value, cand
-
-    def weighs_surfacing(self, steps: int) -> bool:
-        """Whether the planner considers starting a surfacing event in slot ``steps`` of an
-        episode (every ``surface_stride`` slots; in between it compares range targets
-        only, and its surfacing command is no decision)."""
-        return int(steps) % self.surface_stride == 0
-
     def decision_ms(self) -> float:
         """Mean compute time per decision (one copy, one slot), in ms."""
         return 1e3 * self.decision_seconds / max(self.decisions, 1)
-
-    # ------------------------------------------------------------------ compatibility
-    @property
-    def last_scores(self) -> dict[str, np.ndarray]:
-        """Compatibility (``agents.training``, to be removed): :meth:`last_decision` as
-        (B, K) ``target``, ``start`` and ``score`` arrays (padding -1, -1, inf)."""
-        return self._last.padded(np.inf)
-
-    def act_core(self, core: Any) -> np.ndarray:
-        """Compatibility (``agents.training``, to be removed): ``act`` on the view of an
-        env :class:`~coopnav_env.env.Core` (the privileged view for the reference)."""
-        return self.act(core.privileged_view() if self.privileged else core.belief_view())
 
 
 class PrivilegedReference(LookaheadPlanner):

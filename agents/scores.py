@@ -39,7 +39,7 @@ import numpy as np
 from coopnav_env.metrics import ci95
 from coopnav_env.tasks import FIXED_SCHEDULES, TaskReferences, get_task, task_references
 
-from .evaluation import EvalResult
+from .results import EvalResult
 
 __all__ = ["Score", "normalized_score", "score_of", "score_difference", "best_fixed",
            "references_from_results", "score_fields", "references_apply", "FIXED_SCHEDULES"]

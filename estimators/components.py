@@ -22,17 +22,43 @@ that :meth:`~estimators.base.Estimator.load_runs` copies it like the rest of the
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from .models import ALL_VEHICLES
+from .models import ALL_VEHICLES, OdometryBlock
 
 if TYPE_CHECKING:
-    from .base import Estimator
     from .events import RangeEvent
 
-__all__ = ["Choice", "WindowPredictor", "FirstOrderWindow", "RangeUpdater", "LinearRange"]
+__all__ = ["Choice", "WindowedFilter", "WindowPredictor", "FirstOrderWindow", "RangeUpdater",
+           "LinearRange"]
+
+
+class WindowedFilter(Protocol):
+    """What a window predictor reads and writes of the estimator it serves
+    (:class:`estimators.base.Estimator` is one; the parts sit below it and never import it).
+
+    Attributes
+    ----------
+    B, N : int
+        Runs and vehicles.
+    mean : (B, N, 3) the beliefs' means; ``cov`` (B, N, 3, 3) the vehicles' own covariances.
+    q : the odometry noise; ``odo`` the block's :class:`~estimators.models.OdometryBlock`.
+    track : the estimator's :class:`~estimators.base.Track` (windows and marks).
+    window_covs : names of the covariance attributes a window carries.
+    window_state : what the predictor keeps between windows (per-run arrays, or None).
+    """
+
+    B: int
+    N: int
+    mean: np.ndarray
+    cov: np.ndarray
+    q: np.ndarray
+    odo: OdometryBlock
+    track: Any
+    window_covs: tuple[str, ...]
+    window_state: Any
 
 
 class Choice:
@@ -53,11 +79,11 @@ class Choice:
 class WindowPredictor(Choice):
     """How an estimator carries its beliefs over prediction windows (the interface)."""
 
-    def start(self, est: Estimator) -> None:
+    def start(self, est: WindowedFilter) -> None:
         """At ``est.reset``: initialise ``est.window_state`` (default: None)."""
         est.window_state = None
 
-    def carry(self, est: Estimator, j, k, shared: tuple[int, int] | None = None
+    def carry(self, est: WindowedFilter, j, k, shared: tuple[int, int] | None = None
               ) -> tuple[np.ndarray, np.ndarray]:
         r"""Carry ``est.mean`` and the covariances named in ``est.window_covs`` from
         sub-step ``j`` to ``k`` and record the window in ``est.track``.
@@ -71,7 +97,7 @@ class WindowPredictor(Choice):
         """
         raise NotImplementedError
 
-    def finish(self, est: Estimator) -> None:
+    def finish(self, est: WindowedFilter) -> None:
         """After the estimator's ``_propagate`` hook has seen the window (default: nothing)."""
 
 
@@ -80,7 +106,7 @@ class FirstOrderWindow(WindowPredictor):
 
     name = "first_order"
 
-    def carry(self, est: Estimator, j, k, shared: tuple[int, int] | None = None
+    def carry(self, est: WindowedFilter, j, k, shared: tuple[int, int] | None = None
               ) -> tuple[np.ndarray, np.ndarray]:
         start = est.mean
         names = est.window_covs

@@ -376,6 +376,8 @@ def test_surfacing_is_taught_only_where_the_planner_weighs_it():
     for slot in range(2 * stride + 1):
         raw = venv.raw_obs
         every = relevant(venv, raw)
+        assert (relevant(venv, raw, planner) == every).all()  # no decision yet: every slot
+        planner.act(venv.belief_view())  # as in distill: the teacher decides, then relevant
         taught = relevant(venv, raw, planner)
         assert venv.core.steps == slot
         assert taught[:, 0].all()
@@ -430,7 +432,7 @@ def test_decentralized_candidates_give_each_fauv_only_its_own_grant(tmp_path):
 
 
 def test_planner_start_values_agree_with_its_choice():
-    """LookaheadPlanner.start_values: the start it chose has the largest value (>= 0); when
+    """PlannerDecision.start_values: the start it chose has the largest value (>= 0); when
     it chose none, no candidate start has a positive value; a FAUV it did not weigh has 0."""
     from agents.learned.env import TrainingVectorEnv
     from agents.learned.teacher import teacher_policy
@@ -441,9 +443,9 @@ def test_planner_start_values_agree_with_its_choice():
     venv.reset()
     weighed = 0
     for _ in range(venv.config.max_steps - 1):
-        a = planner.act_core(venv.core)
-        value, cand = planner.start_values()
-        ls = planner.last_scores
+        a = planner.act(venv.belief_view())
+        value, cand = planner.last_decision().start_values(venv.n_fauvs)
+        ls = planner.last_decision().padded(np.inf)
         chosen = ls["start"][np.arange(8), np.argmin(ls["score"], axis=1)]
         assert (value[~cand] == 0).all()
         for b in np.nonzero(cand.any(axis=1))[0]:

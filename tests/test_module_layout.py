@@ -9,10 +9,8 @@ from pathlib import Path
 from test_layering import LAYER, ROOT, imports
 
 MAX_LINES = 500
-#: import circles known today (each needs a reason; the test says when one is gone):
-#: estimators.base imports the variants' table, whose components import estimators.base
-KNOWN_CYCLES = [["estimators.base", "estimators.components", "estimators.range_second_order",
-                 "estimators.second_order", "estimators.variants"]]
+#: import circles known today (each needs a reason; the test says when one is gone): none
+KNOWN_CYCLES: list[list[str]] = []
 
 
 def import_graph(root: Path = ROOT) -> dict[str, set[str]]:
@@ -84,7 +82,6 @@ def test_no_import_circle_between_modules():
     assert not new, f"import circles: {new}"
     gone = [c for c in KNOWN_CYCLES if c not in found]
     assert not gone, f"fixed already, drop them from KNOWN_CYCLES: {gone}"
-    assert not any(m.startswith("agents") for c in found for m in c)
 
 
 def test_the_cycle_check_sees_imports_inside_functions(tmp_path):
@@ -96,8 +93,8 @@ def test_the_cycle_check_sees_imports_inside_functions(tmp_path):
 
 
 #: modules of agents/ over the limit today (each needs a reason; the test says when one is
-#: back under it): the suite runner, split pending
-KNOWN_LONG = {"agents/suite.py"}
+#: back under it): none
+KNOWN_LONG: set[str] = set()
 
 
 def test_no_module_of_agents_is_over_500_lines():
@@ -110,8 +107,41 @@ def test_no_module_of_agents_is_over_500_lines():
 def test_evaluation_does_not_import_the_learned_package():
     """The registry learns of model files from agents.learned, not the other way round."""
     graph = import_graph()
-    assert not any(m.startswith("agents.learned") for m in graph["agents.evaluation"])
+    for mod in ("agents.evaluation", "agents.registry", "agents.results", "agents.report",
+                "agents.seeds", "agents.greedy"):
+        assert not any(m.startswith("agents.learned") for m in graph[mod]), mod
     from agents.evaluation import MODEL_LOADERS, policy_names
 
     assert ".zip" in MODEL_LOADERS and {"pretrained", "pretrained-decentralized"} <= \
         set(policy_names())
+
+
+def test_the_old_import_paths_lead_to_the_new_homes():
+    """Scripts, docs and the shipped models' pickles name these paths: each is the object of
+    its one home (a re-export, not a copy)."""
+    import importlib
+
+    homes = {
+        "agents.evaluation": {"make_policy": "agents.registry", "register_policy":
+                              "agents.registry", "policy_names": "agents.registry",
+                              "POLICY_FACTORIES": "agents.registry",
+                              "MODEL_LOADERS": "agents.registry", "EvalResult": "agents.results",
+                              "METRICS": "agents.results", "paired_change": "agents.report",
+                              "format_table": "agents.report", "EVAL_SEED": "agents.seeds",
+                              "TRAIN_SEED_LIMIT": "agents.seeds"},
+        "agents.heuristic": {"InformationGreedy": "agents.greedy", "range_gain": "agents.greedy"},
+        "agents.geometric_greedy": {"GeometricGreedy": "agents.greedy"},
+        "agents.planner": {"GeometricGreedy": "agents.greedy"},
+        "agents.suite": {"task_table": "agents.suite_tables", "write_between":
+                         "agents.suite_tables", "DOCS_MARKERS": "agents.suite_tables"},
+        "agents.decentralized": {"FactorizedActorCritic": "agents.learned.decentralized"},
+        "agents.training": {"TrainConfig": "agents.learned.config",
+                            "search_teacher": "agents.learned.teacher"},
+        "agents.learned.config": {"SEED_STRIDE": "agents.seeds", "MAX_TRAIN_SEED": "agents.seeds"},
+        "agents.learned.artifacts": {"training_seed_range": "agents.seeds"},
+    }
+    for old, names in homes.items():
+        mod = importlib.import_module(old)
+        for name, home in names.items():
+            assert getattr(mod, name) is getattr(importlib.import_module(home), name), \
+                (old, name)

@@ -179,9 +179,6 @@ def test_planner_reads_no_truth():
     core.world.bias = core.world.bias + 1.0
     a2 = LookaheadPlanner(core.config, samples=2, seed=4)
     np.testing.assert_array_equal(a2.act(core.belief_view()), first)
-    # the compatibility call of the training code decides the same
-    np.testing.assert_array_equal(LookaheadPlanner(core.config, samples=2, seed=4)
-                                  .act_core(core), first)
 
 
 def test_privileged_reads_the_truth_now_but_not_the_episode_noise():

@@ -130,13 +130,11 @@ def policy_model_meta(policy: str, task: str | None) -> dict | None:
 
 def check_training_seeds(meta: dict, seed: int, episodes: int) -> None:
     """ValueError when seeds ``seed .. seed + episodes - 1`` overlap the model's training
-    seeds (``meta``: its ``model.json``)."""
-    from ..learned.artifacts import training_seed_range
+    seeds (``meta``: its ``model.json``; :func:`agents.seeds.check_disjoint`)."""
+    from ..seeds import check_disjoint, training_seed_range
 
-    rng = training_seed_range(meta)
-    if rng is not None and seed < rng[1] and rng[0] < seed + episodes:
-        raise ValueError(f"--seed {seed} with --episodes {episodes} overlaps the model's "
-                         f"training seeds [{rng[0]}, {rng[1]}); use seeds >= 10**9")
+    check_disjoint(training_seed_range(meta), seed, episodes,
+                   f"--seed {seed} with --episodes {episodes}")
 
 
 def _setup(args: argparse.Namespace) -> tuple[int, dict, dict | None, dict]:
@@ -144,7 +142,8 @@ def _setup(args: argparse.Namespace) -> tuple[int, dict, dict | None, dict]:
     each checked (``ValueError`` naming the flag)."""
     from estimators.validation import number
 
-    from ..evaluation import EVAL_SEED, policy_names
+    from ..registry import policy_names
+    from ..seeds import EVAL_SEED
 
     for name, users in POLICY_FLAGS.items():
         if getattr(args, name) is not None and args.policy not in users:
@@ -195,7 +194,9 @@ def check(args: argparse.Namespace) -> None:
 def run(args: argparse.Namespace) -> int:
     from coopnav_env.io import atomic_write_json
 
-    from ..evaluation import evaluate_policy, format_table, make_policy
+    from ..evaluation import evaluate_policy
+    from ..registry import make_policy
+    from ..report import format_table
 
     seed, kw, meta, extra = _setup(args)
     policy = make_policy(args.policy, kw, seed=args.policy_seed, **extra)

@@ -29,7 +29,7 @@ DESCRIPTION = (HELP + ". Finished chunks are kept in OUT/chunks and not recomput
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from ..evaluation import EVAL_SEED
+    from ..seeds import EVAL_SEED
     from ..suite import REFERENCE_POLICIES
 
     p.add_argument("--tasks", nargs="+", default=None, metavar="ID",
@@ -109,7 +109,7 @@ def _spec(args: argparse.Namespace):
 def _check_outputs(args: argparse.Namespace) -> None:
     from coopnav_env.io import check_output_dir
 
-    from ..suite import DOCS_MARKERS, README_MARKERS, check_markers
+    from ..suite_tables import DOCS_MARKERS, README_MARKERS, check_markers
 
     if args.docs:
         check_markers(args.docs, DOCS_MARKERS, "--docs")
@@ -125,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
     from coopnav_env.io import atomic_write_text
 
     from .. import suite as S
+    from .. import suite_tables as T
 
     spec = _spec(args)
     _check_outputs(args)
@@ -141,15 +142,15 @@ def run(args: argparse.Namespace) -> int:
         from coopnav_env.tasks import get_task
 
         for tid in results:
-            S.picture(tid, fig_dir / f"task_{get_task(tid).name.lower()}.png", spec.seed,
+            T.picture(tid, fig_dir / f"task_{get_task(tid).name.lower()}.png", spec.seed,
                       spec.policy_seed)
-    body = S.suite_markdown(results, refs, fig_dir, None)
+    body = T.suite_markdown(results, refs, fig_dir, None)
     atomic_write_text(Path(args.out) / "suite.md", body + "\n")
     if args.docs:
-        S.write_between(args.docs, S.DOCS_MARKERS,
-                        S.suite_markdown(results, refs, fig_dir, Path(args.docs).parent))
+        T.write_between(args.docs, T.DOCS_MARKERS,
+                        T.suite_markdown(results, refs, fig_dir, Path(args.docs).parent))
     if args.readme:
-        S.write_between(args.readme, S.README_MARKERS, S.headline_markdown(results, refs, spec))
+        T.write_between(args.readme, T.README_MARKERS, S.headline_markdown(results, refs, spec))
     written = []
     if args.write_references is not None:
         written = S.write_references(spec, results, args.write_references or None)

@@ -35,9 +35,10 @@ from typing import Any
 
 from coopnav_env.io import atomic_write_json
 
-from ..base import PolicySpec, spec_of
-from ..evaluation import MODEL_LOADERS, register_policy, task_of
-from .config import SCHEDULERS, SEED_STRIDE
+from ..base import PolicySpec, spec_of, task_of
+from ..registry import MODEL_LOADERS, register_policy
+from ..seeds import training_seed_range
+from .config import SCHEDULERS
 from .config_files import task_file_stem
 from .policy import ModelPolicy
 
@@ -206,15 +207,6 @@ def env_arguments_of(meta: dict[str, Any]) -> dict[str, Any]:
     kw["surfacing_budget"] = math.inf if b in (None, "Infinity") else \
         Budget.parse(b, "surfacing_budget of the model").resolve(kw)
     return kw
-
-
-def training_seed_range(meta: dict[str, Any]) -> tuple[int, int] | None:
-    """[lo, hi) of the seeds a model may have trained on (None if unknown)."""
-    r = meta.get("training_seed_range")
-    if r is None and "seed" in meta:
-        lo = int(meta["seed"]) * SEED_STRIDE
-        return lo, lo + SEED_STRIDE
-    return (int(r[0]), int(r[1])) if r is not None else None
 
 
 def check_model_fits(meta: dict[str, Any], env: Any, where: str) -> None:

@@ -17,15 +17,13 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from ..budget import Budget
-from ..evaluation import make_policy
+from ..registry import make_policy
+from ..seeds import MAX_TRAIN_SEED, SEED_STRIDE
 from .schema import check, metas, opt
 
 __all__ = ["TrainConfig", "check_greedy_kwargs", "check_teacher_search", "SEED_STRIDE",
            "MAX_TRAIN_SEED", "REFERENCES", "TEACHERS", "SCHEDULERS", "METHODS"]
 
-#: seeds per training seed (episode copies); training seeds stay below 100 * SEED_STRIDE
-SEED_STRIDE = 10**7
-MAX_TRAIN_SEED = 99
 #: reference schedules of the difference reward (``TrainConfig.reference``)
 REFERENCES = ("round_robin", "periodic", "greedy")
 #: teachers of the behaviour-cloning warm start and of the distillation

@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 
 from ..base import Policy
+from ..greedy import GeometricGreedy
+from ..planner import LookaheadPlanner
 from .env import TrainingVectorEnv
 from .pipeline import network_logits
 
@@ -31,9 +33,9 @@ __all__ = ["teacher_data", "surfacing_weights", "warm_start", "student_actions",
 
 def _teacher_action(teacher: Policy, venv: TrainingVectorEnv, raw: np.ndarray) -> np.ndarray:
     # the teacher reads the env's own observations (without any advice features), a
-    # planner the env's beliefs
-    if getattr(teacher, "uses_core", False):
-        return teacher.act_core(venv.core)
+    # planner the env's beliefs (its view)
+    if teacher.needs_view:
+        return teacher.act(venv.privileged_view() if teacher.privileged else venv.belief_view())
     return teacher.act(raw)
 
 
@@ -178,8 +180,9 @@ def relevant(venv: TrainingVectorEnv, raw: np.ndarray, teacher: Policy | None = 
     """(B, 1 + n) which action components decide anything in this slot: the CAUV's range
     target always; FAUV i's command only while it is at depth and not in an event (the
     events adapter holds the command during an event and ignores it in transit), and,
-    given a ``teacher`` with ``weighs_surfacing``, only in the slots where it weighs
-    surfacing."""
+    given a look-ahead planner ``teacher`` that has just decided this slot, only in the
+    copies whose slot it weighed surfacing in (its
+    :meth:`~agents.planner.LookaheadPlanner.last_decision`)."""
     lay = venv.policy_spec.layout
     m = np.ones((raw.shape[0], 1 + venv.n_fauvs), bool)
     away = lay.in_transit(raw) | lay.surfaced(raw)
@@ -187,9 +190,8 @@ def relevant(venv: TrainingVectorEnv, raw: np.ndarray, teacher: Policy | None = 
         # the adapter's holds (stale at slot 0 of a new episode: it clears them there)
         away = away | ((venv.events.holds_left > 0) & (lay.slot_index(raw) > 0)[:, None])
     m[:, 1:] = ~away
-    if teacher is not None and hasattr(teacher, "weighs_surfacing") and \
-            not teacher.weighs_surfacing(venv.core.steps):
-        m[:, 1:] = False
+    if isinstance(teacher, LookaheadPlanner) and teacher.last_decision() is not None:
+        m[:, 1:] &= teacher.last_decision().weighs_surfacing[:, None]
     return m
 
 
@@ -256,11 +258,11 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     the CAUV's logits masked as at execution, each FAUV's command only where it decides
     anything (:func:`relevant`), surfacing starts weighted up to balance the classes
     (at most ``weight_cap``); with ``surface_slots="teacher"`` the FAUVs' commands are
-    learned only in the slots where the teacher weighs surfacing (its
-    ``weighs_surfacing(slot)``; every slot for a teacher without one). With
+    learned only in the slots where the teacher weighs surfacing (the planner's
+    ``last_decision().weighs_surfacing``; every slot for the greedy). With
     ``surface_labels="value"`` a FAUV the teacher weighed starting is taught a soft label
     instead of its 0/1 choice: ``sigmoid(dV / tau)``, ``dV`` how much lower the teacher
-    scored starting its event than starting none (:meth:`LookaheadPlanner.start_values`),
+    scored starting its event than starting none (:meth:`PlannerDecision.start_values`),
     ``tau`` ``temperature`` times the median ``|dV|`` of the data; a start worth little
     is then a coin toss rather than a certainty, so the student deviates from "none"
     only where the teacher's scores say it pays.
@@ -286,8 +288,8 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     # the teacher's start values and which starts it weighed
     data: dict[str, list[np.ndarray]] = {k: [] for k in "XAMTVC"}
     values = surface_labels == "value"
-    if values and not hasattr(teacher, "start_values"):
-        raise ValueError(f"surface_labels='value' needs a teacher with start_values (the "
+    if values and not isinstance(teacher, LookaheadPlanner):
+        raise ValueError(f"surface_labels='value' needs a teacher with start values (the "
                          f"planner), got {teacher.name!r}")
     history = []
     env_steps = 0
@@ -309,7 +311,7 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                 data["M"].append(rel)
                 data["T"].append(venv.policy_spec.layout.in_transit(raw))
                 if values:
-                    v, c = teacher.start_values()
+                    v, c = teacher.last_decision().start_values(venv.n_fauvs)
                     data["V"].append(v)
                     data["C"].append(c & rel[:, 1:])
                 if p_teacher < 1.0:
@@ -322,9 +324,9 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                 t2 = time.perf_counter()
                 obs, _, _, _, _ = venv.step(a)
                 t3 = time.perf_counter()
-                if venv.events is not None and hasattr(teacher, "holds"):
+                if venv.events is not None and isinstance(teacher, GeometricGreedy):
                     # the events the env runs (the student's or the teacher's)
-                    teacher.holds = venv.events.holds_left.copy()
+                    teacher.sync_events(venv.events)
                 t_teacher += t1 - t0
                 t_student += t2 - t1
                 t_env += t3 - t2

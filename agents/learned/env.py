@@ -7,7 +7,7 @@ batched world, no Python loop over copies) under these Gymnasium vector wrappers
   range**: episode batch ``e`` (all copies reset together) of training seed ``s`` uses
   seeds ``s * 10**7 + e * B + b`` (b = copy), inside ``[s * 10**7, (s + 1) * 10**7)``;
   ``s`` is limited to ``[0, 99]``, so training never uses a seed ``>= 10**9``
-  (:data:`agents.evaluation.TRAIN_SEED_LIMIT`), and evaluation starts at ``10**9``;
+  (:data:`agents.seeds.TRAIN_SEED_LIMIT`), and evaluation starts at ``10**9``;
 * :class:`DifferenceReward` (optional) pays ``r - r_reference`` against a fixed schedule
   played on the same seeds (same sensor noise: the world's random streams do not depend
   on the actions, so most of the truth-based reward's noise cancels; the optimum is

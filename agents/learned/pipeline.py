@@ -82,7 +82,7 @@ class ActionPipeline:
     def __init__(self, spec: PolicySpec, *, shield: bool = True, events: bool = False,
                  advice: bool = False, advice_kwargs: dict[str, Any] | None = None,
                  advice_candidates: bool = False) -> None:
-        from ..evaluation import make_policy
+        from ..registry import make_policy
         from .features import advice_size
 
         if advice_candidates and not advice:

@@ -6,8 +6,7 @@
   run's first training episodes (the best becomes the teacher and the advice);
 * :func:`reference_policy`: the schedule of the difference reward.
 
-The greedy heuristics themselves are :mod:`agents.planner` (GeometricGreedy, v1
-observations) and :mod:`agents.heuristic` (InformationGreedy, v0).
+The greedy heuristics themselves are :mod:`agents.greedy`.
 """
 
 from __future__ import annotations
@@ -16,7 +15,8 @@ import itertools
 from typing import Any
 
 from ..base import Policy
-from ..evaluation import evaluate_policy, make_policy
+from ..evaluation import evaluate_policy
+from ..registry import make_policy
 from .config import REFERENCES, TEACHERS, check_teacher_search
 
 __all__ = ["teacher_policy", "reference_policy", "search_teacher"]

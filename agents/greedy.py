@@ -1,0 +1,377 @@
+r"""The greedy heuristics, the second rung of the reference ladder (``greedy``).
+
+``greedy`` is :class:`GeometricGreedy` on observations with geometry (v1, every task)
+and :class:`InformationGreedy` on the v0 env (:func:`greedy_policy` picks).
+
+InformationGreedy (v0)
+----------------------
+**Ranging.** In every slot the CAUV ranges the FAUV whose range would most
+reduce its expected position covariance. A range to FAUV i is a scalar
+measurement along the (unknown to the observation) direction :math:`u_i`
+from the CAUV to FAUV i; with :math:`v_i` the CAUV's position variance along
+:math:`u_i` and :math:`f_i` FAUV i's, the scalar Kalman update of the CAUV
+along :math:`u_i` removes
+
+.. math:: \Delta_i = \frac{v_i^2}{v_i + f_i + R}
+
+(R = ``acoustic.range_var``), and the CAUV picks :math:`\arg\max_i \Delta_i`
+among the FAUVs not in transit. The inputs come from the observation:
+
+* :math:`f_i = \sigma_i^2 / 2`, with :math:`\sigma_i` FAUV i's own position
+  std (its block, feature 0: the belief it would send in its message),
+* :math:`v_i`: a per-direction split of the CAUV's variance
+  :math:`\sigma_C^2` (its block, feature 0). The policy tracks relative
+  weights :math:`w_i` (mean 1): every slot each direction gains the
+  dead-reckoning growth :math:`(q_{vx} + q_{vy})\,dt/2` per second, the
+  direction of the FAUV whose range was just delivered (table age 0) shrinks
+  by the scalar update above, and :math:`v_i = w_i \sigma_C^2 / 2`. This is
+  what makes the choice rotate between FAUVs (a second range along the same
+  direction tells little), while a FAUV fresh from the surface (small
+  :math:`f_i`) is ranged first.
+
+**Surfacing.** FAUV i goes up when its own position std exceeds
+``threshold_m``, no more than ``max_away`` FAUVs are away from depth, and the
+team's budget allows it: a whole event (ascent, dwell, dive) must fit in what
+is left of ``surfacing_budget`` beside the dives still owed, and
+:func:`coopnav_env.schedules.shield_surfacing` keeps the team within the budget in every
+slot; with ``pace`` the spending may not run ahead of a linear schedule
+(``used + event cost <= budget * (k + 1) / max_steps + event cost *
+pace_events``), so the budget is not spent in the first minutes. Once up, it
+holds the command for the ascent plus ``dwell`` slots at the surface (GPS
+fixes every ``gps.period``), then dives. Candidates are served largest std first.
+
+Everything is computed from the observation and the env's public
+configuration (timing, Q, R, budget); nothing from the truth.
+
+GeometricGreedy (v1)
+--------------------
+:class:`GeometricGreedy` ranges the FAUV whose range most reduces the CAUV's expected
+position variance *along the estimated line of sight*, weighted by the probability that
+the exchange is delivered: with :math:`u_i` the unit vector from the CAUV to FAUV i's
+reported position, :math:`v_i = u_i^T P_C u_i` and :math:`f_i = u_i^T P_i u_i` (the CAUV's and FAUV
+i's position covariances from the observation) and :math:`p_i` the delivery
+probability,
+
+.. math:: g_i = p_i \frac{v_i^2}{v_i + f_i + R}
+
+(a scalar Kalman update along :math:`u_i`). A FAUV starts a surfacing *event*
+(ascent, GPS acquisition, ``dwell`` slots at the surface, dive; the command is
+held until the event ends) when its position std exceeds ``threshold_m``, at
+most ``max_away`` FAUVs are away, the whole event fits the budget beside the
+dives still owed and the spending keeps to a linear pace; among candidates the
+largest :math:`p_i \sigma_i` goes first (a FAUV the CAUV can reach afterwards).
+Everything comes from the observation, read by name.
+
+It is also the rollout policy of the look-ahead planners (:mod:`agents.planner`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from coopnav_env.schedules import SurfacingEvents, event_fits, shield_surfacing
+from estimators.validation import number
+
+from .base import Policy, check_surfacing_rule, spec_of
+
+__all__ = ["InformationGreedy", "GeometricGreedy", "greedy_policy", "range_gain"]
+
+
+def range_gain(v: np.ndarray, f: np.ndarray, r_var: float) -> np.ndarray:
+    """Variance removed along a direction by one range: v^2 / (v + f + R) (scalar Kalman)."""
+    return v * v / (v + f + r_var)
+
+
+class InformationGreedy(Policy):
+    """Information-greedy ranging + threshold surfacing within the budget (module docstring).
+
+    Parameters
+    ----------
+    env : the env (or its config)
+    threshold_m : float
+        A FAUV surfaces when its own position std exceeds this (m). The
+        defaults (1.0 m, ``pace_events=1``, ``dwell=1``) were picked on training
+        seeds 0..199 with the Fig. 8 budget (a small grid; -5 % CAUV error vs
+        Fig. 8 there), never on the evaluation seeds.
+    dwell : int
+        Slots at the surface per surfacing (after the ascent).
+    max_away : int
+        At most this many FAUVs away from depth at once.
+    pace : bool
+        Spread a finite budget over the mission (see the module docstring).
+    pace_events : float
+        How many events the spending may run ahead of the linear schedule.
+    """
+
+    name = "greedy"
+    stateful = True
+
+    def __init__(self, env: Any, threshold_m: float = 1.0, dwell: int = 1, max_away: int = 1,
+                 pace: bool = True, pace_events: float = 1.0) -> None:
+        super().__init__(env)
+        check_surfacing_rule(self.spec, threshold_m, dwell, max_away, pace_events)
+        self.threshold_m = float(threshold_m)
+        self.dwell = dwell
+        self.max_away = max_away
+        self.pace = bool(pace)
+        self.pace_events = float(pace_events)
+        s = self.spec
+        self.hold = s.event_hold(dwell)
+        self.event_cost = s.event_cost(dwell)
+        # per-axis dead-reckoning variance growth per slot (m^2), from Q
+        self.growth = 0.5 * (s.q[0] + s.q[1]) * s.dt * s.observation_time
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        self._w = np.zeros((0, self.spec.n_fauvs))
+        self._hold_left = np.zeros((0, self.spec.n_fauvs), np.int64)
+
+    # ------------------------------------------------------------------ parts
+    def _state(self, B: int, k: np.ndarray) -> None:
+        n = self.spec.n_fauvs
+        if self._w.shape[0] != B:
+            self._w = np.ones((B, n))
+            self._hold_left = np.zeros((B, n), np.int64)
+        fresh = k == 0
+        self._w[fresh] = 1.0
+        self._hold_left[fresh] = 0
+
+    def direction_variances(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(v, f) (B, n): CAUV variance along each FAUV direction and the FAUVs' (m^2).
+
+        Updates the direction weights with the last slot's delivered range.
+        """
+        lay, s = self.layout, self.spec
+        sc2 = lay.own(obs, "position_std", "cauv") ** 2
+        sf = lay.own(obs, "position_std")
+        f = 0.5 * sf * sf
+        k = lay.slot_index(obs)
+        w = self._w
+        half = np.maximum(0.5 * sc2, 1e-12)[:, None]
+        # the last slot: growth everywhere, then the delivered direction shrinks
+        started = (k > 0)[:, None]
+        v_prev = w * half
+        v_prev = v_prev + np.where(started, self.growth, 0.0)
+        just = (lay.raw(obs, "cauv.fauv_{i}.time_since_contact") == 0.0) & started
+        v_post = np.where(just, v_prev - range_gain(v_prev, f, s.range_var), v_prev)
+        w_new = v_post / np.maximum(v_post.mean(axis=1, keepdims=True), 1e-12)
+        self._w = np.where(started, w_new, w)
+        return self._w * half, f
+
+    def targets(self, obs: np.ndarray) -> np.ndarray:
+        """(B,) the most informative FAUV not in transit (0 if all are)."""
+        v, f = self.direction_variances(obs)
+        gain = range_gain(v, f, self.spec.range_var)
+        gain = np.where(self.layout.in_transit(obs), -np.inf, gain)
+        best = np.argmax(gain, axis=1)
+        ok = np.isfinite(gain[np.arange(obs.shape[0]), best])
+        return np.where(ok, best + 1, 0)
+
+    def surfacing(self, obs: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Fill a[:, 1:] with the surfacing commands (and update the hold counters)."""
+        lay, s = self.layout, self.spec
+        B, n = obs.shape[0], s.n_fauvs
+        std = lay.own(obs, "position_std")
+        away = lay.in_transit(obs) | lay.surfaced(obs)
+        holding = self._hold_left > 0
+        busy = (holding | away).sum(axis=1)
+        # a whole event (ascent, dwell, dive) must fit beside what is spent and owed
+        budget_ok = (lay.budget_fraction(obs) > 0.0) & event_fits(
+            s, obs, away | holding, self.event_cost, self.pace_events if self.pace else None)
+        cand = (~away) & (~holding) & (std > self.threshold_m) & budget_ok[:, None]
+        # serve the largest std first, up to max_away FAUVs away at once
+        order = np.argsort(-np.where(cand, std, -np.inf), axis=1, kind="stable")
+        start = np.zeros((B, n), bool)
+        room = self.max_away - busy
+        b = np.arange(B)
+        for j in range(n):
+            i = order[:, j]
+            ok = cand[b, i] & (room > 0)
+            start[b[ok], i[ok]] = True
+            room = room - ok
+        self._hold_left = np.where(start, self.hold, self._hold_left)
+        up = self._hold_left > 0
+        a[:, 1:] = up
+        prio = np.where(holding, 2.0, 1.0) * n + std / max(std.max(), 1e-9)
+        a[:] = shield_surfacing(obs, a, s, priority=prio)
+        dropped = up & (a[:, 1:] == 0)
+        self._hold_left = np.where(dropped, 0, np.maximum(self._hold_left - 1, 0))
+        return a
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        B = obs.shape[0]
+        self._state(B, self.layout.slot_index(obs))
+        a = np.zeros((B, 1 + self.spec.n_fauvs), np.int64)
+        a[:, 0] = self.targets(obs)
+        return self.surfacing(obs, a)
+
+
+class GeometricGreedy(Policy):
+    """Line-of-sight information-greedy ranging and paced surfacing events (module doc).
+
+    Parameters
+    ----------
+    env : the env (or its config); its observations must carry the v1 geometry.
+    threshold_m : float
+        A FAUV may surface when its own position std exceeds this (m).
+    dwell : int
+        Slots at the surface per event (after the ascent and acquisition).
+    max_away : int
+        At most this many FAUVs away from depth at once.
+    pace_events : float
+        How many events the spending may run ahead of a linear schedule.
+    los_weight : float
+        The variances in the gain are ``los_weight`` times the variance along the
+        line of sight plus ``1 - los_weight`` times the mean of the two axes (0: the
+        v0 heuristic's isotropic model, 1: the line of sight alone). The default 0.5
+        was picked on training seeds 0..99 of Paper, Spread, LargeTeam and
+        Heterogeneous among 0, 0.5 and 1 (never the worst, best on average; the
+        three are within 3 % of each other on Paper).
+    """
+
+    name = "greedy"
+    stateful = True
+
+    def __init__(self, env: Any, threshold_m: float = 1.0, dwell: int = 1, max_away: int = 1,
+                 pace_events: float = 1.0, los_weight: float = 0.5) -> None:
+        super().__init__(env)
+        self.los_weight = number("los_weight", los_weight, 0.0, 1.0)
+        lay = self.layout
+        if not lay.has("cauv.fauv_1.rel_x"):
+            raise ValueError(f"GeometricGreedy needs observations with geometry (v1), got "
+                             f"{lay.version}; use InformationGreedy on v0")
+        check_surfacing_rule(self.spec, threshold_m, dwell, max_away, pace_events)
+        self.threshold_m = float(threshold_m)
+        self.max_away = max_away
+        self.pace_events = float(pace_events)
+        s = self.spec
+        self.hold = s.event_hold(dwell)
+        self.event_cost = s.event_cost(dwell)
+        # per-axis dead-reckoning variance growth per slot (m^2), from the CAUV's Q
+        q = np.asarray(s.q, float).reshape(-1, 3)[0]
+        self.growth = 0.5 * (q[0] + q[1]) * s.dt * s.observation_time
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        self.holds = np.zeros((0, self.spec.n_fauvs), np.int64)
+        self.w = np.ones((0, self.spec.n_fauvs))
+
+    # ------------------------------------------------------------------ parts
+    def gains(self, obs: np.ndarray, update: bool = True) -> np.ndarray:
+        """(B, n) expected variance removed along the line of sight by a range to FAUV i
+        (times its delivery probability); -inf for a FAUV in transit.
+
+        The CAUV's variance along FAUV i's line of sight is scaled by a weight
+        :math:`w_i` that keeps what the marginal covariances do not show: a range
+        to FAUV i correlates the two, so the next range to the same FAUV tells less.
+        Every slot the weights gain the dead-reckoning growth, the direction of the
+        range just delivered (contact age 0) loses the scalar update, and they are
+        renormalized to mean 1 (``update``: advance them by one slot).
+        """
+        lay, R = self.layout, self.spec.range_var
+        sx, sy = lay.own(obs, "cov_sx", "cauv"), lay.own(obs, "cov_sy", "cauv")
+        rho = lay.own(obs, "cov_rho", "cauv")
+        rx, ry = lay.table(obs, "rel_x"), lay.table(obs, "rel_y")
+        d = np.maximum(np.hypot(rx, ry), 1e-9)
+        ux, uy = rx / d, ry / d
+        fx, fy, fr = lay.own(obs, "cov_sx"), lay.own(obs, "cov_sy"), lay.own(obs, "cov_rho")
+        a = self.los_weight
+        v_los = (ux * sx[:, None]) ** 2 + (uy * sy[:, None]) ** 2 \
+            + 2 * ux * uy * (rho * sx * sy)[:, None]
+        v = a * v_los + (1 - a) * 0.5 * (sx * sx + sy * sy)[:, None]
+        f = a * ((ux * fx) ** 2 + (uy * fy) ** 2 + 2 * ux * uy * fr * fx * fy) \
+            + (1 - a) * 0.5 * (fx * fx + fy * fy)
+        v = self._weights(obs, v, f) * v if update else self.w * v
+        g = lay.table(obs, "p_deliver") * v * v / (v + f + R)
+        return np.where(lay.in_transit(obs), -np.inf, g)
+
+    def _weights(self, obs: np.ndarray, v: np.ndarray, f: np.ndarray) -> np.ndarray:
+        B = obs.shape[0]
+        if self.w.shape[0] != B:
+            self.w = np.ones((B, self.spec.n_fauvs))
+        k = self.layout.slot_index(obs)
+        self.w[k == 0] = 1.0
+        started = (k > 0)[:, None]
+        v_prev = self.w * v + np.where(started, self.growth, 0.0)
+        just = (self.layout.raw(obs, "cauv.fauv_{i}.time_since_contact") == 0.0) & started
+        v_post = np.where(just, v_prev - v_prev * v_prev / (v_prev + f + self.spec.range_var),
+                          v_prev)
+        w = v_post / np.maximum(v, 1e-12)
+        w = w / np.maximum(w.mean(axis=1, keepdims=True), 1e-12)
+        self.w = np.where(started, w, self.w)
+        return self.w
+
+    def targets(self, obs: np.ndarray) -> np.ndarray:
+        g = self.gains(obs)
+        best = np.argmax(g, axis=1)
+        ok = np.isfinite(g[np.arange(obs.shape[0]), best])
+        return np.where(ok, best + 1, 0)
+
+    def eligible(self, obs: np.ndarray, holds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(B, n) FAUVs that may start an event now, and their priority p_i sigma_i."""
+        lay, s = self.layout, self.spec
+        std = lay.own(obs, "position_std")
+        away = lay.in_transit(obs) | lay.surfaced(obs)
+        holding = holds > 0
+        busy = (holding | away).sum(axis=1)
+        ok = event_fits(s, obs, away | holding, self.event_cost, self.pace_events)
+        ok &= busy < self.max_away
+        cand = (~away) & (~holding) & (std > self.threshold_m) & ok[:, None]
+        prio = lay.table(obs, "p_deliver") * std
+        return cand, np.where(cand, prio, -np.inf)
+
+    def surfacing(self, obs: np.ndarray, holds: np.ndarray,
+                  start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(B, n) surfacing commands and the updated holds; ``start`` (B,) forces a choice
+        of event to start (0: none, i: FAUV i), else the greedy's own choice."""
+        B, n = holds.shape
+        if start is None:
+            cand, prio = self.eligible(obs, holds)
+            best = np.argmax(prio, axis=1)
+            start = np.where(cand[np.arange(B), best], best + 1, 0)
+        holds = holds.copy()
+        b = np.nonzero(start > 0)[0]
+        holds[b, start[b] - 1] = self.hold
+        up = holds > 0
+        a = np.zeros((B, 1 + n), np.int64)
+        a[:, 1:] = up
+        a = shield_surfacing(obs, a, self.spec, priority=holds.astype(float))
+        holds = np.where(up & (a[:, 1:] == 0), 0, np.maximum(holds - 1, 0))
+        return a[:, 1:], holds
+
+    def sync_events(self, events: SurfacingEvents | np.ndarray) -> None:
+        """Set the policy's event holds (B, n: slots each FAUV's running event still
+        holds its command) to those of the env's event tracker (a
+        :class:`~coopnav_env.schedules.SurfacingEvents` or its ``holds_left``), e.g. when
+        the events the env runs are another policy's (DAgger's student's)."""
+        h = events.holds_left if isinstance(events, SurfacingEvents) else events
+        h = np.asarray(h)
+        if h.ndim != 2 or h.shape[1] != self.spec.n_fauvs or h.dtype.kind not in "iu" \
+                or (h.size and h.min() < 0):
+            raise ValueError(f"event holds must be non-negative integers of shape (B, "
+                             f"{self.spec.n_fauvs}), got {h.dtype} {h.shape}")
+        self.holds = h.astype(np.int64)
+
+    def _state(self, obs: np.ndarray) -> None:
+        B = obs.shape[0]
+        if self.holds.shape[0] != B:
+            self.holds = np.zeros((B, self.spec.n_fauvs), np.int64)
+        self.holds[self.layout.slot_index(obs) == 0] = 0
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        self._state(obs)
+        a = np.zeros((obs.shape[0], 1 + self.spec.n_fauvs), np.int64)
+        a[:, 0] = self.targets(obs)
+        a[:, 1:], self.holds = self.surfacing(obs, self.holds)
+        return a
+
+
+def greedy_policy(env: Any, **kwargs: Any) -> Policy:
+    """The ``greedy`` policy of ``env``: :class:`GeometricGreedy` where the observations
+    carry the geometry (v1), else :class:`InformationGreedy` (v0); ``kwargs`` go to its
+    constructor."""
+    if spec_of(env).layout.has("cauv.fauv_1.rel_x"):
+        return GeometricGreedy(env, **kwargs)
+    return InformationGreedy(env, **kwargs)
