@@ -3,10 +3,8 @@ r"""The greedy heuristics, the second rung of the reference ladder (``greedy``).
 ``greedy`` is :class:`GeometricGreedy` on observations with geometry (v1, every task)
 and :class:`InformationGreedy` on the v0 env (:func:`greedy_policy` picks).
 
-InformationGreedy (v0)
-----------------------
-**Ranging.** In every slot the CAUV ranges the FAUV whose range would most
-reduce its expected position covariance. A range to FAUV i is a scalar
+**InformationGreedy (v0): ranging.** In every slot the CAUV ranges the FAUV whose range
+would most reduce its expected position covariance. A range to FAUV i is a scalar
 measurement along the (unknown to the observation) direction :math:`u_i`
 from the CAUV to FAUV i; with :math:`v_i` the CAUV's position variance along
 :math:`u_i` and :math:`f_i` FAUV i's, the scalar Kalman update of the CAUV
@@ -43,14 +41,12 @@ fixes every ``gps.period``), then dives. Candidates are served largest std first
 Everything is computed from the observation and the env's public
 configuration (timing, Q, R, budget); nothing from the truth.
 
-GeometricGreedy (v1)
---------------------
-:class:`GeometricGreedy` ranges the FAUV whose range most reduces the CAUV's expected
-position variance *along the estimated line of sight*, weighted by the probability that
-the exchange is delivered: with :math:`u_i` the unit vector from the CAUV to FAUV i's
-reported position, :math:`v_i = u_i^T P_C u_i` and :math:`f_i = u_i^T P_i u_i` (the CAUV's and FAUV
-i's position covariances from the observation) and :math:`p_i` the delivery
-probability,
+**GeometricGreedy (v1).** :class:`GeometricGreedy` ranges the FAUV whose range most
+reduces the CAUV's expected position variance *along the estimated line of sight*,
+weighted by the probability that the exchange is delivered: with :math:`u_i` the unit
+vector from the CAUV to FAUV i's reported position, :math:`v_i = u_i^T P_C u_i` and
+:math:`f_i = u_i^T P_i u_i` (the CAUV's and FAUV i's position covariances from the
+observation) and :math:`p_i` the delivery probability,
 
 .. math:: g_i = p_i \frac{v_i^2}{v_i + f_i + R}
 

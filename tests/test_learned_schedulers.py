@@ -376,7 +376,8 @@ def test_surfacing_is_taught_only_where_the_planner_weighs_it():
     for slot in range(2 * stride + 1):
         raw = venv.raw_obs
         every = relevant(venv, raw)
-        assert (relevant(venv, raw, planner) == every).all()  # no decision yet: every slot
+        if slot == 0:  # no decision yet: every slot counts
+            assert (relevant(venv, raw, planner) == every).all()
         planner.act(venv.belief_view())  # as in distill: the teacher decides, then relevant
         taught = relevant(venv, raw, planner)
         assert venv.core.steps == slot
