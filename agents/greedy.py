@@ -67,17 +67,20 @@ from typing import Any
 
 import numpy as np
 
-from coopnav_env.schedules import SurfacingEvents, event_fits, shield_surfacing
+from coopnav_env.schedules import (
+    SurfacingEvents,
+    advance_holds,
+    direction_weights,
+    event_fits,
+    event_holds,
+    range_gain,
+    shield_surfacing,
+)
 from estimators.validation import number
 
 from .base import Policy, check_surfacing_rule, spec_of
 
 __all__ = ["InformationGreedy", "GeometricGreedy", "greedy_policy", "range_gain"]
-
-
-def range_gain(v: np.ndarray, f: np.ndarray, r_var: float) -> np.ndarray:
-    """Variance removed along a direction by one range: v^2 / (v + f + R) (scalar Kalman)."""
-    return v * v / (v + f + r_var)
 
 
 class InformationGreedy(Policy):
@@ -129,10 +132,8 @@ class InformationGreedy(Policy):
         n = self.spec.n_fauvs
         if self._w.shape[0] != B:
             self._w = np.ones((B, n))
-            self._hold_left = np.zeros((B, n), np.int64)
-        fresh = k == 0
-        self._w[fresh] = 1.0
-        self._hold_left[fresh] = 0
+        self._w[k == 0] = 1.0
+        self._hold_left = event_holds(self._hold_left, k, n)
 
     def direction_variances(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(v, f) (B, n): CAUV variance along each FAUV direction and the FAUVs' (m^2).
@@ -144,16 +145,11 @@ class InformationGreedy(Policy):
         sf = lay.own(obs, "position_std")
         f = 0.5 * sf * sf
         k = lay.slot_index(obs)
-        w = self._w
         half = np.maximum(0.5 * sc2, 1e-12)[:, None]
         # the last slot: growth everywhere, then the delivered direction shrinks
         started = (k > 0)[:, None]
-        v_prev = w * half
-        v_prev = v_prev + np.where(started, self.growth, 0.0)
         just = (lay.raw(obs, "cauv.fauv_{i}.time_since_contact") == 0.0) & started
-        v_post = np.where(just, v_prev - range_gain(v_prev, f, s.range_var), v_prev)
-        w_new = v_post / np.maximum(v_post.mean(axis=1, keepdims=True), 1e-12)
-        self._w = np.where(started, w_new, w)
+        self._w = direction_weights(self._w, half, f, s.range_var, self.growth, started, just)
         return self._w * half, f
 
     def targets(self, obs: np.ndarray) -> np.ndarray:
@@ -192,8 +188,7 @@ class InformationGreedy(Policy):
         a[:, 1:] = up
         prio = np.where(holding, 2.0, 1.0) * n + std / max(std.max(), 1e-9)
         a[:] = shield_surfacing(obs, a, s, priority=prio)
-        dropped = up & (a[:, 1:] == 0)
-        self._hold_left = np.where(dropped, 0, np.maximum(self._hold_left - 1, 0))
+        self._hold_left = advance_holds(self._hold_left, a[:, 1:] == 1)
         return a
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
@@ -290,13 +285,8 @@ class GeometricGreedy(Policy):
         k = self.layout.slot_index(obs)
         self.w[k == 0] = 1.0
         started = (k > 0)[:, None]
-        v_prev = self.w * v + np.where(started, self.growth, 0.0)
         just = (self.layout.raw(obs, "cauv.fauv_{i}.time_since_contact") == 0.0) & started
-        v_post = np.where(just, v_prev - v_prev * v_prev / (v_prev + f + self.spec.range_var),
-                          v_prev)
-        w = v_post / np.maximum(v, 1e-12)
-        w = w / np.maximum(w.mean(axis=1, keepdims=True), 1e-12)
-        self.w = np.where(started, w, self.w)
+        self.w = direction_weights(self.w, v, f, self.spec.range_var, self.growth, started, just)
         return self.w
 
     def targets(self, obs: np.ndarray) -> np.ndarray:
@@ -334,7 +324,7 @@ class GeometricGreedy(Policy):
         a = np.zeros((B, 1 + n), np.int64)
         a[:, 1:] = up
         a = shield_surfacing(obs, a, self.spec, priority=holds.astype(float))
-        holds = np.where(up & (a[:, 1:] == 0), 0, np.maximum(holds - 1, 0))
+        holds = advance_holds(holds, a[:, 1:] == 1)
         return a[:, 1:], holds
 
     def sync_events(self, events: SurfacingEvents | np.ndarray) -> None:
@@ -351,10 +341,7 @@ class GeometricGreedy(Policy):
         self.holds = h.astype(np.int64)
 
     def _state(self, obs: np.ndarray) -> None:
-        B = obs.shape[0]
-        if self.holds.shape[0] != B:
-            self.holds = np.zeros((B, self.spec.n_fauvs), np.int64)
-        self.holds[self.layout.slot_index(obs) == 0] = 0
+        self.holds = event_holds(self.holds, self.layout.slot_index(obs), self.spec.n_fauvs)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         self._state(obs)

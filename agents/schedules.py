@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from coopnav_env import schedules
 from coopnav_env.schedules import EventSchedule, round_robin
 from coopnav_env.views import BeliefView
 from estimators.validation import integer, number
@@ -183,9 +184,9 @@ def fig8_budget(env: Any, interval: float = 100.0) -> float:
     already at depth). A policy held to this budget by the shield spends at
     most 124.5 s in whole events; the evaluation reports the measured seconds.
     """
-    spec = spec_of(env)
-    every = int(round(interval / spec.observation_time))
-    return len(range(every, spec.max_steps, every)) * spec.event_cost(1)
+    s = spec_of(env)
+    return schedules.fig8_budget(s.observation_time, s.max_steps, s.surface_time,
+                                 s.acquisition_time, s.dive_time, interval)
 
 
 def fig8_surface_seconds(env: Any, interval: float = 100.0) -> float:

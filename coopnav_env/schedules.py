@@ -6,9 +6,17 @@
   ``dwell`` slots (:func:`event_hold`), away from depth for at most :func:`event_cost`
   vehicle-seconds; :class:`EventSchedule` places them at fixed slots (Fig. 8: the World
   with ``gps.schedule = "random_every"`` and :class:`agents.schedules.Fig8Schedule`).
+* Event holds, the one event tracker: per copy and FAUV the slots its running event still
+  holds the command, cleared at every episode start (:func:`event_holds`) and advanced
+  after each slot, a command the shield refused ending its event (:func:`advance_holds`):
+  :class:`SurfacingEvents` (the learned policies and training), both greedy heuristics and
+  the planner's rollouts.
 * Budget: :func:`budget_committed` (spent, from the observation, plus the dives owed);
   an event or a slot is affordable while ``committed + cost <= budget + BUDGET_EPS``
-  (:func:`shield_surfacing`, :class:`SurfacingEvents`, the heuristic).
+  (:func:`shield_surfacing`, :class:`SurfacingEvents`, the heuristic); :func:`fig8_budget`,
+  the budget at Fig. 8's rate (the tasks' budgets and the ``fig8`` marker).
+* Ranging heuristics: :func:`range_gain` and :func:`direction_weights`, the greedy
+  heuristics' per-direction model of the CAUV's variance.
 
 The policy-side functions take a ``spec`` with the attributes of
 :class:`agents.base.PolicySpec`; nothing here imports :mod:`agents`.
@@ -24,8 +32,10 @@ import numpy as np
 
 from estimators.validation import integer
 
-__all__ = ["round_robin", "event_hold", "event_cost", "EventSchedule", "BUDGET_EPS",
-           "budget_used", "budget_committed", "shield_surfacing", "SurfacingEvents"]
+__all__ = ["round_robin", "event_hold", "event_cost", "event_holds", "advance_holds",
+           "EventSchedule", "BUDGET_EPS", "budget_used", "budget_committed", "event_fits",
+           "fig8_budget", "shield_surfacing", "SurfacingEvents", "range_gain",
+           "direction_weights"]
 
 #: slack of every budget comparison (vehicle-seconds): float rounding, never a real margin
 BUDGET_EPS = 1e-6
@@ -58,6 +68,26 @@ def event_cost(observation_time: float, ascent_time: float, acquisition_time: fl
     """Vehicle-seconds away from depth of one event, at most: the held slots plus the dive."""
     return event_hold(observation_time, ascent_time, acquisition_time, dwell) * observation_time \
         + dive_time
+
+
+def event_holds(holds: np.ndarray | None, k: np.ndarray, n: int) -> np.ndarray:
+    """The event hold counters (B, n) int64 for copies at slots ``k`` (B,): ``holds`` with
+    the copies that start an episode (``k == 0``) cleared; zeros when ``holds`` is None or
+    of another batch (a new batch size). Returns a new array."""
+    B = k.shape[0]
+    if holds is None or holds.shape != (B, n):
+        return np.zeros((B, n), np.int64)
+    return np.where((k == 0)[:, None], 0, holds)
+
+
+def advance_holds(holds: np.ndarray, sent: np.ndarray | None = None) -> np.ndarray:
+    """The hold counters (B, n) after a slot: every running event holds one slot less; with
+    ``sent`` (B, n) bool (the surfacing commands that went out, after the shield), an event
+    whose command was refused ends (its FAUV stays at depth, nothing more is owed)."""
+    out = np.maximum(holds - 1, 0)
+    if sent is None:
+        return out
+    return np.where((holds > 0) & ~sent, 0, out)
 
 
 class EventSchedule:
@@ -130,6 +160,19 @@ def event_fits(spec: Any, obs: np.ndarray, busy: np.ndarray, event_cost: float,
         line = spec.surfacing_budget * (spec.layout.slot_index(obs) + 1) / spec.max_steps
         ok &= budget_used(spec, obs) + event_cost <= line + pace_events * event_cost
     return ok
+
+
+def fig8_budget(observation_time: float, n_slots: int, ascent_time: float,
+                acquisition_time: float, dive_time: float, interval: float = 100.0,
+                dwell: int = 1) -> float:
+    """Team vehicle-seconds away from depth at Fig. 8's rate: one FAUV surfacing event every
+    ``interval`` s (slots ``0 < k < n_slots`` with ``k % every == 0``), each at most
+    :func:`event_cost` (the ascent, the acquisition, ``dwell`` slots and a full dive: the
+    bound the budget shield uses)."""
+    every = max(1, int(round(interval / observation_time)))
+    events = (int(n_slots) - 1) // every
+    return float(events * event_cost(observation_time, ascent_time, acquisition_time,
+                                     dive_time, dwell))
 
 
 def shield_surfacing(obs: np.ndarray, actions: np.ndarray, spec: Any,
@@ -215,9 +258,7 @@ class SurfacingEvents:
         s, lay = self.spec, self.spec.layout
         a = np.array(actions, dtype=np.int64, copy=True)
         B, n = a.shape[0], s.n_fauvs
-        if self._left.shape[0] != B:
-            self._left = np.zeros((B, n), np.int64)
-        self._left[lay.slot_index(obs) == 0] = 0
+        self._left = event_holds(self._left, lay.slot_index(obs), n)
         away = lay.in_transit(obs) | lay.surfaced(obs)
         holding = self._left > 0
         want = (a[:, 1:] == 1) & ~holding & ~away
@@ -232,5 +273,35 @@ class SurfacingEvents:
             room = room - start
         up = self._left > 0
         a[:, 1:] = up
-        self._left = np.maximum(self._left - 1, 0)
+        # a command the shield refuses stays held: with at most one FAUV away and whole
+        # events admitted only within the budget, the shield does not refuse one
+        self._left = advance_holds(self._left)
         return shield_surfacing(obs, a, s, priority=up.astype(float))
+
+
+# ------------------------------------------------------------------ ranging heuristics
+def range_gain(v: np.ndarray, f: np.ndarray, r_var: float) -> np.ndarray:
+    """Variance removed along a direction by one range: v^2 / (v + f + R) (scalar Kalman)."""
+    return v * v / (v + f + r_var)
+
+
+def direction_weights(w: np.ndarray, v: np.ndarray, f: np.ndarray, r_var: float,
+                      growth: float, started: np.ndarray, just: np.ndarray) -> np.ndarray:
+    r"""The greedy heuristics' direction weights (B, n) after the last slot.
+
+    The CAUV's variance along FAUV i's direction is :math:`w_i v_i`, with ``v`` (B, n)
+    what the marginal covariances show (or (B, 1): one isotropic variance) and the weight
+    :math:`w_i` what they do not: a range to FAUV i correlates the two vehicles, so the
+    next range to it tells less. Over the last slot every direction gains the
+    dead-reckoning ``growth`` (m^2), the direction of a range just delivered (``just``
+    (B, n)) loses the scalar update :func:`range_gain` (FAUV variance ``f``), and the
+    weights are renormalized to mean 1: relative to ``v`` per direction, or for an
+    isotropic ``v`` the carried variances themselves (the same weights; the v0 heuristic's
+    form, kept so that its decisions stay bit-identical). Copies that have not
+    ``started`` (B, 1) keep ``w``.
+    """
+    v_prev = w * v + np.where(started, growth, 0.0)
+    v_post = np.where(just, v_prev - range_gain(v_prev, f, r_var), v_prev)
+    rel = v_post if v.shape[1] == 1 else v_post / np.maximum(v, 1e-12)
+    return np.where(started, rel / np.maximum(rel.mean(axis=1, keepdims=True), 1e-12), w)
+

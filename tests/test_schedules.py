@@ -141,3 +141,68 @@ def test_consistency_runs_are_the_runners():
         np.testing.assert_allclose(sums[n]["pose"].sum(axis=0) / S, res.nees[n].sum(axis=0),
                                    rtol=1e-12)
     assert np.all(np.isfinite(sums["alg2"]["unobs"])) and S == cfg.n_slots
+
+
+def test_the_event_tracker_clears_at_episode_start_and_ends_refused_events():
+    """event_holds / advance_holds, the one event tracker of SurfacingEvents, both greedy
+    heuristics and the planner's rollouts, on hand-made counters."""
+    from coopnav_env.schedules import advance_holds, event_holds
+
+    np.testing.assert_array_equal(event_holds(None, np.array([0, 3]), 2), np.zeros((2, 2)))
+    held = np.array([[2, 1], [3, 0]])
+    out = event_holds(held, np.array([0, 5]), 2)  # copy 0 starts an episode
+    np.testing.assert_array_equal(out, [[0, 0], [3, 0]])
+    assert out.dtype == np.int64 and held[0, 0] == 2  # a new array; the input is untouched
+    np.testing.assert_array_equal(event_holds(held, np.array([4, 4, 4]), 2), np.zeros((3, 2)))
+    h = np.array([[2, 1, 0]])
+    np.testing.assert_array_equal(advance_holds(h), [[1, 0, 0]])
+    # FAUV 1's command was refused: its event ends; FAUV 2's last held slot went out
+    np.testing.assert_array_equal(advance_holds(h, np.array([[False, True, False]])),
+                                  [[0, 0, 0]])
+    np.testing.assert_array_equal(advance_holds(h, np.array([[True, True, False]])),
+                                  [[1, 0, 0]])
+
+
+def test_fig8_budget_is_one_formula_for_the_tasks_and_the_marker():
+    """5 events in 120 slots of 5 s (slots 20, 40, .., 100), each a 10 s ascent (2 slots),
+    one slot at the surface and a 10 s dive: 5 x 25 = 125 vehicle-seconds; a 30 s time to
+    first fix holds 8 + 1 slots: 5 x 55."""
+    from agents.schedules import fig8_budget as marker_budget
+    from coopnav_env.schedules import fig8_budget
+    from coopnav_env.tasks import get_task, suite_tasks
+    from coopnav_env.tasks._common import fig8_budget as task_budget
+
+    assert fig8_budget(5.0, 120, 10.0, 0.0, 10.0) == 125.0
+    assert fig8_budget(5.0, 120, 10.0, 30.0, 10.0) == 275.0
+    assert fig8_budget(5.0, 20, 10.0, 0.0, 10.0) == 0.0  # slot 20 is past the mission
+    assert fig8_budget(5.0, 120, 10.0, 0.0, 10.0, interval=50.0, dwell=2) == 11 * 30.0
+    for tid in suite_tasks():
+        t = get_task(tid)
+        g = t.scenario.gps
+        assert task_budget(t.scenario) == fig8_budget(
+            t.scenario.observation_time, t.scenario.n_slots, g.ascent_time, g.acquisition_time,
+            g.descent_time)
+        assert marker_budget({"task": tid}) == task_budget(t.scenario)
+
+
+def test_direction_weights_hand_computed():
+    """Growth 0.5 on variances 2 (FAUV variance 1, R = 1), a range just delivered along
+    direction 1: 2.5 - 2.5^2 / 4.5 = 10/9 there, 5/2 elsewhere; mean-one weights 8/13 and
+    18/13, whether the variance is given per direction or isotropic."""
+    from coopnav_env.schedules import direction_weights, range_gain
+
+    assert range_gain(np.array(2.5), np.array(1.0), 1.0) == pytest.approx(6.25 / 4.5)
+    w, f = np.ones((1, 2)), np.ones((1, 2))
+    started, just = np.array([[True]]), np.array([[True, False]])
+    per = direction_weights(w, np.full((1, 2), 2.0), f, 1.0, 0.5, started, just)
+    iso = direction_weights(w, np.full((1, 1), 2.0), f, 1.0, 0.5, started, just)
+    np.testing.assert_allclose(per, [[8 / 13, 18 / 13]])
+    np.testing.assert_allclose(iso, [[8 / 13, 18 / 13]])
+    # per direction, the weights are relative to each direction's own variance
+    per2 = direction_weights(w, np.array([[2.0, 4.0]]), f, 1.0, 0.5, started, just)
+    rel = np.array([10 / 9 / 2, 4.5 / 4])
+    np.testing.assert_allclose(per2, [rel / rel.mean()])
+    # a copy at its first slot keeps its weights (nothing was ranged yet)
+    kept = direction_weights(np.array([[0.5, 1.5]]), np.full((1, 2), 2.0), f, 1.0, 0.5,
+                             np.array([[False]]), np.array([[False, False]]))
+    np.testing.assert_array_equal(kept, [[0.5, 1.5]])

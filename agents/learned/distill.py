@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from coopnav_env.schedules import event_holds
+
 from ..base import Policy
 from ..greedy import GeometricGreedy
 from ..planner import LookaheadPlanner
@@ -186,9 +188,10 @@ def relevant(venv: TrainingVectorEnv, raw: np.ndarray, teacher: Policy | None = 
     lay = venv.policy_spec.layout
     m = np.ones((raw.shape[0], 1 + venv.n_fauvs), bool)
     away = lay.in_transit(raw) | lay.surfaced(raw)
-    if venv.events is not None and venv.events.holds_left.shape == away.shape:
+    if venv.events is not None:
         # the adapter's holds (stale at slot 0 of a new episode: it clears them there)
-        away = away | ((venv.events.holds_left > 0) & (lay.slot_index(raw) > 0)[:, None])
+        away = away | (event_holds(venv.events.holds_left, lay.slot_index(raw),
+                                   venv.n_fauvs) > 0)
     m[:, 1:] = ~away
     if isinstance(teacher, LookaheadPlanner) and teacher.last_decision() is not None:
         m[:, 1:] &= teacher.last_decision().weighs_surfacing[:, None]

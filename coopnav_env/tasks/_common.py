@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import math
-
+from .. import schedules
 from ..config import ScenarioConfig
 
 #: Published figures the tasks cite (short references; details in each task's docstring).
@@ -29,12 +28,6 @@ def fig8_budget(scenario: ScenarioConfig, interval: float = 100.0, dwell: int = 
     """Team vehicle-seconds away from depth of the Fig. 8 rate in ``scenario``: one FAUV
     surfacing event every ``interval`` s (slots k > 0 with k % every == 0), each the
     ascent, ``dwell`` slots at the surface and the dive."""
-    T = scenario.observation_time
-    every = max(1, int(round(interval / T)))
-    events = (scenario.n_slots - 1) // every
     g = scenario.gps
-    ascent = g.ascent_time
-    descent = g.descent_time
-    acq = g.acquisition_time
-    hold = int(math.ceil((ascent + acq) / T - 1e-9)) + dwell
-    return float(events * (hold * T + descent))
+    return schedules.fig8_budget(scenario.observation_time, scenario.n_slots, g.ascent_time,
+                                 g.acquisition_time, g.descent_time, interval, dwell)
