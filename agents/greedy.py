@@ -83,7 +83,41 @@ from .base import Policy, check_surfacing_rule, spec_of
 __all__ = ["InformationGreedy", "GeometricGreedy", "greedy_policy", "range_gain"]
 
 
-class InformationGreedy(Policy):
+class _Greedy(Policy):
+    """What both greedy heuristics share: the surfacing rule's parameters (checked), the
+    event's hold and cost, the dead-reckoning growth per slot (m^2 per axis, from the CAUV's
+    Q) and the range target (the largest :meth:`gains`, silence if every FAUV is in
+    transit)."""
+
+    name = "greedy"
+    stateful = True
+
+    def __init__(self, env: Any, threshold_m: float, dwell: int, max_away: int,
+                 pace_events: float) -> None:
+        super().__init__(env)
+        check_surfacing_rule(self.spec, threshold_m, dwell, max_away, pace_events)
+        self.threshold_m = float(threshold_m)
+        self.max_away = max_away
+        self.pace_events = float(pace_events)
+        s = self.spec
+        self.hold = s.event_hold(dwell)
+        self.event_cost = s.event_cost(dwell)
+        q = np.asarray(s.q, float).reshape(-1, 3)[0]
+        self.growth = 0.5 * (q[0] + q[1]) * s.dt * s.observation_time
+
+    def gains(self, obs: np.ndarray) -> np.ndarray:
+        """(B, n) the value of ranging each FAUV (-inf: in transit). Subclasses."""
+        raise NotImplementedError
+
+    def targets(self, obs: np.ndarray) -> np.ndarray:
+        """(B,) the most informative FAUV not in transit (0 if all are)."""
+        g = self.gains(obs)
+        best = np.argmax(g, axis=1)
+        ok = np.isfinite(g[np.arange(obs.shape[0]), best])
+        return np.where(ok, best + 1, 0)
+
+
+class InformationGreedy(_Greedy):
     """Information-greedy ranging + threshold surfacing within the budget (module docstring).
 
     Parameters
@@ -104,23 +138,11 @@ class InformationGreedy(Policy):
         How many events the spending may run ahead of the linear schedule.
     """
 
-    name = "greedy"
-    stateful = True
-
     def __init__(self, env: Any, threshold_m: float = 1.0, dwell: int = 1, max_away: int = 1,
                  pace: bool = True, pace_events: float = 1.0) -> None:
-        super().__init__(env)
-        check_surfacing_rule(self.spec, threshold_m, dwell, max_away, pace_events)
-        self.threshold_m = float(threshold_m)
+        super().__init__(env, threshold_m, dwell, max_away, pace_events)
         self.dwell = dwell
-        self.max_away = max_away
         self.pace = bool(pace)
-        self.pace_events = float(pace_events)
-        s = self.spec
-        self.hold = s.event_hold(dwell)
-        self.event_cost = s.event_cost(dwell)
-        # per-axis dead-reckoning variance growth per slot (m^2), from Q
-        self.growth = 0.5 * (s.q[0] + s.q[1]) * s.dt * s.observation_time
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -152,14 +174,10 @@ class InformationGreedy(Policy):
         self._w = direction_weights(self._w, half, f, s.range_var, self.growth, started, just)
         return self._w * half, f
 
-    def targets(self, obs: np.ndarray) -> np.ndarray:
-        """(B,) the most informative FAUV not in transit (0 if all are)."""
-        v, f = self.direction_variances(obs)
-        gain = range_gain(v, f, self.spec.range_var)
-        gain = np.where(self.layout.in_transit(obs), -np.inf, gain)
-        best = np.argmax(gain, axis=1)
-        ok = np.isfinite(gain[np.arange(obs.shape[0]), best])
-        return np.where(ok, best + 1, 0)
+    def gains(self, obs: np.ndarray) -> np.ndarray:
+        """(B, n) variance removed by a range to each FAUV (advances the weights one slot)."""
+        gain = range_gain(*self.direction_variances(obs), self.spec.range_var)
+        return np.where(self.layout.in_transit(obs), -np.inf, gain)
 
     def surfacing(self, obs: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Fill a[:, 1:] with the surfacing commands (and update the hold counters)."""
@@ -199,7 +217,7 @@ class InformationGreedy(Policy):
         return self.surfacing(obs, a)
 
 
-class GeometricGreedy(Policy):
+class GeometricGreedy(_Greedy):
     """Line-of-sight information-greedy ranging and paced surfacing events (module doc).
 
     Parameters
@@ -222,27 +240,13 @@ class GeometricGreedy(Policy):
         three are within 3 % of each other on Paper).
     """
 
-    name = "greedy"
-    stateful = True
-
     def __init__(self, env: Any, threshold_m: float = 1.0, dwell: int = 1, max_away: int = 1,
                  pace_events: float = 1.0, los_weight: float = 0.5) -> None:
-        super().__init__(env)
+        super().__init__(env, threshold_m, dwell, max_away, pace_events)
         self.los_weight = number("los_weight", los_weight, 0.0, 1.0)
-        lay = self.layout
-        if not lay.has("cauv.fauv_1.rel_x"):
+        if not self.layout.has("cauv.fauv_1.rel_x"):
             raise ValueError(f"GeometricGreedy needs observations with geometry (v1), got "
-                             f"{lay.version}; use InformationGreedy on v0")
-        check_surfacing_rule(self.spec, threshold_m, dwell, max_away, pace_events)
-        self.threshold_m = float(threshold_m)
-        self.max_away = max_away
-        self.pace_events = float(pace_events)
-        s = self.spec
-        self.hold = s.event_hold(dwell)
-        self.event_cost = s.event_cost(dwell)
-        # per-axis dead-reckoning variance growth per slot (m^2), from the CAUV's Q
-        q = np.asarray(s.q, float).reshape(-1, 3)[0]
-        self.growth = 0.5 * (q[0] + q[1]) * s.dt * s.observation_time
+                             f"{self.layout.version}; use InformationGreedy on v0")
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -288,12 +292,6 @@ class GeometricGreedy(Policy):
         just = (self.layout.raw(obs, "cauv.fauv_{i}.time_since_contact") == 0.0) & started
         self.w = direction_weights(self.w, v, f, self.spec.range_var, self.growth, started, just)
         return self.w
-
-    def targets(self, obs: np.ndarray) -> np.ndarray:
-        g = self.gains(obs)
-        best = np.argmax(g, axis=1)
-        ok = np.isfinite(g[np.arange(obs.shape[0]), best])
-        return np.where(ok, best + 1, 0)
 
     def eligible(self, obs: np.ndarray, holds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(B, n) FAUVs that may start an event now, and their priority p_i sigma_i."""
