@@ -41,7 +41,7 @@ KNOWN_PRIVATE_ATTRIBUTES: set[tuple[str, str]] = {
     # the renderer kept on the env by the render helpers (render-memory work)
     # a benchmark greedy variant calls GeometricGreedy's private state update (it needs a
     # public one in agents/)
-    ("benchmarks/planner_range_diagnostic.py", "self._state"),
+    ("examples/research/planner_range_diagnostic.py", "self._state"),
 }
 
 

@@ -1,4 +1,4 @@
-"""benchmarks/planner_range_diagnostic.py: its joint gain is the SEKF's own update."""
+"""examples/research/planner_range_diagnostic.py: its joint gain is the SEKF's own update."""
 
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ from estimators.alg2_slam_ekf import sekf_predict_reference
 from estimators.ekf import joseph_update, range_measurement
 from estimators.models import wrap
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "planner_range_diagnostic.py"
+SCRIPT = (Path(__file__).resolve().parents[1] / "examples" / "research"
+          / "planner_range_diagnostic.py")
 TASK = "coopnav/DeepSurfacing-v1"
 
 

@@ -1,4 +1,4 @@
-"""benchmarks/planner_surfacing_diagnostic.py: the planner's surfacing against greedy's."""
+"""examples/research/planner_surfacing_diagnostic.py: the planner's surfacing against greedy's."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ from types import SimpleNamespace
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "planner_surfacing_diagnostic.py"
+SCRIPT = (Path(__file__).resolve().parents[1] / "examples" / "research"
+          / "planner_surfacing_diagnostic.py")
 
 
 @pytest.fixture(scope="module")

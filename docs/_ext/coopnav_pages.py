@@ -626,8 +626,9 @@ def _remove_stale(folder: Path, names: list[str], keep: set[str]) -> None:
 
 
 #: pages other branches write, wired into the toctrees once they exist (in this order)
-GUIDE_PAGES = ("environments", "tasks", "scheduling", "planner", "scores", "suite",
-               "training", "marl", "calibration", "extending", "simulator-features", "sweeps")
+GUIDE_PAGES = ("environments", "tasks", "scheduling", "planner", "research", "scores",
+               "suite", "training", "marl", "calibration", "extending", "simulator-features",
+               "sweeps")
 ESTIMATOR_PAGES = ("consistency", "observability", "mrclam", "variants")
 
 

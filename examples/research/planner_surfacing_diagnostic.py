@@ -9,7 +9,7 @@ start. The planner decides from the env's belief view only; greedy's choice is t
 of the planner's start options (they are greedy's eligible FAUVs by its priority;
 :meth:`agents.planner.LookaheadPlanner.last_decision`).
 
-    python benchmarks/planner_surfacing_diagnostic.py --task coopnav/DeepSurfacing-v1
+    python examples/research/planner_surfacing_diagnostic.py --task coopnav/DeepSurfacing-v1
 
 ``--hybrid MODEL`` instead plays two mixtures of the planner and a trained model on the
 test seeds (from 10**9): the model's range targets with the planner's surfacing, and the
@@ -17,7 +17,7 @@ planner's range targets with the model's surfacing (the planner's event holds fo
 events the model's adapter runs), and gives each one's CAUV error change against the
 planner alone, paired:
 
-    python benchmarks/planner_surfacing_diagnostic.py --task coopnav/DeepSurfacing-v1 \
+    python examples/research/planner_surfacing_diagnostic.py --task coopnav/DeepSurfacing-v1 \
         --hybrid agents/pretrained/DeepSurfacing-v1/model.zip --episodes 100
 """
 

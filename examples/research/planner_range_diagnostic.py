@@ -1,6 +1,6 @@
 r"""What the look-ahead planner's range target depends on (a diagnostic, not a test).
 
-    PYTHONPATH=$PWD python benchmarks/planner_range_diagnostic.py [--episodes 64] [--seed 0]
+    PYTHONPATH=$PWD python examples/research/planner_range_diagnostic.py [--episodes 64] [--seed 0]
 
 Plays ``--episodes`` episodes of ``--task`` (default ``coopnav/DeepSurfacing-v1``) with
 :class:`agents.planner.LookaheadPlanner` (batched, training seeds ``seed ..``) and at
