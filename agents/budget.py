@@ -4,14 +4,14 @@ A surfacing budget is the team's vehicle-seconds away from depth per episode (th
 env's ``surfacing_budget``). Users write it as a positive number (``1020``), ``inf``
 (no limit) or a marker that the env resolves:
 
-=========  ===========================================================================
-``fig8``   as much as the paper's Fig. 8 schedule in this env
-           (:func:`agents.schedules.fig8_budget`: its events times the worst-case cost
-           of one event); on a task, the Fig. 8 bound in the task's env
-``task``   the task's own budget (needs a task)
-``budget`` the env's configured budget (where an env exists already, e.g. the rate of
-           periodic surfacing at "the budget")
-=========  ===========================================================================
+==========  ==========================================================================
+``fig8``    as much as the paper's Fig. 8 schedule in this env
+            (:func:`agents.schedules.fig8_budget`: its events times the worst-case cost
+            of one event); on a task, the Fig. 8 bound in the task's env
+``task``    the task's own budget (needs a task)
+``budget``  the env's configured budget (where an env exists already, e.g. the rate of
+            periodic surfacing at "the budget")
+==========  ==========================================================================
 
 :class:`Budget` is the one parser of these: ``coopnav train --surfacing-budget``, the
 training config's ``surfacing_budget`` (TOML and library), ``coopnav evaluate

@@ -1,8 +1,9 @@
 """What a policy decides from: the truth-free :class:`BeliefView` of a batch of env copies.
 
 Every policy acts on a view (:meth:`agents.base.Policy.act`); the env core builds it
-(:meth:`coopnav_env.env.Core.belief_view`, :meth:`coopnav_env.vector_env.CoopNavVectorEnv.
-belief_view`, :meth:`coopnav_env.env.CoopNavParallelEnv.belief_view`). A view holds
+(:meth:`coopnav_env.env.Core.belief_view`,
+:meth:`coopnav_env.vector_env.CoopNavVectorEnv.belief_view`,
+:meth:`coopnav_env.env.CoopNavParallelEnv.belief_view`). A view holds
 *values* only, copied when it is built, never a live object:
 
 =====================  ====================================================================

@@ -83,7 +83,10 @@ suppress_warnings = ["ref.python"]
 nitpicky = True
 nitpick_ignore_regex = [
     # third-party packages without a reachable inventory
-    (r"py:.*", r"(pettingzoo|stable_baselines3|sb3_contrib|torch|numba|tqdm|ray|sympy)(\..*)?"),
+    (r"py:.*", r"(pettingzoo|stable_baselines3|sb3_contrib|torch|numba|tqdm|ray|sympy|torchrl"
+              r"|tensordict|benchmarl)(\..*)?"),
+    # gymnasium's inventory lists VectorWrapper under gymnasium.vector only
+    (r"py:class", r"gymnasium\.vector\.vector_env\.VectorWrapper"),
     # annotations spelled through module aliases (np., npt.)
     (r"py:.*", r"(np|npt)\..*"),
     # numpy-style type fields are prose and shapes ("(B, N, 3) array", "length 3n",

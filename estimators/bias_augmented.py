@@ -63,6 +63,7 @@ effect on the pose within one window is negligible against the odometry noise).
 
 Bytes (32-byte frame)
 ---------------------
+
 * uplink :data:`ALG2_BIAS_UPLINK`, **31 bytes**: Alg2's 27 (id, time, pose, REKF
   covariance, the 2 Jacobian parameters, flags) + :math:`g` (2 x float16).
 * reply :data:`ALG2_BIAS_REPLY`, **27 bytes**: Alg2's 18 (id, pose, pose covariance) +

@@ -68,7 +68,7 @@ Timeline and scoring
 The replay starts ``start`` seconds after the first common ground-truth
 timestamp (every robot has Vicon data), with every belief at its
 ground-truth pose and a small covariance (``init_pos_std``,
-``init_heading_std``; the issue allows this start). It ends after
+``init_heading_std``: the usual start of a cooperative-localization replay). It ends after
 ``duration`` seconds, by default at the last common ground-truth time (Robot
 1's Vicon track ends ~772 s into Dataset 6), so every robot is scored over the
 same window. Ground truth is linearly interpolated at the estimate times
@@ -106,7 +106,7 @@ __all__ = ["ReplaySettings", "ReplayInput", "EstimatorScore", "ReplayResult", "p
 
 DIRECTIONS = ("both", "cauv", "fauv")
 SCHEDULES = ("first", "round_robin")
-#: JSON key of an estimator (the issue's schema calls prediction-only "dead_reckoning")
+#: JSON key of an estimator (the replay JSON calls prediction-only "dead_reckoning")
 _KEYS = {"prediction": "dead_reckoning"}
 
 

@@ -643,18 +643,37 @@ def toctree_of(folder: str, order: tuple[str, ...], caption: str | None = None,
             + "\n".join(f"/{folder}/{n}" for n in names) + "\n```\n")
 
 
+#: optional libraries whose coopnav adapters are documented even where they cannot be
+#: imported (RLlib, for one, needs dm-tree): Sphinx's autodoc mock stands in for them
+OPTIONAL_IMPORTS = ("ray.rllib", "benchmarl", "torchrl", "tianshou")
+
+
+def missing_optional() -> list[str]:
+    """The :data:`OPTIONAL_IMPORTS` that do not import here."""
+    missing = []
+    for name in OPTIONAL_IMPORTS:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            missing.append(name)
+    return missing
+
+
 def generate() -> dict[str, list[str]]:
     """Write every generated page; returns the names per kind."""
+    from sphinx.ext.autodoc.mock import mock
+
     if str(ROOT) not in sys.path:
         sys.path.insert(0, str(ROOT))
     write_inventories()
-    out = {"tasks": write_task_pages(), "estimators": write_estimator_pages(),
-           "api": write_api_pages()}
-    write_env_manual()
-    write_if_changed(DOCS / "_generated" / "guide_toctree.md",
-                     toctree_of("guide", GUIDE_PAGES, caption="User guide"))
-    write_if_changed(DOCS / "_generated" / "estimators_toctree.md",
-                     toctree_of("estimators", ESTIMATOR_PAGES))
+    with mock(missing_optional()):
+        out = {"tasks": write_task_pages(), "estimators": write_estimator_pages(),
+               "api": write_api_pages()}
+        write_env_manual()
+        write_if_changed(DOCS / "_generated" / "guide_toctree.md",
+                         toctree_of("guide", GUIDE_PAGES, caption="User guide"))
+        write_if_changed(DOCS / "_generated" / "estimators_toctree.md",
+                         toctree_of("estimators", ESTIMATOR_PAGES))
     return out
 
 
@@ -849,11 +868,16 @@ def _napoleon_plain_attributes() -> None:
     GoogleDocstring._parse_attribute_docstring = lambda self: self._consume_to_end()
 
 
+def _config_inited(app: Any, config: Any) -> None:
+    config.autodoc_mock_imports = list(config.autodoc_mock_imports) + missing_optional()
+    generate()
+
+
 def setup(app: Any) -> dict[str, Any]:
     _napoleon_plain_attributes()
     app.connect("missing-reference", _resolve_alias)
     app.connect("autodoc-process-docstring", _clean_docstring, priority=400)
-    app.connect("config-inited", lambda app, config: generate())
+    app.connect("config-inited", _config_inited)
     app.connect("autodoc-process-docstring", _docstring)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
 
