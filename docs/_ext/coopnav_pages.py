@@ -251,8 +251,9 @@ def task_page(task: Any, all_tasks: list[Any]) -> str:
     n = task.n_auvs - 1
     steps = env.config.max_steps
     doc = None
-    for m in sys.modules.values():
-        if getattr(m, "TASK", None) is task:
+    for m in list(sys.modules.values()):
+        # vars(), not getattr: a module's __getattr__ may raise (SuperSuit's does)
+        if isinstance(getattr(m, "__dict__", None), dict) and vars(m).get("TASK") is task:
             doc = m.__doc__
             mod = m
     base = _flat(preset("default").to_dict())
