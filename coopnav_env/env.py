@@ -266,6 +266,7 @@ from estimators.events import GpsEvent, RangeEvent
 from estimators.validation import integer
 
 from .config import PRESETS, ScenarioConfig, preset
+from .contacts import NO_EXCHANGES, record_slot
 from .observation import ObservationSpec, ObservationState, make_spec
 from .render import EnvRenderer, Trail
 from .rng import episode_keys
@@ -613,7 +614,8 @@ class Core:
         full = np.zeros((B, N), bool)
         full[:, 1:] = surface & allowed
         block = self.world.step_slot(tgt, full)
-        track = drive_block(self.est, block.odometry(), block.events, lazy=True)
+        # the events are the World's own for this block: valid by construction
+        track = drive_block(self.est, block.odometry(), block.events, lazy=True, trusted=True)
         mean, cov = self.est.beliefs()
         self.steps += 1
 
@@ -742,30 +744,30 @@ class Core:
     # ------------------------------------------------------------------
     def _observe(self, cov: np.ndarray, mean: np.ndarray, range_ev: RangeEvent | None = None,
                  target: np.ndarray | None = None) -> None:
-        """Features and action masks of every copy, written by the observation spec
-        (:mod:`coopnav_env.observation`); ``range_ev``: this slot's delivered exchanges
-        update the contact table first."""
-        B, n = self.B, self.n
+        """The contact table (``range_ev``: this slot's delivered exchanges), the action
+        masks (:func:`coopnav_env.contacts.record_slot`) and the features of every copy,
+        encoded by the observation spec (:mod:`coopnav_env.observation`)."""
+        B, N, n = self.B, self.N, self.n
         budget = self.config.surfacing_budget
-        budget_left = 1.0 - self.budget_used / budget if math.isfinite(budget) else \
-            np.ones(B)
         if range_ev is not None:
             delivered, z = self.delivered, range_ev.z
         else:
-            delivered, z, target = None, None, None
-        self.pos_std = np.empty((B, self.N))
-        self.obs = np.empty((B, self.obs_dim), np.float32)
+            delivered, target, z = NO_EXCHANGES
+        self.pos_std = np.empty((B, N))
         self.cauv_mask = np.empty((B, n + 1), np.int8)
         self.fauv_mask = np.empty((B, n, 2), np.int8)
+        record_slot(cov, mean, self.t, delivered, target, z, self.has_messages,
+                    self.spec.encodes_reports, self.transit, self.budget_used < budget,
+                    self.pos_std, self.t_range, self.last_range, self.table_std,
+                    self.report_pos, self.report_shape, self.cauv_mask, self.fauv_mask)
+        self.obs = np.empty((B, self.obs_dim), np.float32)
         st = ObservationState(
             t=self.t, t_fix=self.t_fix, t_range=self.t_range, surfaced=self.surfaced,
             transit=self.transit, time_left=1.0 - self.steps / self.max_steps,
-            budget_left=budget_left, budget_ok=self.budget_used < budget,
-            table_std=self.table_std, last_range=self.last_range, report_pos=self.report_pos,
-            report_shape=self.report_shape, has_messages=self.has_messages,
-            pos_std=self.pos_std, obs=self.obs, cauv_mask=self.cauv_mask,
-            fauv_mask=self.fauv_mask)
-        if not self.spec.write(st, cov, mean, delivered, target, z, self._delivery):
+            budget_left=1.0 - self.budget_used / budget if math.isfinite(budget) else
+            np.ones(B), table_std=self.table_std, last_range=self.last_range,
+            report_pos=self.report_pos, report_shape=self.report_shape, obs=self.obs)
+        if not self.spec.encode(st, cov, mean, self._delivery):
             raise FloatingPointError(f"estimator {self.config.estimator!r} produced a "
                                      f"non-finite covariance at t={self.t:g} s")
 

@@ -2,8 +2,10 @@ r"""Observation specs: the one place that knows the layout of the observations.
 
 An :class:`ObservationSpec` names every feature of the flat observation (the
 agents' observations concatenated in the order ``cauv, fauv_1, .., fauv_n``),
-with its scale, offset and bounds. The env writes observations through the
-spec (:meth:`ObservationSpec.write`), and every policy reads them *by name*
+with its scale, offset and bounds. The env encodes observations through the
+spec (:meth:`ObservationSpec.encode`, a pure encoder of the beliefs and of the contact table
+and schedule state that :class:`~coopnav_env.env.Core` keeps, :mod:`coopnav_env.contacts`),
+and every policy reads them *by name*
 (:meth:`ObservationSpec.values`, :meth:`ObservationSpec.own`,
 :meth:`ObservationSpec.table`), decoded to physical units. No other module
 indexes an observation by position.
@@ -44,7 +46,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-__all__ = ["Feature", "ObservationSpec", "make_spec", "SPEC_VERSIONS", "ObservationState"]
+__all__ = ["Feature", "ObservationSpec", "make_spec", "SPEC_VERSIONS", "ObservationState",
+           "V0_SCALES"]
 
 #: observation versions accepted by :func:`make_spec`
 SPEC_VERSIONS = ("v0", "v1")
@@ -158,6 +161,11 @@ class ObservationSpec:
         self._table_cols = {name: np.array([self._index[f"cauv.fauv_{i}.{name}"]
                                             for i in range(1, n + 1)], np.int64)
                             for name in self.table_names}
+        # the v0 encoder's columns (feature, vehicle) and per-column 1 / scale
+        self._v0_own = np.array([self._own_cols[f] for f in self.own_names], np.int64)
+        self._v0_table = np.array([self._table_cols[f] for f in self.table_names],
+                                  np.int64).reshape(len(self.table_names), n)
+        self._inv_scale = 1.0 / self._scale
 
     def _feature(self, name: str, row: tuple) -> Feature:
         key, scale, low, high, unit, doc = row[0], row[1], row[2], row[3], row[4], row[5]
@@ -281,46 +289,33 @@ class ObservationSpec:
                               "low": f.low, "high": f.high, "unit": f.unit}
                              for f in self.features]}
 
-    # ------------------------------------------------------------------ writing
-    def write(self, st: ObservationState, cov: np.ndarray, mean: np.ndarray,
-              delivered: np.ndarray | None, target: np.ndarray | None, z: np.ndarray | None,
-              delivery: Any) -> bool:
-        """Update the contact table with this slot's delivered exchanges and write the
-        observations and action masks into ``st`` (see :class:`ObservationState`).
+    # ------------------------------------------------------------------ encoding
+    def encode(self, st: ObservationState, cov: np.ndarray, mean: np.ndarray,
+               delivery: Any) -> bool:
+        """Write the features of every copy into ``st.obs`` from the beliefs (``mean``,
+        ``cov``) and the contact table and schedule state in ``st`` (a pure encoder: the
+        state is kept by :class:`~coopnav_env.env.Core`, :mod:`coopnav_env.contacts`).
+        ``delivery``: the channel's delivery probability at a distance (v1's ``p_deliver``).
 
         Returns False if a belief's standard deviation is not finite.
         """
         if self.version == "v0":
-            if delivered is None:
-                delivered, z, target = _NO_RUNS, _NO_Z, _NO_TARGET
-            return _observe_v0(cov, st.t, st.t_fix, st.t_range, st.surfaced, st.transit,
-                               st.time_left, st.budget_left, st.budget_ok, st.table_std,
-                               st.last_range, delivered, target, z, st.has_messages,
-                               st.pos_std, st.obs, st.cauv_mask, st.fauv_mask)
-        return self._write_v1(st, cov, mean, delivered, target, z, delivery)
+            return _encode_v0(cov, st.t, st.t_fix, st.t_range, st.surfaced, st.transit,
+                              st.time_left, st.budget_left, st.table_std, st.last_range,
+                              self._v0_own, self._v0_table, self._inv_scale, self.low,
+                              self.high, st.obs)
+        return self._encode_v1(st, cov, mean, delivery)
 
-    def _write_v1(self, st, cov, mean, delivered, target, z, delivery) -> bool:
+    def _encode_v1(self, st, cov, mean, delivery) -> bool:
         B, N = st.t_fix.shape
-        n = N - 1
         pxx = np.maximum(cov[..., 0, 0], 0.0)
         pyy = np.maximum(cov[..., 1, 1], 0.0)
         pth = np.maximum(cov[..., 2, 2], 0.0)
         ps = np.sqrt(pxx + pyy)
         if not (np.all(np.isfinite(ps)) and np.all(np.isfinite(pth))):
             return False
-        st.pos_std[:] = ps
         sx, sy = np.sqrt(pxx), np.sqrt(pyy)
         rho = np.where(sx * sy > 0, cov[..., 0, 1] / np.maximum(sx * sy, 1e-300), 0.0)
-        if delivered is not None and delivered.any():
-            b = np.nonzero(delivered)[0]
-            s = target[b]
-            st.t_range[b, 0] = st.t
-            st.t_range[b, s] = st.t
-            st.last_range[b, s - 1] = z[b]
-            if st.has_messages:
-                st.table_std[b, s - 1] = ps[b, s]
-                st.report_pos[b, s - 1] = mean[b, s, :2]
-                st.report_shape[b, s - 1] = np.stack([sx[b, s], sy[b, s], rho[b, s]], -1)
         o = st.obs
         t = st.t
         own = {"position_std": ps, "cov_sx": sx, "cov_sy": sy, "cov_rho": rho,
@@ -340,11 +335,6 @@ class ObservationSpec:
                  "rel_x": rel[..., 0], "rel_y": rel[..., 1], "p_deliver": delivery(dist)}
         for name, val in table.items():
             self._put(o, self._table_cols[name], val, physical=True)
-        st.cauv_mask[:, 0] = 1
-        st.cauv_mask[:, 1:] = ~st.transit[:, 1:]
-        st.fauv_mask[:, :, 0] = 1
-        st.fauv_mask[:, :, 1] = st.budget_ok[:, None]
-        del n
         return True
 
     def _put(self, o: np.ndarray, cols: np.ndarray, val: np.ndarray, physical: bool) -> None:
@@ -352,11 +342,17 @@ class ObservationSpec:
             val = (val - self._offset[cols]) / self._scale[cols]
         o[:, cols] = np.clip(val, self.low[cols], self.high[cols])
 
+    @property
+    def encodes_reports(self) -> bool:
+        """The features need each FAUV's reported position and covariance shape (v1)."""
+        return self.version != "v0"
+
 
 @dataclass
 class ObservationState:
-    """What the env keeps between slots to build observations (estimator beliefs and
-    schedule state only, never the truth); arrays over the B copies."""
+    """What the features are encoded from besides the beliefs: the contact table and the
+    schedule state of the B copies (estimator outputs and schedule state only, never the
+    truth; kept by :class:`~coopnav_env.env.Core`)."""
 
     t: float
     t_fix: np.ndarray  # (B, N) time of the last GPS fix
@@ -365,92 +361,66 @@ class ObservationState:
     transit: np.ndarray  # (B, N) bool
     time_left: float  # fraction of the mission left
     budget_left: np.ndarray  # (B,) fraction
-    budget_ok: np.ndarray  # (B,) bool: a new ascent is allowed
     table_std: np.ndarray  # (B, n) FAUV position std at the last exchange
     last_range: np.ndarray  # (B, n)
     report_pos: np.ndarray  # (B, n, 2) FAUV position reported at the last exchange
     report_shape: np.ndarray  # (B, n, 3) reported (sx, sy, rho)
-    has_messages: bool
-    pos_std: np.ndarray  # (B, N) out
     obs: np.ndarray  # (B, D) float32 out
-    cauv_mask: np.ndarray  # (B, n + 1) int8 out
-    fauv_mask: np.ndarray  # (B, n, 2) int8 out
 
 
 def make_spec(version: str, n_fauvs: int, max_steps: int, mission_time: float,
               budget: float = math.inf, **scales: float) -> ObservationSpec:
-    """The spec of ``version`` (v0 ignores ``scales``: its scales are fixed)."""
+    """The spec of ``version`` (v0 ignores ``scales``: its scales are :data:`V0_SCALES`)."""
     if version == "v0":
-        scales = {}
+        scales = dict(V0_SCALES)
     return ObservationSpec(version, n_fauvs, max_steps, mission_time=mission_time,
                            budget=budget, **scales)
 
 
 # ---------------------------------------------------------------------------
-# the v0 writer (a numba kernel: the PettingZoo env's hot path)
+# the v0 encoder (a numba kernel: the PettingZoo env's hot path)
 # ---------------------------------------------------------------------------
 POS_SCALE = 10.0  # m
 HEADING_SCALE = 0.1  # rad
 TIME_SCALE = 100.0  # s
 RANGE_SCALE = 100.0  # m
-_N_OWN = len(_V0_OWN)
-_N_TABLE = len(_V0_TABLE)
-_NO_RUNS = np.zeros(0, bool)
-_NO_Z = np.zeros(0)
-_NO_TARGET = np.zeros(0, np.int64)
+#: the fixed scales of the v0 features (``coopnav/coopnav_v0``, ``Scheduling-v0``)
+V0_SCALES = {"pos_scale": POS_SCALE, "head_scale": HEADING_SCALE, "time_scale": TIME_SCALE,
+             "range_scale": RANGE_SCALE}
 
 
-@njit(cache=True)
-def _clip(x: float) -> float:
-    return min(max(x, 0.0), CLIP)
+@njit(cache=True, nogil=True)
+def _encode_v0(cov, t, t_fix, t_range, surfaced, transit, time_left, budget_left, table_std,
+               last_range, own_cols, table_cols, inv_scale, low, high, obs):
+    """The v0 features of every copy, in the columns the spec gives.
 
-
-@njit(cache=True)
-def _observe_v0(cov, t, t_fix, t_range, surfaced, transit, time_left, budget_left,
-                budget_ok, table_std, last_range, delivered, target, z, has_messages,
-                pos_std, obs, cauv_mask, fauv_mask):
-    """Contact-table bookkeeping of delivered exchanges, the v0 features and the
-    action masks (a FAUV in transit cannot be ranged; no surfacing once the budget is used).
-
-    Layout of a row of ``obs``: the CAUV's own block, its table (FAUV position std at the
-    last exchange, time since that exchange, last range), then each FAUV's own block.
+    ``own_cols`` (8, N): the column of own feature f (the order of the v0 own table) of
+    vehicle v; ``table_cols`` (3, n): of the CAUV's table feature f about FAUV i + 1;
+    ``inv_scale``, ``low``, ``high`` (D,): per column, 1 / scale and the clipping bounds
+    (the two fractions, time and budget remaining, are not scaled).
     Returns False if a belief's standard deviation is not finite.
     """
     B, N = t_fix.shape
     n = N - 1
-    c = _N_OWN + _N_TABLE * n
     for b in range(B):
         for v in range(N):
             ps = math.sqrt(max(cov[b, v, 0, 0] + cov[b, v, 1, 1], 0.0))
             hs = math.sqrt(max(cov[b, v, 2, 2], 0.0))
             if not (math.isfinite(ps) and math.isfinite(hs)):
                 return False
-            pos_std[b, v] = ps
-        if delivered.shape[0] > 0 and delivered[b]:
-            s = target[b]
-            t_range[b, 0] = t
-            t_range[b, s] = t
-            last_range[b, s - 1] = z[b]
-            if has_messages:
-                table_std[b, s - 1] = pos_std[b, s]
-        for v in range(N):
-            o = 0 if v == 0 else c + _N_OWN * (v - 1)
-            obs[b, o + 0] = _clip(pos_std[b, v] * (1.0 / POS_SCALE))
-            obs[b, o + 1] = _clip(math.sqrt(max(cov[b, v, 2, 2], 0.0)) * (1.0 / HEADING_SCALE))
-            obs[b, o + 2] = _clip((t - t_fix[b, v]) * (1.0 / TIME_SCALE))
-            obs[b, o + 3] = _clip((t - t_range[b, v]) * (1.0 / TIME_SCALE))
-            obs[b, o + 4] = 1.0 if surfaced[b, v] else 0.0
-            obs[b, o + 5] = 1.0 if transit[b, v] else 0.0
-            obs[b, o + 6] = _clip(time_left)
-            obs[b, o + 7] = _clip(budget_left[b])
-        cauv_mask[b, 0] = 1
+            vals = (ps, hs, t - t_fix[b, v], t - t_range[b, v])
+            for f in range(4):
+                c = own_cols[f, v]
+                obs[b, c] = min(max(vals[f] * inv_scale[c], low[c]), high[c])
+            obs[b, own_cols[4, v]] = 1.0 if surfaced[b, v] else 0.0
+            obs[b, own_cols[5, v]] = 1.0 if transit[b, v] else 0.0
+            c = own_cols[6, v]
+            obs[b, c] = min(max(time_left, low[c]), high[c])
+            c = own_cols[7, v]
+            obs[b, c] = min(max(budget_left[b], low[c]), high[c])
         for i in range(n):
-            cauv_mask[b, i + 1] = 0 if transit[b, i + 1] else 1
-            fauv_mask[b, i, 0] = 1
-            fauv_mask[b, i, 1] = 1 if budget_ok[b] else 0
-        for i in range(n):
-            o = _N_OWN + _N_TABLE * i
-            obs[b, o + 0] = _clip(table_std[b, i] * (1.0 / POS_SCALE))
-            obs[b, o + 1] = _clip((t - t_range[b, i + 1]) * (1.0 / TIME_SCALE))
-            obs[b, o + 2] = _clip(last_range[b, i] * (1.0 / RANGE_SCALE))
+            tab = (table_std[b, i], t - t_range[b, i + 1], last_range[b, i])
+            for f in range(3):
+                c = table_cols[f, i]
+                obs[b, c] = min(max(tab[f] * inv_scale[c], low[c]), high[c])
     return True

@@ -719,7 +719,7 @@ def _track_error_kernel(raw, jk, starts, mark_k, marks, mark_ok, truth_c, sum_ov
 
 
 def drive_block(est: Estimator, odo: OdometryBlock, events,
-                lazy: bool = False) -> np.ndarray | Track:
+                lazy: bool = False, trusted: bool = False) -> np.ndarray | Track:
     """Run one block through ``est`` in event order.
 
     Returns the estimated means at sub-steps 1 .. T, shape (B, T, N, 3), with
@@ -730,7 +730,10 @@ def drive_block(est: Estimator, odo: OdometryBlock, events,
     Every event is checked first (:func:`estimators.validation.check_events`:
     sub-steps inside the block and in order, senders, ranges, noise): an event
     that cannot be true raises ``ValueError`` naming its field before the
-    estimator's state changes.
+    estimator's state changes. ``trusted=True`` skips these per-event checks, for
+    events that a simulator built for this very block and batch (the environments
+    pass the events of :meth:`coopnav_env.world.World.step_slot`, valid by
+    construction); the block itself is still checked.
     """
     if est.mean is None:
         raise ValueError(f"{est.name}: call reset(mean0, cov0) before drive_block")
@@ -738,7 +741,8 @@ def drive_block(est: Estimator, odo: OdometryBlock, events,
         raise ValueError(f"odometry must be an OdometryBlock, got {type(odo).__name__}")
     if not isinstance(events, (list, tuple)):
         events = list(events)
-    check_events(events, est.B, est.N, odo.T, est.dt)
+    if not trusted:
+        check_events(events, est.B, est.N, odo.T, est.dt)
     est.begin_block(odo)  # checks the block itself before it changes anything
     pending: dict[str, np.ndarray] | None = None
     for ev in events:
