@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["record_slot", "NO_EXCHANGES"]
+__all__ = ["record_slot", "apply_masks", "NO_EXCHANGES"]
 
 #: (delivered, target, z) of a slot without a delivered exchange (or a reset)
 NO_EXCHANGES = (np.zeros(0, bool), np.zeros(0, np.int64), np.zeros(0))
@@ -64,3 +64,24 @@ def record_slot(cov, mean, t, delivered, target, z, has_messages, reports, trans
             cauv_mask[b, i + 1] = 0 if transit[b, i + 1] else 1
             fauv_mask[b, i, 0] = 1
             fauv_mask[b, i, 1] = 1 if budget_ok[b] else 0
+
+
+@njit(cache=True, nogil=True)
+def apply_masks(cauv_mask, fauv_mask, target, surface, tgt, full, invalid_cauv, invalid_fauv):
+    """The commands a slot plays under the masks (in place, arrays over the B copies).
+
+    ``target`` (B,) and ``surface`` (B, n): the requested range target (0 = silence) and
+    surfacing commands; a masked target becomes silence and a masked surfacing command
+    "stay at depth" (``tgt`` (B,), ``full`` (B, n + 1), the CAUV's column False), flagged
+    in ``invalid_cauv`` (B,) and ``invalid_fauv`` (B, n).
+    """
+    B, n = surface.shape
+    for b in range(B):
+        ok = cauv_mask[b, target[b]] == 1
+        tgt[b] = target[b] if ok else 0
+        invalid_cauv[b] = not ok
+        full[b, 0] = False
+        for i in range(n):
+            allowed = fauv_mask[b, i, 1] == 1
+            full[b, i + 1] = surface[b, i] and allowed
+            invalid_fauv[b, i] = surface[b, i] and not allowed

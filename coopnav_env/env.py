@@ -266,7 +266,7 @@ from estimators.events import GpsEvent, RangeEvent
 from estimators.validation import integer
 
 from .config import PRESETS, ScenarioConfig, preset
-from .contacts import NO_EXCHANGES, record_slot
+from .contacts import NO_EXCHANGES, apply_masks, record_slot
 from .observation import ObservationSpec, ObservationState, make_spec
 from .render import EnvRenderer, Trail
 from .rng import episode_keys
@@ -545,7 +545,6 @@ class Core:
         self.record = tuple(int(r) for r in record)
         self.world: World | None = None
         self.steps = 0
-        self._b_idx = np.arange(self.B)
 
     # ------------------------------------------------------------------
     @property
@@ -606,15 +605,16 @@ class Core:
             raise RuntimeError("call reset() before step()")
         if self.truncated:
             raise RuntimeError("the episode is over: call reset()")
-        ok = self.cauv_mask[self._b_idx, target] == 1
-        tgt = np.where(ok, target, 0)
-        allowed = self.fauv_mask[:, :, 1] == 1
-        self.invalid_cauv = ~ok
-        self.invalid_fauv = surface & ~allowed
-        full = np.zeros((B, N), bool)
-        full[:, 1:] = surface & allowed
-        block = self.world.step_slot(tgt, full)
-        # the events are the World's own for this block: valid by construction
+        tgt = np.empty(B, np.int64)
+        full = np.empty((B, N), bool)
+        self.invalid_cauv = np.empty(B, bool)
+        self.invalid_fauv = np.empty((B, self.n), bool)
+        apply_masks(self.cauv_mask, self.fauv_mask, np.ascontiguousarray(target, np.int64),
+                    np.ascontiguousarray(surface, bool), tgt, full, self.invalid_cauv,
+                    self.invalid_fauv)
+        # validated above (and by the drivers); the events are the World's own for this
+        # block, valid by construction: neither is checked a second time
+        block = self.world.step_slot(tgt, full, trusted=True)
         track = drive_block(self.est, block.odometry(), block.events, lazy=True, trusted=True)
         mean, cov = self.est.beliefs()
         self.steps += 1
@@ -717,7 +717,6 @@ class Core:
             # a placeholder World: every draw of an imagined future comes from ``noise``
             self.world = World(self.cfg, seeds=[np.random.SeedSequence(0)])
         self.B = B
-        self._b_idx = np.arange(B)
         self.steps = snap.steps
         self.world.restart_from(snap.steps * self.cfg.slot_steps, truth, snap.depth, bias,
                                 current, noise)

@@ -714,7 +714,7 @@ class World:
 
     # ------------------------------------------------------------------ one slot
     def step_slot(self, target: np.ndarray | None = None,
-                  surface: np.ndarray | None = None) -> Block:
+                  surface: np.ndarray | None = None, trusted: bool = False) -> Block:
         """Simulate one slot for every run.
 
         Parameters
@@ -725,6 +725,10 @@ class World:
         surface : (B, N) bool, optional
             True to be at (or go to) the surface during this slot. Default:
             ``gps.schedule``.
+        trusted : bool
+            ``target`` and ``surface`` are already a validated contiguous int64 (B,) and
+            a bool (B, N) array (the environments' core checks the actions first): they
+            are not checked again.
         """
         cfg, B, N = self.cfg, self.B, self.N
         if self.done:
@@ -732,9 +736,11 @@ class World:
         dt = cfg.dt
         T = min(self._slot_steps, self._n_steps - self.k)
         complete = T == self._slot_steps
-        target = self._check_target(target)
-        sched_surface = self.scheduled_surface() if cfg.gps.schedule != "external" else None
-        surface = self._check_surface(surface if surface is not None else sched_surface)
+        if not (trusted and target is not None and surface is not None):
+            target = self._check_target(target)
+            sched_surface = self.scheduled_surface() if cfg.gps.schedule != "external" \
+                else None
+            surface = self._check_surface(surface if surface is not None else sched_surface)
 
         # ---- truth and odometry
         k0 = self.k
