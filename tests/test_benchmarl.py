@@ -132,3 +132,30 @@ def test_training_example_writes_curve_and_paired_evaluation(tmp_path):
     assert len(rows) == 1 and rows[0]["algorithm"] == "ippo"
     assert rows[0]["vs_greedy_pct"] == pytest.approx(data["vs_greedy"]["pct"])
     assert (tmp_path / "c.png").stat().st_size > 0
+
+
+def test_training_example_stops_at_its_time_budget(tmp_path):
+    """--minutes ends training after the iteration that spends the budget: with a budget
+    shorter than one iteration, one batch (4 copies x 90 slots) of the ten asked for."""
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    pytest.importorskip("matplotlib")
+    path = Path(__file__).resolve().parents[1] / "examples/marl/benchmarl_train.py"
+    sys.path.insert(0, str(path.parent))
+    try:
+        spec = importlib.util.spec_from_file_location("benchmarl_train_budget", path)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        res = mod.main(["--task", "coopnav/LongCycle-v1", "--algorithm", "mappo",
+                        "--frames", "3600", "--n-envs", "4", "--minibatch", "360",
+                        "--epochs", "1", "--eval-episodes", "1", "--test-episodes", "2",
+                        "--minutes", "0.001", "--out", str(tmp_path)])
+    finally:
+        sys.path.remove(str(path.parent))
+    assert res["frames"] == 360 and res["minutes_budget"] == 0.001
+    lines = (tmp_path / "LongCycle-v1_mappo_s0" / "curve.csv").read_text().splitlines()
+    assert len(lines) == 2 and lines[1].startswith("360,")
+    data = json.loads((tmp_path / "LongCycle-v1_mappo_s0" / "eval.json").read_text())
+    assert len(data["test"]["per_episode"]["cauv_error_m"]) == 2

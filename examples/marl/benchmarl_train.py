@@ -33,7 +33,14 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from marl_common import episode_json, evaluate_module, greedy_result, paired  # noqa: E402
+from marl_common import (  # noqa: E402
+    BudgetSpent,
+    TimeBudget,
+    episode_json,
+    evaluate_module,
+    greedy_result,
+    paired,
+)
 
 ALGORITHMS = ("mappo", "ippo")
 
@@ -44,6 +51,9 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--task", default="coopnav/Paper-v1", choices=task_ids())
     ap.add_argument("--algorithm", default="mappo", choices=ALGORITHMS)
+    ap.add_argument("--minutes", type=float, default=None,
+                    help="stop training after the first iteration that ends past this many "
+                         "minutes of wall time (a budget on a shared machine; default: none)")
     ap.add_argument("--frames", type=int, default=300_000,
                     help="training frames (team steps of all copies)")
     ap.add_argument("--n-envs", type=int, default=64, help="copies collected in one world")
@@ -60,6 +70,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
             ap.error(f"--{k.replace('_', '-')} must be a positive integer")
     if not args.lr > 0:
         ap.error("--lr must be > 0")
+    if args.minutes is not None and not args.minutes > 0:
+        ap.error("--minutes must be > 0")
     return args
 
 
@@ -93,9 +105,11 @@ def build(args: argparse.Namespace, folder: Path):
     cfg.checkpoint_at_end = True
     algo = (MappoConfig if args.algorithm == "mappo" else IppoConfig).get_from_yaml()
     member = CoopNavTask[task_key(task.id).upper()]
+    callbacks = [] if args.minutes is None else [TimeBudget(60.0 * args.minutes)]
     exp = Experiment(task=member.get_from_yaml(), algorithm_config=algo,
                      model_config=MlpConfig.get_from_yaml(),
-                     critic_model_config=MlpConfig.get_from_yaml(), seed=args.seed, config=cfg)
+                     critic_model_config=MlpConfig.get_from_yaml(), seed=args.seed, config=cfg,
+                     callbacks=callbacks)
     return exp, steps
 
 
@@ -148,7 +162,10 @@ def main(argv: list[str] | None = None) -> dict:
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     exp, steps = build(args, bench_dir)
-    exp.run()
+    try:
+        exp.run()
+    except BudgetSpent:  # --minutes: the iterations logged so far are the run
+        exp.close()
     train_s = time.perf_counter() - t0
     load1 = os.getloadavg()[0]
     rows = curve(Path(exp.folder_name), steps, out, f"{args.algorithm.upper()} on {args.task}")
@@ -160,7 +177,9 @@ def main(argv: list[str] | None = None) -> dict:
     test.update(score_fields(test_r))  # the normalized task score (None without references)
     base.update(score_fields(base_r))
     result = {"task": args.task, "algorithm": args.algorithm, "seed": args.seed,
-              "frames": int(exp.total_frames), "train_wall_s": train_s,
+              # frames trained: a --minutes stop discards the collection it interrupted
+              "frames": rows[-1]["frames"] if rows else int(exp.total_frames),
+              "train_wall_s": train_s, "minutes_budget": args.minutes,
               "load_average_1min": {"start": load0, "end": load1},
               "config": {k: (str(v) if isinstance(v, Path) else v)
                          for k, v in vars(args).items()},

@@ -3,6 +3,7 @@ evaluation on held-out seeds beside greedy (paired on the same seeds)."""
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -84,3 +85,50 @@ def paired(r: EvalResult, base: EvalResult) -> dict[str, float]:
     """CAUV error change of ``r`` against ``base`` in % (paired over seeds), with its CI."""
     pct, ci = paired_change(r, base)
     return {"pct": pct, "ci95_pct": ci}
+
+
+class TimeBudget:
+    """A BenchMARL callback that ends training once ``seconds`` of wall time are spent:
+    when an iteration's evaluation ends past the budget, or would end past it at the
+    pace of the last one, the next collection raises :class:`BudgetSpent`. Defined here, in
+    an importable module, because BenchMARL pickles its callbacks with the experiment."""
+
+    def __init__(self, seconds: float) -> None:
+        self.experiment = None  # set by BenchMARL
+        self.seconds = float(seconds)
+        self.t0 = time.perf_counter()
+        self.last = self.t0
+        self.spent = False
+
+    def on_setup(self) -> None:
+        self.t0 = self.last = time.perf_counter()
+
+    def __getstate__(self) -> dict:  # pickled with the experiment: not the experiment itself
+        return {k: v for k, v in vars(self).items() if k != "experiment"}
+
+    def on_evaluation_end(self, rollouts) -> None:
+        now = time.perf_counter()
+        pace = now - self.last
+        self.last = now
+        self.spent = now - self.t0 + pace > self.seconds
+
+    def on_batch_collected(self, batch) -> None:
+        if self.spent:
+            raise BudgetSpent
+
+    # BenchMARL's other hooks (its Callback's interface; this module does not import it)
+    def on_load_state_dict(self, state_dict) -> None:
+        pass
+
+    def on_train_step(self, batch, group):
+        return None
+
+    def on_train_end(self, training_td, group) -> None:
+        pass
+
+    def on_state_dict(self, state_dict) -> None:
+        pass
+
+
+class BudgetSpent(Exception):
+    """Raised by :class:`TimeBudget` to end the collection loop."""
