@@ -3,8 +3,10 @@ iterations on the native batched env with the masks obeyed."""
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -93,24 +95,36 @@ def test_hydra_entry_point_knows_the_coopnav_tasks(tmp_path):
     assert "task: coopnav/Paper-v1" in out.stdout
 
 
-def test_training_example_writes_curve_and_paired_evaluation(tmp_path):
-    import importlib.util
-    import json
-    from pathlib import Path
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "marl"
 
+
+def _example(name: str):
+    """The module ``examples/marl/<name>.py``."""
+    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _run_training_example(argv: list[str]):
+    """``benchmarl_train.py``'s module and ``main(argv)`` (its folder on the path)."""
     pytest.importorskip("matplotlib")
-    path = Path(__file__).resolve().parents[1] / "examples/marl/benchmarl_train.py"
-    sys.path.insert(0, str(path.parent))
+    sys.path.insert(0, str(EXAMPLES))
     try:
-        spec = importlib.util.spec_from_file_location("benchmarl_train", path)
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        res = mod.main(["--task", "coopnav/LongCycle-v1", "--algorithm", "ippo",
-                        "--frames", "360", "--n-envs", "4", "--minibatch", "180",
-                        "--epochs", "1", "--eval-episodes", "2", "--test-episodes", "3",
-                        "--out", str(tmp_path)])
+        mod = _example("benchmarl_train")
+        return mod, mod.main(argv)
     finally:
-        sys.path.remove(str(path.parent))
+        sys.path.remove(str(EXAMPLES))
+
+
+def test_training_example_writes_curve_and_paired_evaluation(tmp_path):
+    import json
+
+    mod, res = _run_training_example(["--task", "coopnav/LongCycle-v1", "--algorithm", "ippo",
+                                      "--frames", "360", "--n-envs", "4",
+                                      "--minibatch", "180", "--epochs", "1",
+                                      "--eval-episodes", "2", "--test-episodes", "3",
+                                      "--out", str(tmp_path)])
     out = tmp_path / "LongCycle-v1_ippo_s0"
     data = json.loads((out / "eval.json").read_text())
     assert data == json.loads(json.dumps(res))
@@ -124,10 +138,7 @@ def test_training_example_writes_curve_and_paired_evaluation(tmp_path):
     assert "score" in data["test"] and "score_pairing" in data["greedy"]
     with pytest.raises(SystemExit):
         mod.parse(["--frames", "0"])
-    spec = importlib.util.spec_from_file_location("baselines_table",
-                                                  path.parent / "baselines_table.py")
-    tab = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tab)
+    tab = _example("baselines_table")
     rows = tab.main([str(tmp_path), "--figure", str(tmp_path / "c.png")])
     assert len(rows) == 1 and rows[0]["algorithm"] == "ippo"
     assert rows[0]["vs_greedy_pct"] == pytest.approx(data["vs_greedy"]["pct"])
@@ -137,23 +148,13 @@ def test_training_example_writes_curve_and_paired_evaluation(tmp_path):
 def test_training_example_stops_at_its_time_budget(tmp_path):
     """--minutes ends training after the iteration that spends the budget: with a budget
     shorter than one iteration, one batch (4 copies x 90 slots) of the ten asked for."""
-    import importlib.util
     import json
-    from pathlib import Path
 
-    pytest.importorskip("matplotlib")
-    path = Path(__file__).resolve().parents[1] / "examples/marl/benchmarl_train.py"
-    sys.path.insert(0, str(path.parent))
-    try:
-        spec = importlib.util.spec_from_file_location("benchmarl_train_budget", path)
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        res = mod.main(["--task", "coopnav/LongCycle-v1", "--algorithm", "mappo",
-                        "--frames", "3600", "--n-envs", "4", "--minibatch", "360",
-                        "--epochs", "1", "--eval-episodes", "1", "--test-episodes", "2",
-                        "--minutes", "0.001", "--out", str(tmp_path)])
-    finally:
-        sys.path.remove(str(path.parent))
+    _, res = _run_training_example(["--task", "coopnav/LongCycle-v1", "--algorithm", "mappo",
+                                    "--frames", "3600", "--n-envs", "4", "--minibatch", "360",
+                                    "--epochs", "1", "--eval-episodes", "1",
+                                    "--test-episodes", "2", "--minutes", "0.001",
+                                    "--out", str(tmp_path)])
     assert res["frames"] == 360 and res["minutes_budget"] == 0.001
     lines = (tmp_path / "LongCycle-v1_mappo_s0" / "curve.csv").read_text().splitlines()
     assert len(lines) == 2 and lines[1].startswith("360,")
