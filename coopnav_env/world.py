@@ -736,10 +736,9 @@ class World:
         dt = cfg.dt
         T = min(self._slot_steps, self._n_steps - self.k)
         complete = T == self._slot_steps
+        sched_surface = self.scheduled_surface() if cfg.gps.schedule != "external" else None
         if not (trusted and target is not None and surface is not None):
             target = self._check_target(target)
-            sched_surface = self.scheduled_surface() if cfg.gps.schedule != "external" \
-                else None
             surface = self._check_surface(surface if surface is not None else sched_surface)
 
         # ---- truth and odometry
