@@ -219,7 +219,7 @@ def _merge(spec: SuiteSpec, chunks: Sequence[dict[str, Any]]) -> dict[str, dict[
     return out
 
 
-def _validate(spec: SuiteSpec) -> None:
+def validate_spec(spec: SuiteSpec) -> None:
     """Build every (task, policy) once, before any work: unknown names, missing models, a
     model on seeds it was trained on or on another task's env fail here."""
     for module in spec.imports:
@@ -255,7 +255,7 @@ def run_suite(spec: SuiteSpec, out: str | Path, backend: str = "local",
     from coopnav_env.sweep import check_backend, run_chunks
 
     check_backend(backend)
-    _validate(spec)
+    validate_spec(spec)
     code_commit()  # the commit the run starts from (cached: what the files will record)
     out = Path(out)
     chunks = plan_chunks(spec)

@@ -22,6 +22,8 @@ from coopnav_env.commands.common import nonneg_int, positive_int, show_progress
 
 NAME = "suite"
 OUT_KIND = "dir-add"
+#: a folder one of these creates is removed again when the command fails leaving it empty
+OUTPUT_ARGS = ("out", "figures", "write_references")
 HELP = ("run the task suite (every reference policy on every task) in chunks on local "
         "processes or Ray, with normalized scores; resumable")
 DESCRIPTION = (HELP + ". Finished chunks are kept in OUT/chunks and not recomputed when the "
@@ -121,16 +123,28 @@ def _check_outputs(args: argparse.Namespace) -> None:
         check_output_dir(args.write_references, "--write-references", replace=False)
 
 
+def check(args: argparse.Namespace) -> None:
+    """The CLI's check phase: tasks, policies, sizes, every output (``--docs``,
+    ``--readme``, ``--figures``, ``--write-references``) and the backend, before any output
+    exists; the spec is kept on ``args`` for :func:`run`."""
+    from coopnav_env.sweep import check_backend
+
+    from ..suite import validate_spec
+
+    args.spec = _spec(args)
+    _check_outputs(args)
+    check_backend(args.backend)
+    validate_spec(args.spec)
+
+
 def run(args: argparse.Namespace) -> int:
     from coopnav_env.io import atomic_write_text
 
     from .. import suite as S
 
-    spec = _spec(args)
-    _check_outputs(args)
-    from coopnav_env.sweep import check_backend
-
-    check_backend(args.backend)
+    if getattr(args, "spec", None) is None:  # called without the CLI's check phase
+        check(args)
+    spec = args.spec
     t0 = time.perf_counter()
     results = S.run_suite(spec, args.out, backend=args.backend, workers=args.workers,
                           progress=show_progress(args), redo=args.redo)

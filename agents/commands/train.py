@@ -175,9 +175,18 @@ def prepare_from_args(args: argparse.Namespace) -> Any:
     return prepare(cfg, args.resume, origins)
 
 
-def run(args: argparse.Namespace) -> int:
-    plan = prepare_from_args(args)
+def check(args: argparse.Namespace) -> None:
+    """The CLI's check phase: :func:`prepare_from_args` (every check, nothing written yet)
+    and the ``rl`` extra; the plan is kept on ``args`` for :func:`run`."""
+    args.plan = prepare_from_args(args)
     require_extra("rl", "torch", "stable_baselines3", what="coopnav train")
+
+
+def run(args: argparse.Namespace) -> int:
+    plan = getattr(args, "plan", None)
+    if plan is None:  # called without the CLI's check phase
+        check(args)
+        plan = args.plan
     if plan.finished is not None:
         res = plan.finished
         print(f"{plan.out} holds a finished run ({res.timesteps} timesteps in "

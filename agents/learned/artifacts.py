@@ -33,7 +33,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from coopnav_env.io import atomic_write_json
+from coopnav_env.io import atomic_write_json, file_mode
 
 from ..base import PolicySpec, spec_of
 from ..evaluation import MODEL_LOADERS, register_policy, task_of
@@ -88,10 +88,12 @@ def save_model(model: Any, path: Path, meta: dict[str, Any]) -> Path:
     """Write ``model`` to the zip ``path`` and ``meta`` plus the weights' checksum to the
     JSON beside it, each atomically (the zip first). Returns the JSON's path."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    mode = file_mode(path)  # mkstemp's 0600 would outlive the rename
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".zip")
     os.close(fd)
     try:
         model.save(tmp)
+        os.chmod(tmp, mode)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
