@@ -1,18 +1,19 @@
 """A sampled mutation run with mutmut's mutation operators (``pip install mutmut==2.5.1``).
 
-    python benchmarks/mutation_sample.py [--plan core|new|all] [--seed 0] [--scale 1]
-                                         [--out mutants.jsonl]
+    python benchmarks/mutation_sample.py [--plan core|new|all] [--only PREFIX ...]
+                                         [--seed 0] [--scale 1] [--out mutants.jsonl]
 
 Copies the tree to a temporary folder, warms a numba cache there once (running every
-selected test, which also times each module's tests), then for each module of the plan
-draws mutants at random (mutmut 2's ``list_mutations`` / ``mutate``), applies one at a
-time and runs that module's tests (``pytest -x``) with a fresh copy of the warm cache:
-numba keys its cache by the source file's stamp, so only the mutated module recompiles.
-A failing or crashing run kills the mutant; a run that exceeds its timeout
-(``--timeout-factor`` times the module's tests' unmutated time, at least
-``--min-timeout`` s) counts as killed too, but is marked ``"timeout"`` so that a loaded
-machine's slowness can be told apart. Prints one JSON line per mutant and
-``SCORE killed/total``.
+selected test once: they must pass unmutated), then for each module of the plan draws
+mutants at random (mutmut 2's ``list_mutations`` / ``mutate``), applies one at a time and
+runs that module's tests (``pytest -x``) with a fresh copy of the warm cache: numba keys
+its cache by the source file's stamp, so only the mutated module recompiles. A failing
+or crashing run kills the mutant; a run past ``--timeout`` seconds counts as killed too,
+but is marked ``"timeout"`` (on a loaded machine, look at those again). Prints one JSON
+line per mutant and ``SCORE killed/total``. ``--only`` keeps the modules whose path
+starts with one of the prefixes (the draws of the others are still made, so a module's
+mutants are the same with or without it): two processes over disjoint ``--only`` sets,
+each in its own tree, split a sample over two cores.
 
 Plans: :data:`PLAN` (``core``: the estimators, the world, the env, the heuristics) and
 :data:`PLAN_NEW` (``new``: the planner, the observation spec, the tasks, training and
@@ -57,26 +58,34 @@ PLAN = {
     "agents/schedules.py": (3, ["tests/test_agents.py"]),
 }
 #: the newer modules: the planner, the observation spec, the tasks, training and
-#: distillation, model loading
+#: distillation, model loading (each with the tests that exercise it, fast ones first)
+_PLANNER_TESTS = ["tests/test_planner_surfacing_diagnostic.py", "tests/test_tasks.py",
+                  "tests/test_learned_schedulers.py::test_advice_candidates_are_the_planners_"
+                  "choice_set",
+                  "tests/test_learned_schedulers.py::test_planner_start_values_agree_with_its_"
+                  "choice",
+                  "tests/test_learned_schedulers.py::test_surfacing_is_taught_only_where_the_"
+                  "planner_weighs_it"]
+_OBS_TESTS = ["tests/test_robustness.py::test_observation_spec_names_the_known_features_agents"
+              "_and_vehicles", "tests/test_tasks.py", "tests/test_env_behaviour.py"]
+_TASK_TESTS = ["tests/test_tasks.py", "tests/test_robustness.py::test_registered_ids_refuse_a_"
+               "task_that_contradicts_them"]
 _TRAIN_TESTS = ["tests/test_train_config.py", "tests/test_learned_schedulers.py",
                 "--deselect", "tests/test_train_config.py::"
                 "test_random_bad_train_inputs_give_one_line_and_leave_nothing"]
 _MODEL_TESTS = ["tests/test_model_files.py", "tests/test_robustness_commands.py",
-                "tests/test_learned_schedulers.py"]
+                "tests/test_learned_schedulers.py::test_shipped_models_load_and_record_their_"
+                "training"]
 PLAN_NEW = {
-    "agents/planner.py": (10, ["tests/test_tasks.py", "tests/test_planner_surfacing_diagnostic.py",
-                               "tests/test_batch_independence.py",
-                               "tests/test_learned_schedulers.py"]),
-    "agents/decisions.py": (4, ["tests/test_tasks.py", "tests/test_planner_surfacing_diagnostic.py",
-                                "tests/test_learned_schedulers.py"]),
-    "coopnav_env/observation.py": (10, ["tests/test_env_behaviour.py", "tests/test_tasks.py",
-                                        "tests/test_robustness.py", "tests/test_agents.py"]),
-    "coopnav_env/tasks/__init__.py": (7, ["tests/test_tasks.py", "tests/test_robustness.py"]),
-    "coopnav_env/tasks/_common.py": (2, ["tests/test_tasks.py"]),
-    "coopnav_env/tasks/spread.py": (1, ["tests/test_tasks.py"]),
-    "coopnav_env/tasks/heterogeneous.py": (1, ["tests/test_tasks.py"]),
-    "coopnav_env/tasks/large_team.py": (1, ["tests/test_tasks.py"]),
-    "coopnav_env/tasks/long_cycle.py": (1, ["tests/test_tasks.py"]),
+    "agents/planner.py": (10, _PLANNER_TESTS),
+    "agents/decisions.py": (4, _PLANNER_TESTS),
+    "coopnav_env/observation.py": (10, _OBS_TESTS),
+    "coopnav_env/tasks/__init__.py": (7, _TASK_TESTS),
+    "coopnav_env/tasks/_common.py": (2, _TASK_TESTS),
+    "coopnav_env/tasks/spread.py": (1, _TASK_TESTS),
+    "coopnav_env/tasks/heterogeneous.py": (1, _TASK_TESTS),
+    "coopnav_env/tasks/large_team.py": (1, _TASK_TESTS),
+    "coopnav_env/tasks/long_cycle.py": (1, _TASK_TESTS),
     "agents/learned/schema.py": (5, _TRAIN_TESTS),
     "agents/learned/config.py": (5, _TRAIN_TESTS),
     "agents/learned/config_files.py": (2, _TRAIN_TESTS),
@@ -103,29 +112,37 @@ def main() -> None:
 
     p = argparse.ArgumentParser()
     p.add_argument("--plan", choices=tuple(PLANS), default="core")
+    p.add_argument("--only", nargs="+", default=None, metavar="PREFIX",
+                   help="mutate only the plan's modules whose path starts with one of these")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scale", type=float, default=1.0, help="multiply the sample sizes")
-    p.add_argument("--timeout-factor", type=float, default=4.0,
-                   help="a mutant's timeout: this times its tests' unmutated time")
-    p.add_argument("--min-timeout", type=float, default=120.0, help="seconds")
+    p.add_argument("--timeout", type=float, default=900.0, help="seconds per mutant")
     p.add_argument("--out", default=None, help="also write the JSON lines here")
     args = p.parse_args()
     plan = PLANS[args.plan]
+    mine = [m for m in plan if args.only is None or m.startswith(tuple(args.only))]
+    if not mine:
+        sys.exit(f"--only {' '.join(args.only)}: no module of the plan matches")
     work = Path(tempfile.mkdtemp(prefix="coopnav-mut-"))
     tree = work / "tree"
     shutil.copytree(ROOT, tree, ignore=shutil.ignore_patterns(".git", "__pycache__", "results",
                                                               "runs", "mutants*"))
     warm = str(work / "numba-warm")
-    baseline: dict[tuple[str, ...], float] = {}  # a module's tests -> unmutated seconds
-    for tests in dict.fromkeys(tuple(t) for _, t in plan.values()):
-        t0 = time.time()
-        base = _pytest(tree, list(tests), warm, 3600)
-        if base.returncode:
-            sys.exit(f"the tests fail without mutants ({' '.join(tests)}):\n"
-                     f"{base.stdout[-2000:]}")
-        baseline[tests] = time.time() - t0
-        print(json.dumps({"baseline": list(tests), "seconds": round(baseline[tests])}),
-              flush=True)
+    every: list[str] = []
+    skip: list[str] = []
+    for m in mine:  # the union of the modules' tests, in the plan's order
+        tests = plan[m][1]
+        for i, t in enumerate(tests):
+            if i and tests[i - 1] == "--deselect":
+                skip += [] if t in skip else ["--deselect", t]
+            elif t != "--deselect" and t not in every:
+                every.append(t)
+    every += skip
+    t0 = time.time()
+    base = _pytest(tree, every, warm, 4 * 3600)
+    if base.returncode:
+        sys.exit(f"the tests fail without mutants:\n{base.stdout[-2000:]}")
+    print(json.dumps({"baseline": every, "seconds": round(time.time() - t0)}), flush=True)
     rng = random.Random(args.seed)
     out = open(args.out, "w") if args.out else None
     killed = total = 0
@@ -133,8 +150,10 @@ def main() -> None:
         f = tree / path
         src = f.read_text()
         muts = list_mutations(Context(source=src, filename=path, dict_synonyms=[]))
-        limit = max(args.min_timeout, args.timeout_factor * baseline[tuple(tests)])
-        for mid in rng.sample(muts, min(len(muts), max(1, round(k * args.scale)))):
+        drawn = rng.sample(muts, min(len(muts), max(1, round(k * args.scale))))
+        if path not in mine:
+            continue
+        for mid in drawn:
             new, _ = mutate(Context(source=src, filename=path, dict_synonyms=[],
                                     mutation_id=mid))
             diff = [ln for ln in difflib.unified_diff(src.splitlines(), new.splitlines(),
@@ -146,7 +165,7 @@ def main() -> None:
             shutil.copytree(warm, cache)
             t0 = time.time()
             try:
-                r = _pytest(tree, tests, cache, limit)
+                r = _pytest(tree, tests, cache, args.timeout)
                 dead = r.returncode != 0
                 why = next((ln for ln in r.stdout.splitlines() if ln.startswith("FAILED")),
                            f"rc={r.returncode}")

@@ -373,7 +373,7 @@ def bad_train_inputs(draw):
     return argv, text, expect
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[
+@settings(max_examples=500, deadline=None, suppress_health_check=[
     HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(case=bad_train_inputs())
 def test_random_bad_train_inputs_give_one_line_and_leave_nothing(case, tmp_path_factory,
