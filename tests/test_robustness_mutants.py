@@ -1,0 +1,71 @@
+"""Behaviour of the newer modules that the mutation sample found untested.
+
+Each test pins down what a plausible slip in the planner, the observation spec, the tasks,
+training and model loading would change (``benchmarks/mutation_sample.py --plan new``),
+through public entry points only.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from agents.learned.config import TrainConfig
+from agents.learned.config_files import read_config_file
+from agents.learned.schema import metas
+from agents.planner import LookaheadPlanner
+from coopnav_env.env import Core, make_env_config
+from coopnav_env.tasks import get_task
+
+TASK = "coopnav/Spread-v1"
+
+
+# ---------------------------------------------------------------------- training configs
+def test_an_unknown_key_lists_every_allowed_key_sorted(tmp_path):
+    p = tmp_path / "cfg.toml"
+    p.write_text(f'task = "{TASK}"\n[central]\ntimesteps = 10\nlearning_rat = 0.1\nseeed = 2\n')
+    with pytest.raises(ValueError) as e:
+        read_config_file(p, "central", None, TASK)
+    msg = str(e.value)
+    allowed = sorted(n for n, m in metas(TrainConfig).items() if m.toml)
+    assert f"[central]: unknown keys learning_rat, seeed; allowed: {', '.join(allowed)}" in msg
+    assert re.search(r"allowed: (\w+, )+\w+$", msg), msg
+
+
+# ---------------------------------------------------------------------- the planner
+def _core(task_id: str, copies: int = 3, seed: int = 5) -> Core:
+    t = get_task(task_id)
+    cfg = make_env_config(task=task_id, mission_time=t.observation_time * 40)
+    core = Core(cfg, copies)
+    core.reset([np.random.SeedSequence(seed + b) for b in range(copies)])
+    return core
+
+
+@pytest.mark.parametrize("task_id", ["coopnav/Spread-v1", "coopnav/Paper-v1"])
+def test_staged_search_pairs_each_start_with_the_best_other_target(task_id):
+    """``search="staged"``: a surfacing start goes with the best-ranked range target of the
+    no-event comparison other than the FAUV that starts (it is about to leave depth)."""
+    core = _core(task_id)
+    pl = LookaheadPlanner(core.config, samples=2, seed=1, search="staged")
+    n = core.config.n_fauvs
+    for _ in range(39):  # until a slot where events are weighed
+        a = pl.act(core.belief_view())
+        d = pl.last_decision()
+        assert a.shape == (3, 1 + n) and np.all((0 <= a[:, 0]) & (a[:, 0] <= n))
+        starts = np.nonzero(d.stage == 1)[0]
+        if set(d.start[starts].tolist()) > {0}:
+            break
+        core.step(a[:, 0], a[:, 1:] == 1)
+    else:
+        pytest.fail("no surfacing start was weighed in 39 slots")
+    for c in starts:
+        mine = np.nonzero((d.copy == d.copy[c]) & (d.stage == 0))[0]
+        ranked = d.target[mine][np.lexsort((np.arange(len(mine)), d.score[mine]))]
+        others = [t for t in ranked.tolist() if t != d.start[c]]
+        assert d.target[c] == (others[0] if others else ranked[0]), (c, ranked, d.start[c])
+    # a copy that weighed starts chose the lowest score among them
+    for b in sorted(set(d.copy[starts].tolist())):
+        mine = starts[d.copy[starts] == b]
+        assert d.chosen[b] in mine and d.score[d.chosen[b]] == d.score[mine].min()
