@@ -69,3 +69,22 @@ def test_staged_search_pairs_each_start_with_the_best_other_target(task_id):
     for b in sorted(set(d.copy[starts].tolist())):
         mine = starts[d.copy[starts] == b]
         assert d.chosen[b] in mine and d.score[d.chosen[b]] == d.score[mine].min()
+
+
+def test_imagined_futures_draw_the_gyro_biases_of_the_scenarios_prior():
+    """The same beliefs under a prior with a small gyro-bias spread (0.05 rad/s) and
+    without one: the imagined futures differ, so the candidates' scores do."""
+    def decide(std):
+        cfg = make_env_config(task="coopnav/Spread-v1", mission_time=200.0,
+                              odometry__gyro_bias_std=std)
+        core = Core(cfg, 2)
+        core.reset([np.random.SeedSequence(5 + b) for b in range(2)])
+        pl = LookaheadPlanner(cfg, samples=2, seed=1)
+        pl.act(core.belief_view())
+        return core.belief_view(), pl.last_decision()
+
+    (v0, d0), (v1, d1) = decide(0.0), decide(0.05)
+    np.testing.assert_array_equal(v0.mean, v1.mean)  # the same beliefs at the start
+    np.testing.assert_array_equal(v0.cov, v1.cov)
+    assert np.all(np.isfinite(d1.score)) and not np.array_equal(d0.score, d1.score)
+    assert np.array_equal(decide(0.05)[1].score, d1.score)  # and it is the seeds' draw
