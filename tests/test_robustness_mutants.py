@@ -88,3 +88,23 @@ def test_imagined_futures_draw_the_gyro_biases_of_the_scenarios_prior():
     np.testing.assert_array_equal(v0.cov, v1.cov)
     assert np.all(np.isfinite(d1.score)) and not np.array_equal(d0.score, d1.score)
     assert np.array_equal(decide(0.05)[1].score, d1.score)  # and it is the seeds' draw
+
+
+def test_the_planner_counts_the_slots_it_imagines():
+    core = _core("coopnav/Paper-v1", copies=2)
+    pl = LookaheadPlanner(core.config, samples=3, seed=0)
+    total = 0
+    for _ in range(3):
+        a = pl.act(core.belief_view())
+        total += 3 * int(pl.last_decision().horizon.sum())  # slots x samples per candidate
+        assert pl.simulated_slots == total > 0
+        core.step(a[:, 0], a[:, 1:] == 1)
+
+
+@pytest.mark.parametrize("kw,flag", [({"samples": 0}, "samples"), ({"targets": 0}, "targets"),
+                                     ({"horizon": 0}, "horizon"), ({"seed": -1}, "seed"),
+                                     ({"surface_stride": 0}, "surface_stride"),
+                                     ({"range_horizon": 0}, "range_horizon")])
+def test_planner_arguments_are_checked_by_name(kw, flag):
+    with pytest.raises(ValueError, match=rf"^{flag}\b"):
+        LookaheadPlanner(make_env_config(task="coopnav/Paper-v1"), **kw)
