@@ -13,7 +13,9 @@ but is marked ``"timeout"`` (on a loaded machine, look at those again). Prints o
 line per mutant and ``SCORE killed/total``. ``--only`` keeps the modules whose path
 starts with one of the prefixes (the draws of the others are still made, so a module's
 mutants are the same with or without it): two processes over disjoint ``--only`` sets,
-each in its own tree, split a sample over two cores.
+each in its own tree, split a sample over two cores. ``--replay FILE`` applies again only
+the surviving mutants of an earlier run's JSON lines (the same file, line and index), with
+the plan's tests as they are now: to check the tests written against them.
 
 Plans: :data:`PLAN` (``core``: the estimators, the world, the env, the heuristics) and
 :data:`PLAN_NEW` (``new``: the planner, the observation spec, the tasks, training and
@@ -59,7 +61,8 @@ PLAN = {
 }
 #: the newer modules: the planner, the observation spec, the tasks, training and
 #: distillation, model loading (each with the tests that exercise it, fast ones first)
-_PLANNER_TESTS = ["tests/test_planner_surfacing_diagnostic.py", "tests/test_tasks.py",
+_PLANNER_TESTS = ["tests/test_planner_surfacing_diagnostic.py", "tests/test_robustness_mutants.py",
+                  "tests/test_tasks.py",
                   "tests/test_learned_schedulers.py::test_advice_candidates_are_the_planners_"
                   "choice_set",
                   "tests/test_learned_schedulers.py::test_planner_start_values_agree_with_its_"
@@ -67,13 +70,16 @@ _PLANNER_TESTS = ["tests/test_planner_surfacing_diagnostic.py", "tests/test_task
                   "tests/test_learned_schedulers.py::test_surfacing_is_taught_only_where_the_"
                   "planner_weighs_it"]
 _OBS_TESTS = ["tests/test_robustness.py::test_observation_spec_names_the_known_features_agents"
-              "_and_vehicles", "tests/test_tasks.py", "tests/test_env_behaviour.py"]
+              "_and_vehicles", "tests/test_robustness_mutants.py", "tests/test_tasks.py",
+              "tests/test_env_behaviour.py"]
 _TASK_TESTS = ["tests/test_tasks.py", "tests/test_robustness.py::test_registered_ids_refuse_a_"
-               "task_that_contradicts_them"]
-_TRAIN_TESTS = ["tests/test_train_config.py", "tests/test_learned_schedulers.py",
+               "task_that_contradicts_them", "tests/test_robustness_mutants.py"]
+_TRAIN_TESTS = ["tests/test_train_config.py", "tests/test_robustness_mutants.py",
+                "tests/test_learned_schedulers.py",
                 "--deselect", "tests/test_train_config.py::"
                 "test_random_bad_train_inputs_give_one_line_and_leave_nothing"]
 _MODEL_TESTS = ["tests/test_model_files.py", "tests/test_robustness_commands.py",
+                "tests/test_robustness_mutants.py",
                 "tests/test_learned_schedulers.py::test_shipped_models_load_and_record_their_"
                 "training"]
 PLAN_NEW = {
@@ -118,8 +124,15 @@ def main() -> None:
     p.add_argument("--scale", type=float, default=1.0, help="multiply the sample sizes")
     p.add_argument("--timeout", type=float, default=900.0, help="seconds per mutant")
     p.add_argument("--out", default=None, help="also write the JSON lines here")
+    p.add_argument("--replay", default=None, metavar="FILE",
+                   help="re-run only the surviving mutants of these JSON lines")
     args = p.parse_args()
     plan = PLANS[args.plan]
+    replay = None
+    if args.replay:
+        rows = [json.loads(ln) for ln in open(args.replay) if ln.startswith('{"file"')]
+        replay = {(r["file"], r["line"], r["index"]) for r in rows if not r["killed"]}
+        args.only = sorted({f for f, _, _ in replay}) or ["-"]
     mine = [m for m in plan if args.only is None or m.startswith(tuple(args.only))]
     if not mine:
         sys.exit(f"--only {' '.join(args.only)}: no module of the plan matches")
@@ -151,6 +164,8 @@ def main() -> None:
         src = f.read_text()
         muts = list_mutations(Context(source=src, filename=path, dict_synonyms=[]))
         drawn = rng.sample(muts, min(len(muts), max(1, round(k * args.scale))))
+        if replay is not None:
+            drawn = [m for m in muts if (path, m.line_number, m.index) in replay]
         if path not in mine:
             continue
         for mid in drawn:
