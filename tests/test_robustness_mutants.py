@@ -108,3 +108,23 @@ def test_the_planner_counts_the_slots_it_imagines():
 def test_planner_arguments_are_checked_by_name(kw, flag):
     with pytest.raises(ValueError, match=rf"^{flag}\b"):
         LookaheadPlanner(make_env_config(task="coopnav/Paper-v1"), **kw)
+
+
+# ---------------------------------------------------------------------- the observation spec
+UNITS = {"position_std": "m", "heading_std": "rad", "cov_sx": "m", "cov_sy": "m", "cov_rho": "",
+         "report_sx": "m", "report_sy": "m", "report_rho": "", "time_since_fix": "s",
+         "time_since_range": "s", "time_since_contact": "s", "last_range": "m", "rel_x": "m",
+         "rel_y": "m", "p_deliver": "", "surfaced": "flag", "in_transit": "flag",
+         "time_remaining": "s", "budget_remaining": "veh-s"}
+
+
+@pytest.mark.parametrize("task_id", ["coopnav/Spread-v1", None])
+def test_every_feature_has_the_unit_of_its_quantity(task_id):
+    spec = make_env_config(**({"task": task_id} if task_id else {})).obs_spec
+    for f in spec.to_dict()["features"]:
+        assert f["unit"] == UNITS[f["name"].rsplit(".", 1)[-1]], f
+    if task_id:  # the docs table: a probability and a correlation are unitless numbers
+        table = spec.describe()
+        assert "| `cauv.fauv_1.p_deliver` | 1 | 0 | 1 | expected delivery" in table
+        assert "| `cauv.cov_rho` | 1 | -1 | 1 | own position correlation" in table
+        assert "| `cauv.fauv_1.rel_x` | " in table and " m | -10 | 10 | " in table
