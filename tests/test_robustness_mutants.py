@@ -125,6 +125,8 @@ def test_every_feature_has_the_unit_of_its_quantity(task_id):
         assert f["unit"] == UNITS[f["name"].rsplit(".", 1)[-1]], f
     if task_id:  # the docs table: a probability and a correlation are unitless numbers
         table = spec.describe()
+        assert table.splitlines()[:2] == ["| name | scale | min | max | meaning |",
+                                          "|---|---|---|---|---|"]  # a Markdown table
         assert "| `cauv.fauv_1.p_deliver` | 1 | 0 | 1 | expected delivery" in table
         assert "| `cauv.cov_rho` | 1 | -1 | 1 | own position correlation" in table
         assert "| `cauv.fauv_1.rel_x` | " in table and " m | -10 | 10 | " in table
