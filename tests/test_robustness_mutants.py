@@ -7,6 +7,7 @@ through public entry points only.
 
 from __future__ import annotations
 
+import json
 import re
 
 import numpy as np
@@ -16,7 +17,9 @@ from agents.learned.config import TrainConfig
 from agents.learned.config_files import read_config_file
 from agents.learned.schema import metas
 from agents.planner import LookaheadPlanner
+from coopnav_env.cli import main as cli_main
 from coopnav_env.env import Core, make_env_config
+from coopnav_env.observation import make_spec
 from coopnav_env.tasks import get_task
 
 TASK = "coopnav/Spread-v1"
@@ -130,3 +133,39 @@ def test_every_feature_has_the_unit_of_its_quantity(task_id):
         assert "| `cauv.fauv_1.p_deliver` | 1 | 0 | 1 | expected delivery" in table
         assert "| `cauv.cov_rho` | 1 | -1 | 1 | own position correlation" in table
         assert "| `cauv.fauv_1.rel_x` | " in table and " m | -10 | 10 | " in table
+
+
+def test_the_observation_spec_as_a_dict_holds_every_bound_and_scale():
+    spec = make_env_config(task="coopnav/Spread-v1").obs_spec
+    d = spec.to_dict()
+    assert (d["version"], d["n_fauvs"], d["dim"]) == ("v1", 3, spec.dim)
+    feats = d["features"]
+    assert [f["name"] for f in feats] == [f.name for f in spec.features]
+    for key in ("low", "high", "scale", "offset"):
+        assert [f[key] for f in feats] == [getattr(f, key) for f in spec.features], key
+    np.testing.assert_array_equal([f["low"] for f in feats], spec.low)
+    np.testing.assert_array_equal([f["high"] for f in feats], spec.high)
+
+
+@pytest.mark.parametrize("version", ["v2", "V1", ""])
+def test_an_unknown_observation_version_names_the_versions(version):
+    with pytest.raises(ValueError, match=rf"observation version must be one of v0, v1, "
+                                         rf"got '{version}'$"):
+        make_spec(version, 3, 10, 100.0)
+
+
+# ---------------------------------------------------------------------- distillation
+def test_a_distillation_checkpoint_records_its_iteration_and_times(tmp_path):
+    out = tmp_path / "d"
+    code = cli_main(["train", "--task", TASK, "--method", "distill", "--out", str(out),
+                     "--seed", "5", "--n-envs", "2", "--mission-time", "50",
+                     "--distill-first-episodes", "1", "--distill-iterations", "1",
+                     "--distill-episodes", "1", "--distill-epochs", "1", "--quiet"])
+    assert code == 0
+    states = [json.loads(p.read_text()) for p in sorted((out / "checkpoints").glob("*.json"))]
+    assert [s["num_timesteps"] for s in states] == [10, 20]  # 2 copies x 5 slots per batch
+    meta = json.loads((out / "model.json").read_text())
+    for s, it in zip(states, meta["distill"]["iterations"]):
+        assert s["iteration"] == it and s["episode_batches"] >= 1
+        assert 0 < s["cpu_seconds"] <= meta["cpu_seconds"] and 0 < s["wall_seconds"]
+    assert states[0]["cpu_seconds"] <= states[1]["cpu_seconds"]
