@@ -126,8 +126,13 @@ def main() -> None:
     p.add_argument("--out", default=None, help="also write the JSON lines here")
     p.add_argument("--replay", default=None, metavar="FILE",
                    help="re-run only the surviving mutants of these JSON lines")
+    p.add_argument("--tests", nargs="+", default=None, metavar="PYTEST_ARG",
+                   help="run these tests for every module instead of the plan's (with "
+                        "--replay: whether the tests written against the survivors kill them)")
     args = p.parse_args()
     plan = PLANS[args.plan]
+    if args.tests:
+        plan = {m: (k, list(args.tests)) for m, (k, _) in plan.items()}
     replay = None
     if args.replay:
         rows = [json.loads(ln) for ln in open(args.replay) if ln.startswith('{"file"')]
