@@ -206,3 +206,22 @@ def test_a_task_without_scales_of_its_own_observes_at_the_v0_scales():
     assert (t.pos_scale, t.time_scale, t.range_scale) == (POS_SCALE, TIME_SCALE, RANGE_SCALE)
     assert (t.observation, t.estimator, t.surfacing_budget) == ("v1", "alg2", math.inf)
     assert (t.reward_mode, t.team_reward, t.surfacing_cost) == ("error", False, 0.0)
+
+
+@pytest.mark.parametrize("task_id", [t.id for t in suite_tasks()])
+def test_every_task_cites_its_sources(task_id):
+    t = get_task(task_id)
+    assert t.sources and all(isinstance(s, str) and len(s) > 20 for s in t.sources), t.sources
+    assert len(set(t.sources)) == len(t.sources)
+
+
+def test_spread_is_the_scenario_its_description_states():
+    """A v1 task is frozen: its scenario is what its description and docstring say."""
+    t = get_task("coopnav/Spread-v1")
+    spacing, r50 = map(float, re.search(r"lanes (\d+) m apart.*50 % at (\d+) m",
+                                        t.description).groups())
+    sc = t.scenario
+    assert (sc.mission.kind, sc.mission.spacing, sc.acoustic.range50) == ("lanes", spacing, r50)
+    assert (sc.duration, sc.observation_time, sc.n_auvs) == (1800.0, 10.0, 4)
+    assert (sc.mission.speed, sc.acoustic.range_width, sc.gps.acquisition_time) == \
+        (1.5, 100.0, 30.0)
