@@ -225,3 +225,39 @@ def test_spread_is_the_scenario_its_description_states():
     assert (sc.duration, sc.observation_time, sc.n_auvs) == (1800.0, 10.0, 4)
     assert (sc.mission.speed, sc.acoustic.range_width, sc.gps.acquisition_time) == \
         (1.5, 100.0, 30.0)
+
+
+def test_every_training_progress_bar_ends_full(tmp_path, monkeypatch):
+    """The warm start's and the distillation's bars count slots: each one's updates add up
+    to the total it announced."""
+    import coopnav_env.runner as runner
+    from agents.learned.run import train
+
+    bars = []
+
+    class Bar:
+        def __init__(self, total, desc, enabled):
+            self.total, self.desc, self.done = total, desc, 0
+            bars.append(self)
+
+        def update(self, n=1):
+            self.done += n
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(runner, "progress_bar", Bar)
+    base = dict(estimator="prediction", n_envs=2, n_steps=10, n_epochs=1, surfacing_budget=40.0,
+                env_kwargs={"mission_time": 50.0}, checkpoint_every=20)
+    train(TrainConfig(timesteps=20, out=str(tmp_path / "ppo"), warm_start="greedy",
+                      warm_start_episodes=2, warm_start_epochs=1, **base), progress=True)
+    train(TrainConfig(timesteps=0, out=str(tmp_path / "distill"), method="distill",
+                      distill_teacher="greedy", distill_first_episodes=1, distill_iterations=1,
+                      distill_episodes=1, distill_epochs=1, **base), progress=True)
+    kinds = {b.desc.split(" (")[0] for b in bars}
+    assert {"warm start", "distill"} <= kinds, [b.desc for b in bars]
+    for b in bars:
+        assert b.total > 0 and b.done == b.total, (b.desc, b.done, b.total)
+    warm = next(b for b in bars if b.desc.startswith("warm start"))
+    slots = make_env_config(mission_time=50.0).max_steps
+    assert warm.total == 2 * slots * 2  # episodes x slots x copies
