@@ -261,3 +261,22 @@ def test_every_training_progress_bar_ends_full(tmp_path, monkeypatch):
     warm = next(b for b in bars if b.desc.startswith("warm start"))
     slots = make_env_config(mission_time=50.0).max_steps
     assert warm.total == 2 * slots * 2  # episodes x slots x copies
+
+
+#: the v1 tasks' episode length, slot and team, as their docstrings state them
+V1_TASKS = {"Paper": (600.0, 5.0, 4), "LongCycle": (1800.0, 20.0, 4),
+            "Spread": (1800.0, 10.0, 4), "Heterogeneous": (1800.0, 10.0, 4),
+            "LargeTeam": (1800.0, 10.0, 8), "DeepSurfacing": (3600.0, 20.0, 4)}
+
+
+@pytest.mark.parametrize("name", sorted(V1_TASKS))
+def test_a_v1_task_is_the_mission_its_docstring_states(name):
+    import importlib
+
+    t = get_task(f"coopnav/{name}-v1")
+    duration, slot, team = V1_TASKS[name]
+    sc = t.scenario
+    assert (sc.duration, sc.observation_time, sc.n_auvs) == (duration, slot, team)
+    module = re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
+    doc = importlib.import_module(f"coopnav_env.tasks.{module}").__doc__
+    assert f"{duration:,.0f} s" in doc and f"{slot:.0f} s" in doc, (name, doc)
