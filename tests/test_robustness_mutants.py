@@ -280,3 +280,26 @@ def test_a_v1_task_is_the_mission_its_docstring_states(name):
     module = re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
     doc = importlib.import_module(f"coopnav_env.tasks.{module}").__doc__
     assert f"{duration:,.0f} s" in doc and f"{slot:.0f} s" in doc, (name, doc)
+
+
+def test_a_resumed_run_logs_into_a_new_segment(tmp_path):
+    """An interrupted run resumed from its checkpoint keeps the first segment's logs and
+    writes its own beside them."""
+    from agents.learned.run import train
+
+    out = tmp_path / "run"
+    cfg = dict(estimator="prediction", n_envs=2, n_steps=10, n_epochs=1, surfacing_budget=40.0,
+               env_kwargs={"mission_time": 50.0}, checkpoint_every=20, out=str(out))
+    train(TrainConfig(timesteps=40, **cfg), progress=False)
+    first = {p.relative_to(out): p.read_bytes() for p in (out / "logs").rglob("*")
+             if p.is_file()}
+    assert {p.parts[1] for p in first} == {"segment_00"}
+    for p in [out / "model.zip", out / "model.json",
+              *sorted((out / "checkpoints").glob("step_0000000040.*"))]:
+        p.unlink()  # as if stopped after the first checkpoint
+    res = train(TrainConfig(timesteps=40, **cfg), resume=True, progress=False)
+    assert res.resumed_from is not None and (out / "model.zip").is_file()
+    segs = sorted(p.name for p in (out / "logs").iterdir())
+    assert segs == ["segment_00", "segment_01"]
+    assert {p: (out / p).read_bytes() for p in first} == first
+    assert any((out / "logs" / "segment_01").iterdir())
