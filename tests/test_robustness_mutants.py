@@ -303,3 +303,18 @@ def test_a_resumed_run_logs_into_a_new_segment(tmp_path):
     assert segs == ["segment_00", "segment_01"]
     assert {p: (out / p).read_bytes() for p in first} == first
     assert any((out / "logs" / "segment_01").iterdir())
+
+
+# ---------------------------------------------------------------------- model loading
+def test_a_models_env_arguments_keep_its_budget():
+    from agents.learned.artifacts import env_arguments_of, model_meta, pretrained_path
+
+    meta = model_meta(pretrained_path("coopnav/Spread-v1"))
+    kw = env_arguments_of(meta)
+    assert kw["surfacing_budget"] == meta["env_arguments"]["surfacing_budget"] < math.inf
+    assert kw["task"] == "coopnav/Spread-v1"
+    fig8 = env_arguments_of({"env_arguments": {"surfacing_budget": "fig8"}})
+    assert 0 < fig8["surfacing_budget"] < math.inf  # the marker resolved in the v0 env
+    assert env_arguments_of({"env_arguments": {}})["surfacing_budget"] == math.inf
+    assert env_arguments_of({"env_arguments": {"surfacing_budget": "Infinity"}})[
+        "surfacing_budget"] == math.inf
