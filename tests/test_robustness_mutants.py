@@ -318,3 +318,24 @@ def test_a_models_env_arguments_keep_its_budget():
     assert env_arguments_of({"env_arguments": {}})["surfacing_budget"] == math.inf
     assert env_arguments_of({"env_arguments": {"surfacing_budget": "Infinity"}})[
         "surfacing_budget"] == math.inf
+
+
+@pytest.mark.parametrize("shape,words", [((), "the model reads ? input features; this env "
+                                                "gives"),
+                                         ((7,), "the model reads 7 input features; this env "
+                                                "gives")])
+def test_a_model_of_another_input_size_is_named(shape, words):
+    from types import SimpleNamespace
+
+    from agents.learned.policy import ModelPolicy
+
+    n = 3
+    model = SimpleNamespace(action_space=SimpleNamespace(nvec=[n + 1] + [2] * n),
+                            observation_space=SimpleNamespace(shape=shape))
+    with pytest.raises(ValueError, match=re.escape(words)) as e:
+        ModelPolicy(model, {"task": TASK})
+    assert "the model belongs to another env" in str(e.value)
+    model.action_space.nvec = [n + 1] + [2] * (n + 1)
+    with pytest.raises(ValueError, match=r"the model's action space \[4, 2, 2, 2, 2\] does not "
+                                         r"fit the env \(MultiDiscrete\(\[4, 2, 2, 2\]\)"):
+        ModelPolicy(model, {"task": TASK})
