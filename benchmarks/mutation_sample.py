@@ -73,7 +73,8 @@ _OBS_TESTS = ["tests/test_robustness.py::test_observation_spec_names_the_known_f
               "_and_vehicles", "tests/test_robustness_mutants.py", "tests/test_tasks.py",
               "tests/test_env_behaviour.py"]
 _TASK_TESTS = ["tests/test_tasks.py", "tests/test_robustness.py::test_registered_ids_refuse_a_"
-               "task_that_contradicts_them", "tests/test_robustness_mutants.py"]
+               "task_that_contradicts_them", "tests/test_robustness_mutants.py",
+               "tests/test_model_files.py"]  # the shipped models' layout: the tasks' scales
 _TRAIN_TESTS = ["tests/test_train_config.py", "tests/test_robustness_mutants.py",
                 "tests/test_learned_schedulers.py",
                 "--deselect", "tests/test_train_config.py::"
