@@ -143,14 +143,15 @@ def _table1_csv(algos: dict) -> str:
 
 def format_table1(result: dict) -> str:
     """The Table I printout: measured beside the paper."""
+    w = max([38, *(len(LABELS.get(n, n)) for n in result["algorithms"])])  # the widest label
     lines = [f"Table I ({result['runs']} runs, 300 s, observation time 5 s, no GPS): "
              "CAUV mean Euclidean error (eq. 7)",
-             f"{'algorithm':38s} {'mean (m)':>9s} {'variance':>9s} {'paper mean':>11s} "
+             f"{'algorithm':{w}s} {'mean (m)':>9s} {'variance':>9s} {'paper mean':>11s} "
              f"{'paper var':>10s}"]
     for n, s in result["algorithms"].items():
         pm = "" if s["paper_mean_error_m"] is None else f"{s['paper_mean_error_m']:.1f}"
         pv = "" if s["paper_variance"] is None else f"{s['paper_variance']:.1f}"
-        lines.append(f"{LABELS.get(n, n):38s} {s['mean_error_m']:9.2f} {s['variance']:9.2f} "
+        lines.append(f"{LABELS.get(n, n):{w}s} {s['mean_error_m']:9.2f} {s['variance']:9.2f} "
                      f"{pm:>11s} {pv:>10s}")
     return "\n".join(lines)
 
