@@ -17,11 +17,6 @@ from coopnav_env.tasks import get_task, suite_tasks, task_references
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ("coopnav/Paper-v1", "coopnav/Spread-v1")
-#: Policies whose episodes today depend on the batch they run in (Fig. 8 draws every
-#: copy's FAUV from one generator; the planner and the privileged reference draw their
-#: imagined futures batch by batch): identical across backends for one chunking, not
-#: across chunkings. Once they are batch-independent this set is empty.
-BATCH_DEPENDENT = {"fig8", "planner", "privileged"}
 
 
 def tiny(chunk: int, **kw) -> SuiteSpec:
@@ -60,13 +55,15 @@ def test_chunks_cover_every_task_policy_and_episode_once():
 
 
 def test_any_chunking_gives_the_same_episodes(local_runs):
+    """One chunk of 3 episodes in a batch of 3 on one worker, or 3 chunks of one episode
+    on two workers: bit-identical episodes for every reference policy (the search
+    policies included: their imagined futures are keyed per episode, not per batch)."""
     a, b = per_episode(local_runs / "one"), per_episode(local_runs / "three")
-    assert set(a) == {(t, n) for t in TINY for n in REFERENCE_POLICIES}
+    assert set(a) == set(b) == {(t, n) for t in TINY for n in REFERENCE_POLICIES}
     for key in a:
         assert len(a[key]["cauv_error_m"]) == 3
         assert all(np.isfinite(a[key]["cauv_error_m"]))
-        if key[1] not in BATCH_DEPENDENT:
-            assert a[key] == b[key], key
+        assert a[key] == b[key], key
 
 
 def test_ray_gives_the_local_episodes(local_runs, tmp_path):
