@@ -33,17 +33,20 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+from coopnav_env.env import one_of
 from coopnav_env.io import atomic_write_json
 
 from ..base import PolicySpec, spec_of
 from ..evaluation import MODEL_LOADERS, register_policy, task_of
 from .config import SCHEDULERS, SEED_STRIDE
 from .config_files import task_file_stem
+from .pipeline import ACTIONS
 from .policy import ModelPolicy
 
 __all__ = ["save_model", "save_checkpoint", "check_weights", "latest_checkpoint", "run_metadata",
            "model_meta", "load_policy", "weights_checksum", "obs_fingerprint", "check_model_fits",
-           "env_arguments_of", "training_seed_range", "pretrained_path", "PRETRAINED",
+           "env_arguments_of", "training_seed_range", "intended_actions", "pretrained_path",
+           "PRETRAINED",
            "PRETRAINED_DIR"]
 
 #: the shipped models: ``pretrained/<Name>-v<k>/model.zip`` (central) and
@@ -149,7 +152,7 @@ def run_metadata(cfg: Any, venv: Any, env_kw: dict[str, Any], advice_kwargs: dic
             "shield": cfg.shield, "events": cfg.events,
             "reference": cfg.reference if cfg.method == "ppo" else None,
             "advice": cfg.advice, "advice_candidates": cfg.advice_candidates,
-            "advice_kwargs": advice_kwargs, "train_seed": cfg.seed,
+            "advice_kwargs": advice_kwargs, "actions": cfg.actions, "train_seed": cfg.seed,
             "training_seeds": [lo, lo + venv.episode_batches * venv.num_envs],
             "training_seed_range": [lo, hi], "timesteps": int(timesteps),
             "wall_seconds": wall_seconds, "config": cfg.to_dict(),
@@ -234,11 +237,24 @@ def check_model_fits(meta: dict[str, Any], env: Any, where: str) -> None:
                          f", not {got or 'none (v0)'}: evaluate it on its own task")
 
 
-def load_policy(path: str | Path, env: Any = None) -> ModelPolicy:
+def intended_actions(meta: dict[str, Any]) -> str:
+    """How the model of ``meta`` is meant to act (``mode`` or ``sample``): its
+    ``actions`` (a run's ``train_config.json`` has it too), ``mode`` for files written
+    before the choice existed."""
+    a = meta.get("actions")
+    if a is None:
+        a = (meta.get("config") or {}).get("actions")
+    return "mode" if a is None else str(a)
+
+
+def load_policy(path: str | Path, env: Any = None, actions: str | None = None,
+                seed: int | None = 0) -> ModelPolicy:
     """Load ``path`` (a ``model.zip`` or a checkpoint) with its config, checked.
 
     ``env`` (optional): the env the policy will act in; by default the env the model was
-    trained in (its config).
+    trained in (its config). ``actions``: ``mode`` or ``sample`` (None: what the model is
+    meant for, :func:`intended_actions`); ``seed``: the policy's seed, which keys the
+    sampled actions (:class:`~agents.learned.policy.ModelPolicy`).
 
     Raises
     ------
@@ -248,6 +264,8 @@ def load_policy(path: str | Path, env: Any = None) -> ModelPolicy:
         cannot load.
     """
     path = Path(path)
+    if actions is not None:
+        one_of("actions", actions, ACTIONS)
     if not path.is_file():
         raise ValueError(f"policy model {str(path)!r} not found")
     meta = model_meta(path)
@@ -266,7 +284,9 @@ def load_policy(path: str | Path, env: Any = None) -> ModelPolicy:
                       shield=meta.get("shield", True), events=meta.get("events", False),
                       meta=meta, advice=bool(meta.get("advice", False)),
                       advice_candidates=bool(meta.get("advice_candidates", False)),
-                      advice_kwargs=meta.get("advice_kwargs") or {})
+                      advice_kwargs=meta.get("advice_kwargs") or {},
+                      actions=intended_actions(meta) if actions is None else actions,
+                      seed=seed)
     pol.name = str(path)
     return pol
 
@@ -293,12 +313,13 @@ def pretrained_path(task: Any, scheduler: str = "central") -> Path:
 
 
 def _pretrained(which: str) -> Any:
-    def make(env: Any, seed: int | None, **kwargs: Any) -> ModelPolicy:
+    def make(env: Any, seed: int | None, actions: str | None = None) -> ModelPolicy:
         task = task_of(env)
         if task is None:
             raise ValueError(f"policy {which!r} needs a task (the shipped models are per task; "
                              f"coopnav evaluate --task ID)")
-        pol = load_policy(pretrained_path(task, PRETRAINED[which]), env=env)
+        pol = load_policy(pretrained_path(task, PRETRAINED[which]), env=env, actions=actions,
+                          seed=seed)
         pol.name = which
         return pol
     return make

@@ -18,6 +18,7 @@ from typing import Any
 
 from ..budget import Budget
 from ..evaluation import make_policy
+from .pipeline import ACTIONS
 from .schema import check, metas, opt
 
 __all__ = ["TrainConfig", "check_greedy_kwargs", "check_teacher_search", "SEED_STRIDE",
@@ -157,6 +158,12 @@ class TrainConfig:
                                       choices=("action", "value"))
     distill_temperature: float = opt(1.0, help="distill: soft labels' temperature, in medians "
                                      "of the score gaps", kind="float", lo=0.0, lo_open=True)
+    actions: str | None = opt(None, help="how the model is meant to act when evaluated "
+                              "(recorded in model.json; coopnav evaluate --actions overrides "
+                              "it): mode (each component's most likely value) or sample (a "
+                              "seeded draw, as PPO acts in training); none: mode with method "
+                              "distill, sample with ppo", kind="choice", choices=ACTIONS,
+                              nullable=True, resume=False)
 
     # ------------------------------------------------------------------ checks
     def validate(self, origins: Mapping[str, str] | None = None) -> None:
@@ -183,6 +190,8 @@ class TrainConfig:
             from coopnav_env.tasks import get_task
 
             self.task = get_task(self.task).id  # ValueError naming the registered ids
+        if self.actions is None:
+            self.actions = "mode" if self.method == "distill" else "sample"
         if self.surfacing_budget is None:
             self.surfacing_budget = "task" if self.task is not None else "fig8"
         elif self.surfacing_budget == "task" and self.task is None:

@@ -5,9 +5,10 @@
 1. **augment** the observations with the greedy heuristic's advice
    (:func:`agents.learned.features.advice_features`), when the model was trained with it;
 2. the network's forward pass (:func:`network_logits`);
-3. **decode** the logits into the deterministic action: each component's most likely
-   value, the CAUV's among the range targets its action mask allows (a FAUV in transit
-   cannot be ranged; silence always can);
+3. **decode** the logits into the action: each component's most likely value (``mode``)
+   or a draw from its distribution (``sample``, :func:`sample`), the CAUV's among the
+   range targets its action mask allows (a FAUV in transit cannot be ranged; silence
+   always can);
 4. **apply** the surfacing-event adapter (:class:`coopnav_env.schedules.SurfacingEvents`:
    a command to surface starts a whole event) or the budget shield
    (:func:`coopnav_env.schedules.shield_surfacing`).
@@ -28,7 +29,11 @@ from coopnav_env.schedules import SurfacingEvents, shield_surfacing
 
 from ..base import PolicySpec
 
-__all__ = ["ActionPipeline", "network_logits", "decode"]
+__all__ = ["ActionPipeline", "network_logits", "decode", "sample", "ACTIONS"]
+
+#: how a learned scheduler turns its distribution into an action: each component's mode,
+#: or a draw from it (the way PPO acts in training)
+ACTIONS = ("mode", "sample")
 
 
 def network_logits(model: Any, x: np.ndarray, threads: int | None = None) -> list[np.ndarray]:
@@ -54,10 +59,40 @@ def network_logits(model: Any, x: np.ndarray, threads: int | None = None) -> lis
 def decode(logits: Sequence[np.ndarray], obs: np.ndarray, spec: PolicySpec) -> np.ndarray:
     """(B, 1 + n) int64 deterministic actions from the logits of each component: each
     component's mode, the CAUV's among the targets its mask allows in ``obs`` (B, D)."""
-    cauv = logits[0].copy()
-    cauv[:, 1:][spec.layout.in_transit(obs)] = -np.inf
+    cauv = _masked_cauv(logits, obs, spec)
     return np.stack([cauv.argmax(axis=1)] + [lg.argmax(axis=1) for lg in logits[1:]],
                     axis=1).astype(np.int64)
+
+
+def _masked_cauv(logits: Sequence[np.ndarray], obs: np.ndarray, spec: PolicySpec
+                 ) -> np.ndarray:
+    cauv = np.array(logits[0], np.float64)
+    cauv[:, 1:][spec.layout.in_transit(obs)] = -np.inf
+    return cauv
+
+
+def sample(logits: Sequence[np.ndarray], obs: np.ndarray, spec: PolicySpec,
+           u: np.ndarray) -> np.ndarray:
+    """(B, 1 + n) int64 actions drawn from the distribution of each component, given one
+    uniform number in [0, 1) per copy and component, ``u`` (B, 1 + n): the inverse CDF of
+    each component's softmax, the CAUV's renormalized over the targets its mask allows in
+    ``obs`` (as :func:`decode`). The same ``u`` gives the same actions in any batch."""
+    comps = [_masked_cauv(logits, obs, spec)] + [np.asarray(lg, np.float64)
+                                                 for lg in logits[1:]]
+    u = np.asarray(u, np.float64)
+    if u.shape != (comps[0].shape[0], len(comps)):
+        raise ValueError(f"u must be (B, {len(comps)}) uniforms, got {u.shape}")
+    out = []
+    for j, lg in enumerate(comps):
+        p = np.exp(lg - lg.max(axis=1, keepdims=True))
+        c = np.cumsum(p, axis=1)
+        c /= c[:, -1:]
+        k = (c <= u[:, j:j + 1]).sum(axis=1)  # the first category whose CDF exceeds u
+        # round-off at the top of the CDF: never a masked (zero-probability) category
+        k = np.minimum(k, p.shape[1] - 1)
+        k = np.where(p[np.arange(len(k)), k] > 0, k, lg.argmax(axis=1))
+        out.append(k)
+    return np.stack(out, axis=1).astype(np.int64)
 
 
 class ActionPipeline:

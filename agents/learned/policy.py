@@ -6,19 +6,31 @@ from typing import Any
 
 import numpy as np
 
+from coopnav_env.env import one_of
+from coopnav_env.rng import KeyedDraws
+from estimators.validation import integer
+
 from ..base import Policy
-from .pipeline import ActionPipeline, network_logits
+from .pipeline import ACTIONS, ActionPipeline, network_logits, sample
 
 __all__ = ["ModelPolicy"]
 
 
 class ModelPolicy(Policy):
-    """A trained SB3 model as a :class:`agents.base.Policy` (deterministic actions).
+    """A trained SB3 model as a :class:`agents.base.Policy`.
 
     The decision goes through :class:`agents.learned.pipeline.ActionPipeline`: the advice
-    features (when the model was trained with them), the network, the masked-argmax
-    decoding, then the surfacing-event adapter or the budget shield, as in training.
+    features (when the model was trained with them), the network, the masked decoding,
+    then the surfacing-event adapter or the budget shield, as in training.
     Load one with :func:`agents.learned.artifacts.load_policy`.
+
+    ``actions="mode"`` takes each component's most likely value; ``"sample"`` draws it
+    from the network's distribution, as PPO acts in training (a surfacing command of
+    probability 0.2 then happens one slot in five; under the mode, never). Given a
+    :class:`~coopnav_env.views.BeliefView`, the draws of episode slot t come from the
+    generator keyed by (``seed``, the episode's key, t): the same in any batch, at any
+    place of an evaluation. Given bare observations (no episode key), they come from one
+    generator seeded with ``seed``, in call order. ``reset(seed)`` replaces the seed.
 
     Raises
     ------
@@ -32,8 +44,16 @@ class ModelPolicy(Policy):
     def __init__(self, model: Any, env: Any, shield: bool = True, events: bool = False,
                  meta: dict[str, Any] | None = None, advice: bool = False,
                  advice_kwargs: dict[str, Any] | None = None,
-                 advice_candidates: bool = False) -> None:
+                 advice_candidates: bool = False, actions: str = "mode",
+                 seed: int | None = 0) -> None:
         super().__init__(env)
+        self.actions = one_of("actions", actions, ACTIONS)
+        self.seed = integer("seed", 0 if seed is None else seed, 0)
+        self._draws = KeyedDraws()
+        self._key_cache: dict[tuple[int, int], np.ndarray] = {}
+        self._keys: np.ndarray | None = None
+        self._slots: np.ndarray | None = None
+        self.rng = np.random.default_rng(self.seed)
         self.model = model
         self.pipeline = ActionPipeline(self.spec, shield=shield, events=events, advice=advice,
                                        advice_kwargs=advice_kwargs,
@@ -71,8 +91,45 @@ class ModelPolicy(Policy):
                              "from NaN or infinite features)")
         p = self.pipeline
         # one intra-op thread: for networks this small, more threads only add overhead
-        a = p.decode(network_logits(self.model, p.augment(obs), threads=1), obs)
+        logits = network_logits(self.model, p.augment(obs), threads=1)
+        if self.actions == "mode":
+            a = p.decode(logits, obs)
+        else:
+            a = sample(logits, obs, self.spec, self._uniforms(obs.shape[0]))
         return p.apply(obs, a)
 
+    def act_view(self, view: Any) -> np.ndarray:
+        if self.actions == "mode":
+            return super().act_view(view)
+        self._keys, self._slots = view.episode_key, view.slot
+        try:
+            return super().act_view(view)
+        finally:
+            self._keys = self._slots = None
+
+    def _uniforms(self, B: int) -> np.ndarray:
+        """(B, 1 + n) uniforms of this decision (class docstring)."""
+        width = 1 + self.spec.n_fauvs
+        if self._keys is None:  # observations only: one generator, in call order
+            return self.rng.random((B, width))
+        u = np.empty((B, width))
+        for b, (k, t) in enumerate(zip(self._keys, self._slots)):
+            u[b] = self._draws.at(self._episode_key(k), (0, int(t), 0, 0)).random(width)
+        return u
+
+    def _episode_key(self, key: np.ndarray) -> np.ndarray:
+        k = (int(key[0]), int(key[1]))
+        hit = self._key_cache.get(k)
+        if hit is None:
+            if len(self._key_cache) > 4096:
+                self._key_cache.clear()
+            hit = self._key_cache[k] = KeyedDraws.key(self.seed, *k)
+        return hit
+
     def reset(self, seed: int | None = None) -> None:
+        """Clear the per-copy state; ``seed`` (if given) becomes the sampling seed."""
+        if seed is not None:
+            self.seed = integer("seed", seed, 0)
+            self._key_cache.clear()
+        self.rng = np.random.default_rng(self.seed)
         self.pipeline.reset(seed)
