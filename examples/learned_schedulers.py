@@ -34,14 +34,17 @@ import json
 import math
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 import coopnav_env  # noqa: F401  (registers the tasks)
 from agents import EVAL_SEED, evaluate_policy, make_policy
-from agents.evaluation import EvalResult, paired_change
+from agents.evaluation import EvalResult
 from agents.learned.artifacts import (
+    PRETRAINED,
     PRETRAINED_DIR,
+    intended_actions,
     load_policy,
     pretrained_path,
     weights_checksum,
@@ -53,17 +56,42 @@ from coopnav_env.tasks import get_task, suite_tasks
 VALIDATION_SEED = 1_100_000_000
 
 
-def _evaluate(name: str, task: str, episodes: int, seed: int) -> EvalResult:
+def _evaluate(name: str, task: str, episodes: int, seed: int,
+              actions: str | None = None) -> EvalResult:
     kw = {"task": task}
-    pol = make_policy(name, kw)  # the policy seed is its own (0), not the episodes'
+    extra = {} if actions is None or name not in PRETRAINED else {"actions": actions}
+    pol = make_policy(name, kw, **extra)  # the policy seed is its own (0), not the episodes'
     return evaluate_policy(pol, episodes=episodes, seed=seed, env_kwargs=kw,
                            n_envs=min(episodes, 100), name=name)
 
 
-def _from_suite(path: Path, name: str) -> EvalResult | None:
-    if not path.is_file():
+def _from_suite(path: Path, task: str, name: str) -> EvalResult | None:
+    """``name``'s episodes on ``task`` from a ``coopnav suite`` output folder: its
+    ``chunks/*.json`` (joined where they cover consecutive seeds from the lowest) or an
+    older ``TASK.json``; None when it holds none."""
+    rows = []
+    for f in sorted(path.glob("chunks/*.json")):
+        d = json.loads(f.read_text())
+        if d.get("task") == task and d.get("policy") == name:
+            rows.append(d)
+    if rows:
+        rows.sort(key=lambda d: d["seed"])
+        run = [rows[0]]
+        for d in rows[1:]:
+            if d["seed"] == run[-1]["seed"] + run[-1]["episodes"]:
+                run.append(d)
+        per = {k: np.concatenate([np.asarray(d["per_episode"][k], float) for d in run])
+               for k in run[0]["per_episode"] if k != "seed"}
+        episodes = sum(d["episodes"] for d in run)
+        r = EvalResult(policy=name, episodes=episodes, seed=run[0]["seed"], env_kwargs={},
+                       per_episode=per)
+        r.decision_ms = float(np.average([d["decision_ms"] for d in run],
+                                         weights=[d["episodes"] for d in run]))
+        return r
+    old = path / f"{task.split('/')[1]}.json"
+    if not old.is_file():
         return None
-    doc = json.loads(path.read_text())
+    doc = json.loads(old.read_text())
     p = doc.get("policies", {}).get(name)
     if p is None:
         return None
@@ -73,16 +101,72 @@ def _from_suite(path: Path, name: str) -> EvalResult | None:
     return r
 
 
+def _common(a: EvalResult, b: EvalResult) -> tuple[np.ndarray, np.ndarray]:
+    """The CAUV errors of ``a`` and ``b`` on the seeds both ran (consecutive ranges)."""
+    lo, hi = max(a.seed, b.seed), min(a.seed + a.episodes, b.seed + b.episodes)
+    if hi <= lo:
+        return np.zeros(0), np.zeros(0)
+    ea = a.per_episode["cauv_error_m"][lo - a.seed:hi - a.seed]
+    eb = b.per_episode["cauv_error_m"][lo - b.seed:hi - b.seed]
+    return np.asarray(ea, float), np.asarray(eb, float)
+
+
+def _points(a: EvalResult, b: EvalResult, span: float | None) -> tuple[float, float, int]:
+    """Score of ``a`` minus score of ``b`` (points; paired over their common seeds), its
+    95 % CI and the number of seeds; NaN without a score span or common seeds."""
+    ea, eb = _common(a, b)
+    if span is None or ea.size < 2:
+        return math.nan, math.nan, int(ea.size)
+    d = 100.0 * (eb - ea) / span
+    return float(d.mean()), float(ci95(d)), int(d.size)
+
+
+def _training_cell(m: dict) -> str:
+    """Wall time of the training run (min) and, for a distillation, the planner's share."""
+    wall = m.get("wall_seconds")
+    if wall is None:
+        return ""
+    cell = f"{wall / 60:.1f} min"
+    if m.get("method") == "distill" and m.get("teacher_share") is not None:
+        cell += f" (distill, planner {100 * m['teacher_share']:.0f} %)"
+    elif m.get("method", "ppo") == "ppo":
+        cell += " (ppo)"
+    load = m.get("load_average")
+    if load:
+        cell += f", load {load[0]:.0f}"
+    return cell
+
+
 def table(args: argparse.Namespace) -> None:
+    """Evaluate every task's shipped models (and ``--candidate`` models) against the best
+    fixed schedule, greedy and the planner on the same seeds; write the tables."""
+    from coopnav_env.tasks import task_references
+
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     tasks = [get_task(t) for t in args.tasks] if args.tasks else \
         [t for t in suite_tasks() if (PRETRAINED_DIR / t.id.split("/")[1]).is_dir()]
+    candidates: dict[str, list[tuple[str, Path]]] = {}
+    for c in args.candidate or ():
+        task, label, path = c.split("=", 2)
+        candidates.setdefault(get_task(task).id, []).append((label, Path(path)))
     md = []
     for task in tasks:
         stem = task.id.split("/")[1]
+        refs = task_references(task, args.references)
+        span = None if refs is None else refs.e_fixed - refs.e_priv
+        span = span if span is not None and span > 0 else None
         res: dict[str, EvalResult] = {}
         meta: dict[str, dict] = {}
+        fixed = refs.best_fixed if refs is not None else "periodic"
+        res[fixed] = _evaluate(fixed, task.id, args.episodes, args.seed)
+        res["greedy"] = _evaluate("greedy", task.id, args.episodes, args.seed)
+        planner = _from_suite(Path(args.suite), task.id, "planner") if args.suite else None
+        if planner is None and args.planner:
+            planner = _evaluate("planner", task.id, args.planner_episodes or args.episodes,
+                                args.seed)
+        if planner is not None:
+            res["planner"] = planner
         for name, kind in (("pretrained", "central"),
                            ("pretrained-decentralized", "decentralized")):
             try:
@@ -90,49 +174,58 @@ def table(args: argparse.Namespace) -> None:
             except ValueError:
                 continue
             meta[name] = json.loads(p.with_suffix(".json").read_text())
-            res[name] = _evaluate(name, task.id, args.episodes, args.seed)
-        res["greedy"] = _evaluate("greedy", task.id, args.episodes, args.seed)
-        planner = _from_suite(Path(args.suite) / f"{stem}.json", "planner") if args.suite \
-            else None
-        if planner is not None and planner.seed == args.seed and \
-                planner.episodes == args.episodes:
-            res["planner"] = planner
-        elif args.planner:
-            res["planner"] = _evaluate("planner", task.id, args.episodes, args.seed)
-        doc = {"task": task.id, "episodes": args.episodes, "seed": args.seed, "policies": {}}
-        head = ("| policy | CAUV error (m) | surfacing (veh-s) | decision (ms) | vs greedy | "
-                "vs planner | training |")
-        lines = [f"**{task.id}** (budget {task.surfacing_budget:.0f} veh-s)", "", head,
-                 "|" + "---|" * 7]
+            res[name] = _evaluate(name, task.id, args.episodes, args.seed, args.actions)
+        for label, path in candidates.get(task.id, ()):
+            meta[label] = json.loads(path.with_suffix(".json").read_text())
+            kw = {"task": task.id}
+            res[label] = evaluate_policy(load_policy(path, env=kw, actions=args.actions),
+                                         episodes=args.episodes, seed=args.seed, env_kwargs=kw,
+                                         n_envs=min(args.episodes, 100), name=label)
+        doc = {"task": task.id, "episodes": args.episodes, "seed": args.seed,
+               "references": None if refs is None else {
+                   "best_fixed": refs.best_fixed, "e_fixed_m": refs.e_fixed,
+                   "e_priv_m": refs.e_priv, "seed": refs.seeds[0], "episodes": len(refs.seeds),
+                   "command": refs.command, "commit": refs.commit},
+               "policies": {}}
+        head = ("| policy | seeds | CAUV error (m) | score | vs greedy | vs planner | "
+                "decision (ms) | actions | training |")
+        ref_note = "no score references" if span is None else (
+            f"score 0 = {refs.best_fixed} {refs.e_fixed:.3f} m, 100 = privileged "
+            f"{refs.e_priv:.3f} m on {len(refs.seeds)} seeds")
+        lines = [f"**{task.id}** (budget {task.surfacing_budget:.0f} veh-s; {ref_note})", "",
+                 head, "|" + "---|" * 9]
         for name, r in res.items():
-            cells = [name, f"{r.mean('cauv_error_m'):.3f} ± {r.ci('cauv_error_m'):.3f}",
-                     f"{r.mean('surfacing_seconds'):.0f}", f"{r.decision_ms:.3f}"]
-            entry = {"summary": r.summary() if name != "planner" or "reward" in r.per_episode
-                     else {}, "per_episode": {k: v.tolist() for k, v in r.per_episode.items()}}
+            sc, sh, _ = _points(r, res[fixed], span)
+            cells = [name, f"{r.seed}+{r.episodes}",
+                     f"{r.mean('cauv_error_m'):.3f} ± {r.ci('cauv_error_m'):.3f}",
+                     "n/a" if math.isnan(sc) else f"{sc:.1f} ± {sh:.1f}"]
+            entry = {"seed": r.seed, "episodes": r.episodes, "decision_ms": r.decision_ms,
+                     "mean_cauv_error_m": r.mean("cauv_error_m"),
+                     "ci95_cauv_error_m": r.ci("cauv_error_m"),
+                     "mean_surfacing_seconds": r.mean("surfacing_seconds"),
+                     "score": sc, "score_ci95": sh,
+                     "per_episode": {k: v.tolist() for k, v in r.per_episode.items()}}
             for ref in ("greedy", "planner"):
                 if ref in res and ref != name:
-                    d, h = paired_change(r, res[ref])
-                    cells.append(f"{d:+.1f} ± {h:.1f} %")
-                    entry[f"vs_{ref}_pct"] = [d, h]
+                    d, h, n = _points(r, res[ref], span)
+                    cells.append("n/a" if math.isnan(d) else
+                                 f"{d:+.1f} ± {h:.1f}" + ("" if n == r.episodes else
+                                                           f" ({n} seeds)"))
+                    entry[f"vs_{ref}_points"] = [d, h, n]
                 else:
                     cells.append("")
+            cells.append(f"{r.decision_ms:.3f}")
             m = meta.get(name)
             if m is not None:
-                if m.get("method") == "distill":  # the planner's labels: most of the time
-                    cells.append(f"distill: {m['wall_seconds'] / 60:.1f} min (CPU "
-                                 f"{m['cpu_seconds'] / 60:.1f}), {m['steps_per_second']:.0f} "
-                                 f"steps/s, env {100 * m['env_share']:.0f} %, planner "
-                                 f"{100 * m['teacher_share']:.0f} %")
-                else:
-                    cells.append(f"{m['wall_seconds'] / 60:.1f} min, "
-                                 f"{m['steps_per_second']:.0f} steps/s, env "
-                                 f"{100 * m['env_share']:.0f} %")
+                acts = args.actions or intended_actions(m)
+                cells += [acts, _training_cell(m)]
+                entry["actions"] = acts
                 entry["training"] = {k: m.get(k) for k in (
                     "method", "wall_seconds", "cpu_seconds", "steps_per_second", "env_share",
                     "teacher_share", "env_steps_per_second", "timesteps", "training_seed_range",
-                    "command", "load_average")}
+                    "command", "load_average", "weights_sha256")}
             else:
-                cells.append("")
+                cells += ["", ""]
             doc["policies"][name] = entry
             lines.append("| " + " | ".join(cells) + " |")
             print(lines[-1], flush=True)
@@ -175,8 +268,8 @@ def write_readme_tables(readme: Path, md: str, tasks, headline: Path | None = No
         write_headline(headline, [merged[k] for k in order])
 
 
-HEADLINE_HEAD = ("| task | shipped central scheduler: CAUV error (m) | vs greedy | vs planner |\n"
-                 "|---|---|---|---|")
+HEADLINE_HEAD = ("| task | central scheduler: score | vs greedy | vs planner | decision (ms) | "
+                 "training | decentralized: score |\n|---|---|---|---|---|---|---|")
 
 
 def write_headline(readme: Path, task_blocks: list[str]) -> None:
@@ -189,43 +282,75 @@ def write_headline(readme: Path, task_blocks: list[str]) -> None:
     rows = []
     for block in task_blocks:
         task = re.match(r"\*\*(\S+)\*\*", block).group(1)
-        row = next((r for r in block.splitlines() if r.startswith("| pretrained |")), None)
-        if row is not None:
-            cells = [c.strip() for c in row.strip("|").split("|")]
-            rows.append(f"| {task} | {cells[1]} | {cells[4]} | {cells[5]} |")
+        cells = {}
+        for r in block.splitlines():
+            c = [x.strip() for x in r.strip().strip("|").split("|")]
+            if len(c) == 9:
+                cells[c[0]] = c
+        c = cells.get("pretrained")
+        if c is not None:
+            planner = cells.get("planner")
+            ms = c[6] + (f" (planner {planner[6]})" if planner else "")
+            dec = cells.get("pretrained-decentralized")
+            rows.append(f"| {task} | {c[3]} | {c[4]} | {c[5]} | {ms} | {c[8]} | "
+                        f"{dec[3] if dec else 'none'} |")
     head, rest = text.split(begin, 1)
     atomic_write_text(readme, head + begin + HEADLINE_HEAD + "\n" + "\n".join(rows) + "\n"
                       + end + rest.split(end, 1)[1])
 
 
 def curve(args: argparse.Namespace) -> None:
+    """Every checkpoint of a run on the validation seeds, as it is meant to act (its run's
+    ``actions``, or ``--actions``), paired against the best fixed schedule on those seeds;
+    greedy, the best fixed schedule and the planner as horizontal lines. The CSV holds
+    metres; the picture is on the normalized score (:func:`plot`)."""
+    from agents.scores import FIXED_SCHEDULES, best_fixed
+
     run = Path(args.run)
-    task = get_task(args.task).id
+    task = get_task(args.task)
     ckpts = []
     for p in (run / "checkpoints").glob("step_*.zip"):
         m = re.fullmatch(r"step_(\d+)\.zip", p.name)
         if m:
             ckpts.append((int(m.group(1)), p))
     ckpts.sort()
+    if not ckpts:
+        raise SystemExit(f"{run}: no checkpoints")
     if args.every > 1:
         ckpts = ckpts[::args.every] if ckpts[-1] in ckpts[::args.every] else \
             ckpts[::args.every] + [ckpts[-1]]
-    kw = {"task": task}
-    greedy = evaluate_policy(make_policy("greedy", kw), episodes=args.episodes, seed=args.seed,
-                             env_kwargs=kw, n_envs=args.episodes)
+    kw = {"task": task.id}
+
+    def ev(pol: Any, name: str) -> EvalResult:
+        return evaluate_policy(pol, episodes=args.episodes, seed=args.seed, env_kwargs=kw,
+                               n_envs=args.episodes, name=name)
+
+    fixed_runs = {n: ev(make_policy(n, kw), n) for n in FIXED_SCHEDULES}
+    best = best_fixed(fixed_runs, task.surfacing_budget) or "periodic"
+    fixed = fixed_runs[best].per_episode["cauv_error_m"]
+    lines = {f"best fixed ({best})": fixed_runs[best], "greedy": ev(make_policy("greedy", kw),
+                                                                     "greedy")}
+    if args.planner:
+        lines["planner"] = ev(make_policy("planner", kw), "planner")
+    levels = {k: r.mean("cauv_error_m") for k, r in lines.items()}
+    if not args.planner and args.suite:
+        planner = _from_suite(Path(args.suite), task.id, "planner")
+        f_suite = _from_suite(Path(args.suite), task.id, best)
+        if planner is not None and f_suite is not None:  # its gain on the suite's seeds
+            fp, pp = _common(f_suite, planner)
+            levels["planner (suite seeds)"] = float(np.mean(fixed)) - float(np.mean(fp - pp))
     rows = []
     for steps, p in ckpts:
         state = json.loads(p.with_suffix(".json").read_text())
-        r = evaluate_policy(load_policy(p, env=kw), episodes=args.episodes, seed=args.seed,
-                            env_kwargs=kw, n_envs=args.episodes)
-        d = r.per_episode["cauv_error_m"] - greedy.per_episode["cauv_error_m"]
+        pol = load_policy(p, env=kw, actions=args.actions)
+        r = ev(pol, p.name)
+        d = fixed - r.per_episode["cauv_error_m"]
         rows.append({"timesteps": steps, "wall_seconds": state["wall_seconds"],
-                     "cauv_error_m": r.mean("cauv_error_m"),
+                     "actions": pol.actions, "cauv_error_m": r.mean("cauv_error_m"),
                      "ci95_cauv_error_m": r.ci("cauv_error_m"),
-                     "vs_greedy_pct": 100 * float(d.mean()) / greedy.mean("cauv_error_m"),
-                     "ci95_vs_greedy_pct": 100 * ci95(d) / greedy.mean("cauv_error_m"),
-                     "greedy_cauv_error_m": greedy.mean("cauv_error_m"),
-                     "surfacing_seconds": r.mean("surfacing_seconds")})
+                     "fixed_minus_m": float(d.mean()), "ci95_fixed_minus_m": float(ci95(d)),
+                     "surfacing_seconds": r.mean("surfacing_seconds"),
+                     **{f"level_{k}": v for k, v in levels.items()}})
         print(json.dumps(rows[-1]), flush=True)
     png = Path(args.out)
     png.parent.mkdir(parents=True, exist_ok=True)
@@ -233,35 +358,53 @@ def curve(args: argparse.Namespace) -> None:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    plot(rows, task, args.episodes, args.seed, png)
+    plot(rows, task.id, args.episodes, args.seed, png, args.references)
     print(f"wrote {png} and {png.with_suffix('.csv')}")
 
 
-def plot(rows: list[dict], task: str, episodes: int, seed: int, png: Path) -> None:
-    """Two panels: the paired CAUV error change against greedy (validation seeds, 95 % CI)
-    against env steps and against training wall time (the first point is the warm start,
-    or a distillation's first iteration)."""
+def plot(rows: list[dict], task: str, episodes: int, seed: int, png: Path,
+         references: str | None = None) -> None:
+    """Two panels: each checkpoint's normalized score (validation seeds, paired against the
+    best fixed schedule there, 95 % CI) against env steps and against training wall time
+    (the first point is the warm start, or a distillation's first iteration), with the
+    reference policies as horizontal lines. The span ``e_fixed - e_priv`` is the task's
+    score references'; without usable references the panels show the CAUV error (m)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from coopnav_env.tasks import task_references
+
+    refs = task_references(task, references)
+    span = refs.e_fixed - refs.e_priv if refs is not None else math.nan
+    err = np.array([float(r["cauv_error_m"]) for r in rows])
+    gain = np.array([float(r["fixed_minus_m"]) for r in rows])
+    ci = np.array([float(r["ci95_fixed_minus_m"]) for r in rows])
+    levels = {k[len("level_"):]: float(v) for k, v in rows[0].items() if k.startswith("level_")}
+    fixed_m = err + gain  # the best fixed schedule's mean on the validation seeds
+    if span > 0:
+        y, e = 100 * gain / span, 100 * ci / span
+        levels = {k: 100 * (float(fixed_m[0]) - v) / span for k, v in levels.items()}
+        ylabel, unit = "normalized score (0: best fixed, 100: privileged)", ""
+    else:
+        y, e, ylabel, unit = err, ci, "CAUV error (m)", " m"
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharey=True)
-    y = np.array([float(r["vs_greedy_pct"]) for r in rows])
-    e = np.array([float(r["ci95_vs_greedy_pct"]) for r in rows])
-    g = float(rows[0]["greedy_cauv_error_m"])
+    styles = [("k", "--"), ("C2", ":"), ("C3", "-."), ("C4", "--")]
     for ax, key, label in ((axes[0], "timesteps", "training env steps (slots)"),
                            (axes[1], "wall_seconds", "training wall time (s)")):
         x = np.array([float(r[key]) for r in rows])
-        ax.plot(x, y, "o-", label="checkpoint")
+        ax.plot(x, y, "o-", label=f"checkpoint ({rows[0].get('actions', 'mode')} actions)")
         ax.fill_between(x, y - e, y + e, alpha=0.2, label="95 % CI (paired)")
-        ax.axhline(0.0, color="k", ls="--", label=f"greedy ({g:.3f} m)")
+        for (name, v), (color, ls) in zip(levels.items(), styles):
+            ax.axhline(v, color=color, ls=ls, label=f"{name} ({v:.{0 if span > 0 else 3}f}"
+                       f"{unit})")
         ax.set_xlabel(label)
         ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4))
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("CAUV error vs greedy (%)")
-    axes[0].legend(fontsize=8)
-    fig.suptitle(f"{task}: CAUV error on {episodes} held-out seeds ({seed}..)")
+    axes[0].set_ylabel(ylabel, fontsize=8)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"{task}: {episodes} validation seeds ({seed}..)")
     fig.tight_layout()
     fig.savefig(png, dpi=100)
     plt.close(fig)
@@ -272,7 +415,7 @@ def replot(args: argparse.Namespace) -> None:
     png = Path(args.csv).with_suffix(".png")
     with open(args.csv) as f:
         rows = list(csv.DictReader(f))
-    plot(rows, get_task(args.task).id, args.episodes, args.seed, png)
+    plot(rows, get_task(args.task).id, args.episodes, args.seed, png, args.references)
     print(f"wrote {png}")
 
 
@@ -285,7 +428,7 @@ def ship(args: argparse.Namespace) -> None:
     task = get_task(args.task).id
     with open(args.curve) as f:
         rows = list(csv.DictReader(f))
-    best = min(rows, key=lambda r: float(r["cauv_error_m"]))
+    best = min(rows, key=lambda r: float(r["cauv_error_m"]))  # = the highest score
     steps = int(best["timesteps"])
     src = run / "checkpoints" / f"step_{steps:010d}.zip"
     meta = json.loads((run / "model.json").read_text())
@@ -293,12 +436,16 @@ def ship(args: argparse.Namespace) -> None:
         raise SystemExit(f"{run} trained {meta.get('scheduler')} on {meta.get('task')}, not "
                          f"{args.scheduler} on {task}")
     meta["selected"] = {
-        "criterion": "lowest mean CAUV error of the run's checkpoints on the validation seeds "
-                     "(never training or test seeds)",
+        "criterion": "lowest mean CAUV error (highest score) of the run's checkpoints on the "
+                     "validation seeds (never training or test seeds), acting as the model is "
+                     "meant to",
         "timesteps": steps, "validation_seed": args.validation_seed,
         "validation_episodes": args.validation_episodes,
         "validation_cauv_error_m": float(best["cauv_error_m"]),
-        "validation_vs_greedy_pct": float(best["vs_greedy_pct"]),
+        "validation_vs_best_fixed_m": [float(best["fixed_minus_m"]),
+                                       float(best["ci95_fixed_minus_m"])],
+        "validation_greedy_cauv_error_m": float(best.get("level_greedy", "nan")),
+        "actions": best.get("actions", "mode"),
         "trained_timesteps": meta["timesteps"]}
     meta["weights_sha256"] = weights_checksum(src)  # the checkpoint's weights, not model.zip's
     name = "model" if args.scheduler == "central" else "decentralized"
@@ -307,7 +454,7 @@ def ship(args: argparse.Namespace) -> None:
     shutil.copyfile(src, dst / f"{name}.zip")
     atomic_write_json(dst / f"{name}.json", to_jsonable(meta))
     print(f"shipped {src} as {dst / (name + '.zip')} (validation {best['cauv_error_m']} m, "
-          f"{float(best['vs_greedy_pct']):+.1f} % vs greedy)")
+          f"greedy {float(best.get('level_greedy', 'nan')):.3f} m)")
 
 
 def main() -> None:
@@ -317,9 +464,19 @@ def main() -> None:
     t.add_argument("--tasks", nargs="*", default=None, help="task ids (default: shipped)")
     t.add_argument("--episodes", type=int, default=100)
     t.add_argument("--seed", type=int, default=EVAL_SEED)
-    t.add_argument("--suite", default=None, help="task-suite result folder (planner rows)")
+    t.add_argument("--suite", default=None, help="a coopnav suite output folder: the "
+                   "planner's episodes (paired over the seeds both ran)")
     t.add_argument("--planner", action="store_true",
                    help="evaluate the planner where the suite has no result (slow)")
+    t.add_argument("--planner-episodes", type=int, default=0,
+                   help="with --planner: its episodes (default: --episodes)")
+    t.add_argument("--references", default=None, metavar="DIR",
+                   help="score references folder (default: the ones that ship with the tasks)")
+    t.add_argument("--actions", choices=("mode", "sample"), default=None,
+                   help="how the models act (default: what each model.json says)")
+    t.add_argument("--candidate", action="append", metavar="TASK=LABEL=PATH",
+                   help="also evaluate a model that is not shipped (a retrained one), as "
+                        "row LABEL of TASK's table")
     t.add_argument("--out", default="results/learned")
     t.add_argument("--readme", default=None, metavar="FILE",
                    help="also replace these tasks' tables between FILE's "
@@ -333,12 +490,21 @@ def main() -> None:
     c.add_argument("--episodes", type=int, default=50)
     c.add_argument("--seed", type=int, default=VALIDATION_SEED)
     c.add_argument("--every", type=int, default=1, help="every k-th checkpoint (and the last)")
+    c.add_argument("--actions", choices=("mode", "sample"), default=None,
+                   help="how the checkpoints act (default: what the run is meant for)")
+    c.add_argument("--references", default=None, metavar="DIR",
+                   help="score references folder (default: the ones that ship with the tasks)")
+    c.add_argument("--planner", action="store_true",
+                   help="evaluate the planner on the validation seeds too (slow)")
+    c.add_argument("--suite", default=None,
+                   help="else: the planner's level from this coopnav suite folder (its seeds)")
     c.add_argument("--out", required=True, help="PNG path (the CSV goes beside it)")
     rp = sub.add_parser("replot", help="redraw a learning curve from its CSV")
     rp.add_argument("csv")
     rp.add_argument("--task", required=True)
     rp.add_argument("--episodes", type=int, default=50)
     rp.add_argument("--seed", type=int, default=VALIDATION_SEED)
+    rp.add_argument("--references", default=None, metavar="DIR")
     h = sub.add_parser("ship", help="copy a run's best validation checkpoint to "
                                     "agents/pretrained/<task>/")
     h.add_argument("run")

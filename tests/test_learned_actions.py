@@ -96,6 +96,29 @@ def test_ppo_models_record_that_they_are_meant_to_sample(undecided):
     assert load_policy(undecided).actions == "sample"
 
 
+def test_sampled_actions_keep_to_the_masks_and_the_budget(undecided):
+    """Drawn actions (surfacing wished about every other slot) stay inside the PettingZoo
+    action masks, and the team keeps to the task's budget."""
+    from coopnav_env import parallel_env
+
+    pol = load_policy(undecided, env=SHORT)
+    env = parallel_env(**SHORT)
+    obs, infos = env.reset(seed=EVAL_SEED)
+    wished = 0
+    while env.agents:
+        a = pol.act(obs)
+        for agent, v in a.items():
+            assert env.action_space(agent).contains(v)
+            assert infos[agent]["action_mask"][v] == 1, (agent, v)
+        wished += sum(v for k, v in a.items() if k.startswith("fauv"))
+        obs, _, _, _, infos = env.step(a)
+    assert wished > 0
+    res = evaluate_policy(pol, episodes=8, seed=EVAL_SEED, env_kwargs=SHORT, n_envs=8)
+    assert res.per_episode["surfacing_seconds"].max() <= pol.spec.surfacing_budget + 1e-9
+    assert res.per_episode["surfacing_seconds"].max() > 0
+    assert np.isfinite(res.per_episode["cauv_error_m"]).all()
+
+
 def test_a_model_whose_mode_and_samples_disagree_is_caught(undecided):
     check = compare_actions(undecided, env_kwargs=SHORT, episodes=12, seed=EVAL_SEED)
     assert check.mode.mean("surfacing_seconds") == 0.0
