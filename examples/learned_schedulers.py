@@ -56,13 +56,38 @@ from coopnav_env.tasks import get_task, suite_tasks
 VALIDATION_SEED = 1_100_000_000
 
 
-def _evaluate(name: str, task: str, episodes: int, seed: int,
-              actions: str | None = None) -> EvalResult:
+def _evaluate(name: str, task: str, episodes: int, seed: int, actions: str | None = None,
+              path: Path | None = None, cache: Path | None = None) -> EvalResult:
+    """``name`` (a registered policy, or the model ``path`` labelled ``name``) on ``task``;
+    with ``cache`` (a folder), reused when the same policy (the model's weights checksum
+    and actions) ran the same seeds before (``table --fresh`` empties it: do so after a
+    change of the code)."""
     kw = {"task": task}
-    extra = {} if actions is None or name not in PRETRAINED else {"actions": actions}
-    pol = make_policy(name, kw, **extra)  # the policy seed is its own (0), not the episodes'
-    return evaluate_policy(pol, episodes=episodes, seed=seed, env_kwargs=kw,
-                           n_envs=min(episodes, 100), name=name)
+    if path is not None:
+        pol = load_policy(path, env=kw, actions=actions)
+    else:
+        extra = {} if actions is None or name not in PRETRAINED else {"actions": actions}
+        pol = make_policy(name, kw, **extra)  # the policy seed is its own (0)
+    key = None
+    if cache is not None:
+        import hashlib
+
+        who = [name, getattr(pol, "actions", None),
+               (getattr(pol, "meta", None) or {}).get("weights_sha256"), task, seed, episodes]
+        key = cache / (hashlib.sha256(json.dumps(who).encode()).hexdigest()[:16] + ".json")
+        if key.is_file():
+            d = json.loads(key.read_text())
+            r = EvalResult(policy=name, episodes=episodes, seed=seed, env_kwargs=kw,
+                           per_episode={k: np.asarray(v) for k, v in d["per_episode"].items()})
+            r.decision_ms, r.task = d["decision_ms"], task
+            return r
+    r = evaluate_policy(pol, episodes=episodes, seed=seed, env_kwargs=kw,
+                        n_envs=min(episodes, 100), name=name)
+    if key is not None:
+        key.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(key, to_jsonable({"per_episode": r.per_episode,
+                                            "decision_ms": r.decision_ms}))
+    return r
 
 
 def _from_suite(path: Path, task: str, name: str) -> EvalResult | None:
@@ -144,6 +169,9 @@ def table(args: argparse.Namespace) -> None:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.fresh:
+        for f in (out / "cache").glob("*.json"):
+            f.unlink()
     tasks = [get_task(t) for t in args.tasks] if args.tasks else \
         [t for t in suite_tasks() if (PRETRAINED_DIR / t.id.split("/")[1]).is_dir()]
     candidates: dict[str, list[tuple[str, Path]]] = {}
@@ -159,12 +187,13 @@ def table(args: argparse.Namespace) -> None:
         res: dict[str, EvalResult] = {}
         meta: dict[str, dict] = {}
         fixed = refs.best_fixed if refs is not None else "periodic"
-        res[fixed] = _evaluate(fixed, task.id, args.episodes, args.seed)
-        res["greedy"] = _evaluate("greedy", task.id, args.episodes, args.seed)
+        cache = out / "cache"
+        res[fixed] = _evaluate(fixed, task.id, args.episodes, args.seed, cache=cache)
+        res["greedy"] = _evaluate("greedy", task.id, args.episodes, args.seed, cache=cache)
         planner = _from_suite(Path(args.suite), task.id, "planner") if args.suite else None
         if planner is None and args.planner:
             planner = _evaluate("planner", task.id, args.planner_episodes or args.episodes,
-                                args.seed)
+                                args.seed, cache=cache)
         if planner is not None:
             res["planner"] = planner
         for name, kind in (("pretrained", "central"),
@@ -174,13 +203,12 @@ def table(args: argparse.Namespace) -> None:
             except ValueError:
                 continue
             meta[name] = json.loads(p.with_suffix(".json").read_text())
-            res[name] = _evaluate(name, task.id, args.episodes, args.seed, args.actions)
+            res[name] = _evaluate(name, task.id, args.episodes, args.seed, args.actions,
+                                  cache=cache)
         for label, path in candidates.get(task.id, ()):
             meta[label] = json.loads(path.with_suffix(".json").read_text())
-            kw = {"task": task.id}
-            res[label] = evaluate_policy(load_policy(path, env=kw, actions=args.actions),
-                                         episodes=args.episodes, seed=args.seed, env_kwargs=kw,
-                                         n_envs=min(args.episodes, 100), name=label)
+            res[label] = _evaluate(label, task.id, args.episodes, args.seed, args.actions,
+                                   path=path, cache=cache)
         doc = {"task": task.id, "episodes": args.episodes, "seed": args.seed,
                "references": None if refs is None else {
                    "best_fixed": refs.best_fixed, "e_fixed_m": refs.e_fixed,
@@ -447,6 +475,7 @@ def ship(args: argparse.Namespace) -> None:
         "validation_greedy_cauv_error_m": float(best.get("level_greedy", "nan")),
         "actions": best.get("actions", "mode"),
         "trained_timesteps": meta["timesteps"]}
+    meta["actions"] = meta["selected"]["actions"]  # how it was selected is how it acts
     meta["weights_sha256"] = weights_checksum(src)  # the checkpoint's weights, not model.zip's
     name = "model" if args.scheduler == "central" else "decentralized"
     dst = PRETRAINED_DIR / task.split("/")[1]
@@ -474,6 +503,8 @@ def main() -> None:
                    help="score references folder (default: the ones that ship with the tasks)")
     t.add_argument("--actions", choices=("mode", "sample"), default=None,
                    help="how the models act (default: what each model.json says)")
+    t.add_argument("--fresh", action="store_true",
+                   help="forget the evaluations cached in OUT/cache (after a code change)")
     t.add_argument("--candidate", action="append", metavar="TASK=LABEL=PATH",
                    help="also evaluate a model that is not shipped (a retrained one), as "
                         "row LABEL of TASK's table")
