@@ -138,11 +138,13 @@ def _common(a: EvalResult, b: EvalResult) -> tuple[np.ndarray, np.ndarray]:
 
 def _points(a: EvalResult, b: EvalResult, span: float | None) -> tuple[float, float, int]:
     """Score of ``a`` minus score of ``b`` (points; paired over their common seeds), its
-    95 % CI and the number of seeds; NaN without a score span or common seeds."""
+    95 % CI and the number of seeds; without a score span (``span`` None), the paired
+    change of ``a``'s CAUV error against ``b``'s in % of ``b``'s mean (negative: ``a`` is
+    better); NaN without common seeds."""
     ea, eb = _common(a, b)
-    if span is None or ea.size < 2:
+    if ea.size < 2:
         return math.nan, math.nan, int(ea.size)
-    d = 100.0 * (eb - ea) / span
+    d = 100.0 * (eb - ea) / span if span is not None else 100.0 * (ea - eb) / float(eb.mean())
     return float(d.mean()), float(ci95(d)), int(d.size)
 
 
@@ -206,7 +208,10 @@ def table(args: argparse.Namespace) -> None:
             res[name] = _evaluate(name, task.id, args.episodes, args.seed, args.actions,
                                   cache=cache)
         for label, path in candidates.get(task.id, ()):
-            meta[label] = json.loads(path.with_suffix(".json").read_text())
+            run_json = path.parent.parent / "model.json"  # a checkpoint: its run's record
+            meta[label] = json.loads((run_json if path.name.startswith("step_") and
+                                      run_json.is_file() else path.with_suffix(".json"))
+                                     .read_text())
             res[label] = _evaluate(label, task.id, args.episodes, args.seed, args.actions,
                                    path=path, cache=cache)
         doc = {"task": task.id, "episodes": args.episodes, "seed": args.seed,
@@ -217,13 +222,14 @@ def table(args: argparse.Namespace) -> None:
                "policies": {}}
         head = ("| policy | seeds | CAUV error (m) | score | vs greedy | vs planner | "
                 "decision (ms) | actions | training |")
-        ref_note = "no score references" if span is None else (
+        ref_note = "no usable score references: changes in % of the CAUV error" if span is None \
+            else (
             f"score 0 = {refs.best_fixed} {refs.e_fixed:.3f} m, 100 = privileged "
             f"{refs.e_priv:.3f} m on {len(refs.seeds)} seeds")
         lines = [f"**{task.id}** (budget {task.surfacing_budget:.0f} veh-s; {ref_note})", "",
                  head, "|" + "---|" * 9]
         for name, r in res.items():
-            sc, sh, _ = _points(r, res[fixed], span)
+            sc, sh, _ = _points(r, res[fixed], span) if span is not None else (math.nan,) * 3
             cells = [name, f"{r.seed}+{r.episodes}",
                      f"{r.mean('cauv_error_m'):.3f} ± {r.ci('cauv_error_m'):.3f}",
                      "n/a" if math.isnan(sc) else f"{sc:.1f} ± {sh:.1f}"]
@@ -237,9 +243,9 @@ def table(args: argparse.Namespace) -> None:
                 if ref in res and ref != name:
                     d, h, n = _points(r, res[ref], span)
                     cells.append("n/a" if math.isnan(d) else
-                                 f"{d:+.1f} ± {h:.1f}" + ("" if n == r.episodes else
-                                                           f" ({n} seeds)"))
-                    entry[f"vs_{ref}_points"] = [d, h, n]
+                                 f"{d:+.1f} ± {h:.1f}{'' if span is not None else ' %'}" +
+                                 ("" if n == r.episodes else f" ({n} seeds)"))
+                    entry[f"vs_{ref}_{'points' if span is not None else 'pct'}"] = [d, h, n]
                 else:
                     cells.append("")
             cells.append(f"{r.decision_ms:.3f}")
@@ -361,12 +367,6 @@ def curve(args: argparse.Namespace) -> None:
     if args.planner:
         lines["planner"] = ev(make_policy("planner", kw), "planner")
     levels = {k: r.mean("cauv_error_m") for k, r in lines.items()}
-    if not args.planner and args.suite:
-        planner = _from_suite(Path(args.suite), task.id, "planner")
-        f_suite = _from_suite(Path(args.suite), task.id, best)
-        if planner is not None and f_suite is not None:  # its gain on the suite's seeds
-            fp, pp = _common(f_suite, planner)
-            levels["planner (suite seeds)"] = float(np.mean(fixed)) - float(np.mean(fp - pp))
     rows = []
     for steps, p in ckpts:
         state = json.loads(p.with_suffix(".json").read_text())
@@ -386,17 +386,20 @@ def curve(args: argparse.Namespace) -> None:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    plot(rows, task.id, args.episodes, args.seed, png, args.references)
+    plot(rows, task.id, args.episodes, args.seed, png, args.references,
+         None if args.planner else args.suite)
     print(f"wrote {png} and {png.with_suffix('.csv')}")
 
 
 def plot(rows: list[dict], task: str, episodes: int, seed: int, png: Path,
-         references: str | None = None) -> None:
+         references: str | None = None, suite: str | None = None) -> None:
     """Two panels: each checkpoint's normalized score (validation seeds, paired against the
     best fixed schedule there, 95 % CI) against env steps and against training wall time
     (the first point is the warm start, or a distillation's first iteration), with the
     reference policies as horizontal lines. The span ``e_fixed - e_priv`` is the task's
-    score references'; without usable references the panels show the CAUV error (m)."""
+    score references'; without usable references the panels show the CAUV error (m).
+    ``suite``: a ``coopnav suite`` folder whose planner episodes give the planner's line
+    (its paired gain over the best fixed schedule on the suite's seeds, placed on these)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -411,6 +414,15 @@ def plot(rows: list[dict], task: str, episodes: int, seed: int, png: Path,
     ci = np.array([float(r["ci95_fixed_minus_m"]) for r in rows])
     levels = {k[len("level_"):]: float(v) for k, v in rows[0].items() if k.startswith("level_")}
     fixed_m = err + gain  # the best fixed schedule's mean on the validation seeds
+    best = next((k[len("best fixed ("):-1] for k in levels if k.startswith("best fixed (")),
+                None)
+    planner = _from_suite(Path(suite), task, "planner") if suite else None
+    f_suite = _from_suite(Path(suite), task, best) if suite and best else None
+    if planner is not None and f_suite is not None:
+        fp, pp = _common(f_suite, planner)
+        if fp.size:
+            levels[f"planner ({fp.size} suite seeds)"] = float(fixed_m[0]) - float(
+                np.mean(fp - pp))
     if span > 0:
         y, e = 100 * gain / span, 100 * ci / span
         levels = {k: 100 * (float(fixed_m[0]) - v) / span for k, v in levels.items()}
@@ -443,7 +455,8 @@ def replot(args: argparse.Namespace) -> None:
     png = Path(args.csv).with_suffix(".png")
     with open(args.csv) as f:
         rows = list(csv.DictReader(f))
-    plot(rows, get_task(args.task).id, args.episodes, args.seed, png, args.references)
+    plot(rows, get_task(args.task).id, args.episodes, args.seed, png, args.references,
+         args.suite)
     print(f"wrote {png}")
 
 
@@ -536,6 +549,8 @@ def main() -> None:
     rp.add_argument("--episodes", type=int, default=50)
     rp.add_argument("--seed", type=int, default=VALIDATION_SEED)
     rp.add_argument("--references", default=None, metavar="DIR")
+    rp.add_argument("--suite", default=None, help="the planner's line from this coopnav "
+                    "suite folder")
     h = sub.add_parser("ship", help="copy a run's best validation checkpoint to "
                                     "agents/pretrained/<task>/")
     h.add_argument("run")
