@@ -20,7 +20,9 @@ import numpy as np
 
 from coopnav_env.metrics import ci95
 
-from ..evaluation import EVAL_SEED, EvalResult, evaluate_policy
+from ..evaluation import evaluate_policy
+from ..results import EvalResult
+from ..seeds import EVAL_SEED
 from .artifacts import intended_actions, load_policy, model_meta
 
 __all__ = ["ActionsCheck", "compare_actions"]
