@@ -56,7 +56,8 @@ __all__ = ["evaluate_policy", "EVAL_SEED", "TRAIN_SEED_LIMIT",
 
 def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
                     env_kwargs: dict[str, Any] | None = None, n_envs: int = 100,
-                    progress: bool = False, name: str | None = None) -> EvalResult:
+                    progress: bool = False, name: str | None = None,
+                    actions: str | None = None) -> EvalResult:
     """Run ``episodes`` episodes (seeds ``seed .. seed + episodes - 1``) in batches of
     ``n_envs`` copies of the vector env; return the per-episode metrics.
 
@@ -68,11 +69,16 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
     own seed only, so per-episode results do not depend on ``n_envs`` or on where the
     seed range starts. ``decision_ms`` includes building the views.
 
+    ``actions`` (learned policies only): ``"mode"`` (each action component's most likely
+    value) or ``"sample"`` (seeded draws, as PPO acts in training) for this evaluation;
+    None: the policy's own setting (what its ``model.json`` says it is meant for).
+
     Raises
     ------
     ValueError
-        For a bad ``episodes``, ``n_envs`` or ``seed``, and when the seeds overlap the
-        policy's recorded training seeds (:func:`agents.seeds.check_disjoint`).
+        For a bad ``episodes``, ``n_envs``, ``seed`` or ``actions`` (or ``actions`` for a
+        policy that is not learned), and when the seeds overlap the policy's recorded
+        training seeds (:func:`agents.seeds.check_disjoint`).
     """
     import time
 
@@ -84,6 +90,18 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
     integer("seed", seed, 0)
     if isinstance(policy, Policy):
         check_disjoint(policy.training_seeds(), int(seed), int(episodes))
+    if actions is not None:
+        if not hasattr(policy, "actions"):
+            raise ValueError(f"actions applies to learned policies (a trained model), not "
+                             f"{getattr(policy, 'name', type(policy).__name__)!r}")
+        if actions not in ("mode", "sample"):
+            raise ValueError(f"actions must be one of 'mode', 'sample', got {actions!r}")
+        previous = policy.actions
+        policy.actions = actions
+        try:
+            return evaluate_policy(policy, episodes, seed, env_kwargs, n_envs, progress, name)
+        finally:
+            policy.actions = previous
     kw = dict(env_kwargs or {})
     t0 = time.perf_counter()
     policy.reset()

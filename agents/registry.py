@@ -104,9 +104,10 @@ def make_policy(name: str, env: Any, seed: int | None = 0, **kwargs: Any) -> Pol
     ``env``: the env, its EnvConfig or a dict of env arguments. ``seed``: the policy's
     own seed (Fig. 8's picks, the planner's imagined futures; default 0), never an
     episode seed: with the episodes' keys it decides the policy's draws. ``kwargs`` go
-    to the policy's constructor (e.g. ``threshold_m`` for ``greedy``).
+    to the policy's constructor (e.g. ``threshold_m`` for ``greedy``; ``actions``,
+    ``"mode"`` or ``"sample"``, for a trained model).
     """
     for suffix, load in MODEL_LOADERS.items():
         if isinstance(name, str) and name.endswith(suffix):
-            return load(name, env=env)
+            return load(name, env=env, seed=seed, **kwargs)
     return POLICY_FACTORIES.get(name, " or a path to a model .zip")(env, seed, **kwargs)

@@ -135,3 +135,32 @@ def test_the_shipped_model_agrees_with_itself_sampled():
                             seed=EVAL_SEED)
     assert check.intended == "mode"
     assert check.agree, check.message(TASK)
+
+
+def test_evaluate_chooses_the_actions_cli_and_library(capsys):
+    from agents.registry import make_policy
+
+    kw = {"task": TASK, "mission_time": 60.0}
+    code = main(["evaluate", "--task", TASK, "--policy", "pretrained", "--actions", "sample",
+                 "--episodes", "3", "--mission-time", "60", "--json", "--quiet"])
+    assert code == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["actions"] == "sample"
+    pol = load_policy(pretrained_path(TASK), env=kw)
+    assert pol.actions == "mode"
+    lib = evaluate_policy(pol, episodes=3, env_kwargs=kw, n_envs=3, actions="sample")
+    assert pol.actions == "mode"  # the choice holds for that evaluation only
+    assert [r["cauv_error_m"] for r in doc["per_episode"]] == \
+        lib.per_episode["cauv_error_m"].tolist()
+    with pytest.raises(ValueError, match="actions applies to learned policies"):
+        evaluate_policy(make_policy("greedy", kw), episodes=1, env_kwargs=kw, actions="sample")
+    with pytest.raises(ValueError, match="actions must be one of"):
+        evaluate_policy(pol, episodes=1, env_kwargs=kw, actions="argmax")
+
+
+def test_evaluate_refuses_actions_for_a_policy_that_is_not_learned(capsys):
+    code = main(["evaluate", "--task", TASK, "--policy", "greedy", "--actions", "sample",
+                 "--episodes", "1"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "--actions applies to a trained model" in err and "Traceback" not in err

@@ -67,6 +67,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "policy's draws, whatever --seed and --n-envs are")
     p.add_argument("--n-envs", type=positive_int, default=100,
                    help="episodes simulated at once (default 100; never changes results)")
+    p.add_argument("--actions", choices=("mode", "sample"), default=None,
+                   help="a trained model's actions: mode (each component's most likely "
+                        "value) or sample (seeded draws per episode, as PPO acts in "
+                        "training); default: what its model.json says it is meant for")
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
     p.add_argument("--out", metavar="FILE", help="also write the JSON result to FILE (atomic)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -151,6 +155,9 @@ def _setup(args: argparse.Namespace) -> tuple[int, dict, dict | None, dict]:
             raise ValueError(f"{flag} applies to --policy {' or '.join(users)} only, got "
                              f"--policy {args.policy}")
     model = args.policy.endswith(".zip") or args.policy.startswith("pretrained")
+    if getattr(args, "actions", None) is not None and not model:
+        raise ValueError(f"--actions applies to a trained model (--policy pretrained, "
+                         f"pretrained-decentralized or PATH.zip), got --policy {args.policy}")
     if model:
         require_extra("rl", "torch", "stable_baselines3", what="coopnav evaluate --policy MODEL")
     elif args.policy not in policy_names():
@@ -173,6 +180,8 @@ def _setup(args: argparse.Namespace) -> tuple[int, dict, dict | None, dict]:
             number("--surfacing-per-hour", rate, 0.0, lo_open=True))
     if args.threshold is not None:
         extra["threshold_m"] = number("--threshold", args.threshold, 0.0)
+    if getattr(args, "actions", None) is not None:
+        extra["actions"] = args.actions
     return seed, kw, meta, extra
 
 
@@ -204,6 +213,8 @@ def run(args: argparse.Namespace) -> int:
                           n_envs=args.n_envs, progress=show_progress(args), name=args.policy)
     summary = res.summary()
     summary["policy_seed"] = args.policy_seed
+    if hasattr(policy, "actions"):
+        summary["actions"] = policy.actions
     if res.task is not None:
         from ..scores import score_fields
 
@@ -217,8 +228,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(format_table([res], baseline=None))
         settings = ", ".join(f"{k} {'inf' if v == math.inf else v}" for k, v in kw.items())
+        acts = f"; {policy.actions} actions" if hasattr(policy, "actions") else ""
         print(f"{args.episodes} episodes, seeds {seed}..{seed + args.episodes - 1}; env: "
-              f"{settings}; {res.seconds:.1f} s")
+              f"{settings}{acts}; {res.seconds:.1f} s")
         if res.task is not None:
             print(score_line(summary))
     return 0
