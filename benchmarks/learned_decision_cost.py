@@ -4,9 +4,9 @@ side in one run.
 For each task, a batch of ``--copies`` episodes (evaluation seeds) is played by greedy; at
 every one of the first ``--slots`` slots the shipped central model, the decentralized one
 (where it ships) and the planner each decide from the same belief view, in alternating
-order, and each call is timed. Printed: milliseconds per copy and decision (the view's
-construction included, as in ``evaluate_policy``'s ``decision_ms``) and the planner's cost
-over each model's, with the load average::
+order, and each call is timed (after one untimed warm-up call each). Printed: milliseconds
+per copy and decision (the view's construction included, as in ``evaluate_policy``'s
+``decision_ms``) and the planner's cost over each model's, with the load average::
 
     python benchmarks/learned_decision_cost.py --copies 25 --slots 30
 """
@@ -49,6 +49,8 @@ def main() -> None:
         driver = make_policy("greedy", kw)
         venv = CoopNavVectorEnv(num_envs=args.copies, **kw)
         venv.reset(seed=[EVAL_SEED + b for b in range(args.copies)])
+        for p in pols.values():  # warm-up (torch, kernels), untimed
+            p.act(venv.belief_view())
         spent = dict.fromkeys(names, 0.0)
         for t in range(min(args.slots, venv.config.max_steps)):
             order = names if t % 2 == 0 else names[::-1]

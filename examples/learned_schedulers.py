@@ -49,6 +49,7 @@ from agents.learned.artifacts import (
     pretrained_path,
     weights_checksum,
 )
+from agents.suite import policy_kwargs
 from coopnav_env.io import atomic_write_json, atomic_write_text, to_jsonable
 from coopnav_env.metrics import ci95
 from coopnav_env.tasks import get_task, suite_tasks
@@ -66,13 +67,15 @@ def _evaluate(name: str, task: str, episodes: int, seed: int, actions: str | Non
     if path is not None:
         pol = load_policy(path, env=kw, actions=actions)
     else:
-        extra = {} if actions is None or name not in PRETRAINED else {"actions": actions}
+        extra = policy_kwargs(name)  # periodic spreads the task's budget, as in the suite
+        if actions is not None and name in PRETRAINED:
+            extra["actions"] = actions
         pol = make_policy(name, kw, **extra)  # the policy seed is its own (0)
     key = None
     if cache is not None:
         import hashlib
 
-        who = [name, getattr(pol, "actions", None),
+        who = [name, policy_kwargs(name), getattr(pol, "actions", None),
                (getattr(pol, "meta", None) or {}).get("weights_sha256"), task, seed, episodes]
         key = cache / (hashlib.sha256(json.dumps(who).encode()).hexdigest()[:16] + ".json")
         if key.is_file():
@@ -359,7 +362,7 @@ def curve(args: argparse.Namespace) -> None:
         return evaluate_policy(pol, episodes=args.episodes, seed=args.seed, env_kwargs=kw,
                                n_envs=args.episodes, name=name)
 
-    fixed_runs = {n: ev(make_policy(n, kw), n) for n in FIXED_SCHEDULES}
+    fixed_runs = {n: ev(make_policy(n, kw, **policy_kwargs(n)), n) for n in FIXED_SCHEDULES}
     best = best_fixed(fixed_runs, task.surfacing_budget) or "periodic"
     fixed = fixed_runs[best].per_episode["cauv_error_m"]
     lines = {f"best fixed ({best})": fixed_runs[best], "greedy": ev(make_policy("greedy", kw),

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from agents.evaluation import EVAL_SEED, evaluate_policy, make_policy
-from agents.learned.artifacts import PRETRAINED_DIR, load_policy, pretrained_path
+from agents.learned.artifacts import load_policy, pretrained_path
 from agents.learned.config import TrainConfig
 from agents.learned.config_files import task_train_config, train_config_path
 from coopnav_env import parallel_env
@@ -135,7 +135,7 @@ def test_every_task_has_a_training_config():
         TrainConfig(timesteps=cfg.pop("timesteps"), out="x", task=task.id, **cfg).validate()
 
 
-SHIPPED = sorted(p.parent.name for p in PRETRAINED_DIR.glob("*/model.zip"))
+SHIPPED = sorted(t.id.split("/")[1] for t in suite_tasks())
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -143,11 +143,7 @@ def test_shipped_models_load_and_record_their_training(name):
     task = f"coopnav/{name}"
     for kind, policy in (("central", "pretrained"),
                          ("decentralized", "pretrained-decentralized")):
-        try:
-            path = pretrained_path(task, kind)
-        except ValueError:
-            assert kind == "decentralized"
-            continue
+        path = pretrained_path(task, kind)  # every task ships both
         assert path.stat().st_size < 1_000_000  # a few hundred kB
         meta = json.loads(path.with_suffix(".json").read_text())
         assert meta["task"] == task and meta["scheduler"] == kind
