@@ -179,13 +179,18 @@ def test_learned_writer_fills_the_page_and_the_readme_headline(tmp_path):
     page, readme = tmp_path / "learned.md", tmp_path / "README.md"
     page.write_text("<!-- learned-tables -->\n<!-- /learned-tables -->\n")
     readme.write_text("x\n<!-- learned-headline -->\n<!-- /learned-headline -->\ny\n")
-    md = ("**coopnav/Paper-v1** (budget 125 veh-s)\n\n| policy | CAUV error (m) | surfacing "
-          "(veh-s) | decision (ms) | vs greedy | vs planner | training |\n|---|---|---|---|"
-          "---|---|---|\n| pretrained | 0.952 ± 0.086 | 125 | 0.023 | -1.6 ± 5.7 % | "
-          "+4.5 ± 6.6 % | distill |\n| greedy | 0.968 ± 0.079 | 124 | 0.005 |  | +6.2 ± 5.7 % "
-          "|  |\n")
+    md = ("**coopnav/Paper-v1** (budget 125 veh-s)\n\n| policy | seeds | CAUV error (m) | "
+          "score | vs greedy | vs planner | decision (ms) | actions | training |\n"
+          "|---|---|---|---|---|---|---|---|---|\n"
+          "| pretrained | 1000000000+300 | 0.915 ± 0.039 | 16.4 ± 17.5 | +11.2 ± 15.0 | "
+          "-18.9 ± 28.4 (100 seeds) | 0.218 | mode | 9.8 min (distill) |\n"
+          "| pretrained-decentralized | 1000000000+300 | 0.942 ± 0.038 | 2.3 ± 16.1 | "
+          "-2.9 ± 14.8 | -39.7 ± 29.2 (100 seeds) | 0.191 | mode | 2.0 min (ppo) |\n"
+          "| planner | 1000000000+100 | 0.909 ± 0.066 | 33.1 ± 25.8 | +30.1 ± 23.7 |  | "
+          "8.191 |  |  |\n")
     learned.write_readme_tables(page, md, [], headline=readme)
-    assert "| pretrained | 0.952 ± 0.086 |" in page.read_text()
+    assert "| pretrained | 1000000000+300 | 0.915 ± 0.039 |" in page.read_text()
     text = readme.read_text()
     assert text.startswith("x\n") and text.endswith("y\n")
-    assert "| coopnav/Paper-v1 | 0.952 ± 0.086 | -1.6 ± 5.7 % | +4.5 ± 6.6 % |" in text
+    assert ("| coopnav/Paper-v1 | 16.4 ± 17.5 | +11.2 ± 15.0 | -18.9 ± 28.4 (100 seeds) | "
+            "0.218 (planner 8.191) | 9.8 min (distill) | 2.3 ± 16.1 |") in text

@@ -64,7 +64,7 @@ def test_train_ppo_example_trains_and_checks_the_goal(tmp_path):
     out = run_example("train_ppo.py", "--out", str(tmp_path / "ppo"), "--timesteps", "3000",
                       "--episodes", "2")
     assert (tmp_path / "ppo" / "model.zip").is_file()
-    assert "PPO vs fig8" in out and ("goal met" in out or "goal NOT met" in out)
+    assert "PPO vs fig8" in out and ("goal MET" in out or "goal NOT met" in out)
 
 
 def test_surfacing_bound_rows_and_monotone_surfacing():

@@ -174,8 +174,6 @@ def _err(capsys) -> str:
      "cannot run on coopnav/Spread-v1"),
     (["--tasks", "coopnav/Paper-v1", "--policies", "pretrained", "--seed", "0"],
      "overlaps the model's training seeds"),
-    (["--tasks", "coopnav/Heterogeneous-v1", "--extra-policies", "pretrained-decentralized"],
-     "no pretrained decentralized model"),
     (["--import", "no_such_module_here"], "--import no_such_module_here: cannot import"),
     (["--mission-time", "-5"], "--mission-time must be a positive number"),
     (["--write-references", "--policies", "greedy", "privileged"],

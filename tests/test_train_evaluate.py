@@ -78,7 +78,10 @@ def test_short_training_yields_a_model_that_loads_and_acts(trained):
     a = pol.act(o)
     assert a.shape == (4,) and senv.action_space.contains(a)
     batch = np.stack([o, o, o])
-    np.testing.assert_array_equal(pol.act(batch), np.stack([a, a, a]))  # deterministic
+    assert pol.actions == "sample"  # a PPO run is meant to act as it trained
+    mode = load_policy(out / "model.zip", actions="mode")
+    a = mode.act(o)
+    np.testing.assert_array_equal(mode.act(batch), np.stack([a, a, a]))  # deterministic
     # a checkpoint loads too (config from the run's train_config.json)
     ck = load_policy(latest_checkpoint(out))
     assert ck.act(batch).shape == (3, 4)
