@@ -67,7 +67,15 @@ from typing import Any
 
 import numpy as np
 
-from coopnav_env.schedules import SurfacingEvents, event_fits, shield_surfacing
+from coopnav_env.schedules import (
+    SurfacingEvents,
+    advance_holds,
+    direction_weights,
+    event_fits,
+    event_holds,
+    range_gain,
+    shield_surfacing,
+)
 from estimators.validation import number
 
 from .base import Policy, check_surfacing_rule, spec_of
@@ -75,12 +83,41 @@ from .base import Policy, check_surfacing_rule, spec_of
 __all__ = ["InformationGreedy", "GeometricGreedy", "greedy_policy", "range_gain"]
 
 
-def range_gain(v: np.ndarray, f: np.ndarray, r_var: float) -> np.ndarray:
-    """Variance removed along a direction by one range: v^2 / (v + f + R) (scalar Kalman)."""
-    return v * v / (v + f + r_var)
+class _Greedy(Policy):
+    """What both greedy heuristics share: the surfacing rule's parameters (checked), the
+    event's hold and cost, the dead-reckoning growth per slot (m^2 per axis, from the CAUV's
+    Q) and the range target (the largest :meth:`gains`, silence if every FAUV is in
+    transit)."""
+
+    name = "greedy"
+    stateful = True
+
+    def __init__(self, env: Any, threshold_m: float, dwell: int, max_away: int,
+                 pace_events: float) -> None:
+        super().__init__(env)
+        check_surfacing_rule(self.spec, threshold_m, dwell, max_away, pace_events)
+        self.threshold_m = float(threshold_m)
+        self.max_away = max_away
+        self.pace_events = float(pace_events)
+        s = self.spec
+        self.hold = s.event_hold(dwell)
+        self.event_cost = s.event_cost(dwell)
+        q = np.asarray(s.q, float).reshape(-1, 3)[0]
+        self.growth = 0.5 * (q[0] + q[1]) * s.dt * s.observation_time
+
+    def gains(self, obs: np.ndarray) -> np.ndarray:
+        """(B, n) the value of ranging each FAUV (-inf: in transit). Subclasses."""
+        raise NotImplementedError
+
+    def targets(self, obs: np.ndarray) -> np.ndarray:
+        """(B,) the most informative FAUV not in transit (0 if all are)."""
+        g = self.gains(obs)
+        best = np.argmax(g, axis=1)
+        ok = np.isfinite(g[np.arange(obs.shape[0]), best])
+        return np.where(ok, best + 1, 0)
 
 
-class InformationGreedy(Policy):
+class InformationGreedy(_Greedy):
     """Information-greedy ranging + threshold surfacing within the budget (module docstring).
 
     Parameters
@@ -101,23 +138,11 @@ class InformationGreedy(Policy):
         How many events the spending may run ahead of the linear schedule.
     """
 
-    name = "greedy"
-    stateful = True
-
     def __init__(self, env: Any, threshold_m: float = 1.0, dwell: int = 1, max_away: int = 1,
                  pace: bool = True, pace_events: float = 1.0) -> None:
-        super().__init__(env)
-        check_surfacing_rule(self.spec, threshold_m, dwell, max_away, pace_events)
-        self.threshold_m = float(threshold_m)
+        super().__init__(env, threshold_m, dwell, max_away, pace_events)
         self.dwell = dwell
-        self.max_away = max_away
         self.pace = bool(pace)
-        self.pace_events = float(pace_events)
-        s = self.spec
-        self.hold = s.event_hold(dwell)
-        self.event_cost = s.event_cost(dwell)
-        # per-axis dead-reckoning variance growth per slot (m^2), from Q
-        self.growth = 0.5 * (s.q[0] + s.q[1]) * s.dt * s.observation_time
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -129,10 +154,8 @@ class InformationGreedy(Policy):
         n = self.spec.n_fauvs
         if self._w.shape[0] != B:
             self._w = np.ones((B, n))
-            self._hold_left = np.zeros((B, n), np.int64)
-        fresh = k == 0
-        self._w[fresh] = 1.0
-        self._hold_left[fresh] = 0
+        self._w[k == 0] = 1.0
+        self._hold_left = event_holds(self._hold_left, k, n)
 
     def direction_variances(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(v, f) (B, n): CAUV variance along each FAUV direction and the FAUVs' (m^2).
@@ -144,26 +167,17 @@ class InformationGreedy(Policy):
         sf = lay.own(obs, "position_std")
         f = 0.5 * sf * sf
         k = lay.slot_index(obs)
-        w = self._w
         half = np.maximum(0.5 * sc2, 1e-12)[:, None]
         # the last slot: growth everywhere, then the delivered direction shrinks
         started = (k > 0)[:, None]
-        v_prev = w * half
-        v_prev = v_prev + np.where(started, self.growth, 0.0)
         just = (lay.raw(obs, "cauv.fauv_{i}.time_since_contact") == 0.0) & started
-        v_post = np.where(just, v_prev - range_gain(v_prev, f, s.range_var), v_prev)
-        w_new = v_post / np.maximum(v_post.mean(axis=1, keepdims=True), 1e-12)
-        self._w = np.where(started, w_new, w)
+        self._w = direction_weights(self._w, half, f, s.range_var, self.growth, started, just)
         return self._w * half, f
 
-    def targets(self, obs: np.ndarray) -> np.ndarray:
-        """(B,) the most informative FAUV not in transit (0 if all are)."""
-        v, f = self.direction_variances(obs)
-        gain = range_gain(v, f, self.spec.range_var)
-        gain = np.where(self.layout.in_transit(obs), -np.inf, gain)
-        best = np.argmax(gain, axis=1)
-        ok = np.isfinite(gain[np.arange(obs.shape[0]), best])
-        return np.where(ok, best + 1, 0)
+    def gains(self, obs: np.ndarray) -> np.ndarray:
+        """(B, n) variance removed by a range to each FAUV (advances the weights one slot)."""
+        gain = range_gain(*self.direction_variances(obs), self.spec.range_var)
+        return np.where(self.layout.in_transit(obs), -np.inf, gain)
 
     def surfacing(self, obs: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Fill a[:, 1:] with the surfacing commands (and update the hold counters)."""
@@ -192,8 +206,7 @@ class InformationGreedy(Policy):
         a[:, 1:] = up
         prio = np.where(holding, 2.0, 1.0) * n + std / max(std.max(), 1e-9)
         a[:] = shield_surfacing(obs, a, s, priority=prio)
-        dropped = up & (a[:, 1:] == 0)
-        self._hold_left = np.where(dropped, 0, np.maximum(self._hold_left - 1, 0))
+        self._hold_left = advance_holds(self._hold_left, a[:, 1:] == 1)
         return a
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
@@ -204,7 +217,7 @@ class InformationGreedy(Policy):
         return self.surfacing(obs, a)
 
 
-class GeometricGreedy(Policy):
+class GeometricGreedy(_Greedy):
     """Line-of-sight information-greedy ranging and paced surfacing events (module doc).
 
     Parameters
@@ -227,27 +240,13 @@ class GeometricGreedy(Policy):
         three are within 3 % of each other on Paper).
     """
 
-    name = "greedy"
-    stateful = True
-
     def __init__(self, env: Any, threshold_m: float = 1.0, dwell: int = 1, max_away: int = 1,
                  pace_events: float = 1.0, los_weight: float = 0.5) -> None:
-        super().__init__(env)
+        super().__init__(env, threshold_m, dwell, max_away, pace_events)
         self.los_weight = number("los_weight", los_weight, 0.0, 1.0)
-        lay = self.layout
-        if not lay.has("cauv.fauv_1.rel_x"):
+        if not self.layout.has("cauv.fauv_1.rel_x"):
             raise ValueError(f"GeometricGreedy needs observations with geometry (v1), got "
-                             f"{lay.version}; use InformationGreedy on v0")
-        check_surfacing_rule(self.spec, threshold_m, dwell, max_away, pace_events)
-        self.threshold_m = float(threshold_m)
-        self.max_away = max_away
-        self.pace_events = float(pace_events)
-        s = self.spec
-        self.hold = s.event_hold(dwell)
-        self.event_cost = s.event_cost(dwell)
-        # per-axis dead-reckoning variance growth per slot (m^2), from the CAUV's Q
-        q = np.asarray(s.q, float).reshape(-1, 3)[0]
-        self.growth = 0.5 * (q[0] + q[1]) * s.dt * s.observation_time
+                             f"{self.layout.version}; use InformationGreedy on v0")
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -290,20 +289,9 @@ class GeometricGreedy(Policy):
         k = self.layout.slot_index(obs)
         self.w[k == 0] = 1.0
         started = (k > 0)[:, None]
-        v_prev = self.w * v + np.where(started, self.growth, 0.0)
         just = (self.layout.raw(obs, "cauv.fauv_{i}.time_since_contact") == 0.0) & started
-        v_post = np.where(just, v_prev - v_prev * v_prev / (v_prev + f + self.spec.range_var),
-                          v_prev)
-        w = v_post / np.maximum(v, 1e-12)
-        w = w / np.maximum(w.mean(axis=1, keepdims=True), 1e-12)
-        self.w = np.where(started, w, self.w)
+        self.w = direction_weights(self.w, v, f, self.spec.range_var, self.growth, started, just)
         return self.w
-
-    def targets(self, obs: np.ndarray) -> np.ndarray:
-        g = self.gains(obs)
-        best = np.argmax(g, axis=1)
-        ok = np.isfinite(g[np.arange(obs.shape[0]), best])
-        return np.where(ok, best + 1, 0)
 
     def eligible(self, obs: np.ndarray, holds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(B, n) FAUVs that may start an event now, and their priority p_i sigma_i."""
@@ -334,7 +322,7 @@ class GeometricGreedy(Policy):
         a = np.zeros((B, 1 + n), np.int64)
         a[:, 1:] = up
         a = shield_surfacing(obs, a, self.spec, priority=holds.astype(float))
-        holds = np.where(up & (a[:, 1:] == 0), 0, np.maximum(holds - 1, 0))
+        holds = advance_holds(holds, a[:, 1:] == 1)
         return a[:, 1:], holds
 
     def sync_events(self, events: SurfacingEvents | np.ndarray) -> None:
@@ -351,10 +339,7 @@ class GeometricGreedy(Policy):
         self.holds = h.astype(np.int64)
 
     def _state(self, obs: np.ndarray) -> None:
-        B = obs.shape[0]
-        if self.holds.shape[0] != B:
-            self.holds = np.zeros((B, self.spec.n_fauvs), np.int64)
-        self.holds[self.layout.slot_index(obs) == 0] = 0
+        self.holds = event_holds(self.holds, self.layout.slot_index(obs), self.spec.n_fauvs)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         self._state(obs)
