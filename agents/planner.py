@@ -153,7 +153,6 @@ class LookaheadPlanner(GeometricGreedy):
         self._plan = None
         self._rollout = None
         self._draws = KeyedDraws()
-        self._keys: dict[tuple[int, int], np.ndarray] = {}
         self._last: PlannerDecision | None = None
 
     def reset(self, seed: int | None = None) -> None:
@@ -161,7 +160,6 @@ class LookaheadPlanner(GeometricGreedy):
         super().reset(seed)
         if seed is not None:
             self.seed = integer("seed", seed, 0)
-            self._keys = {}
         self._last = None
 
     # ------------------------------------------------------------------ the search
@@ -297,7 +295,7 @@ class LookaheadPlanner(GeometricGreedy):
             z["current"] = np.empty((G, 2))
         keys = view.episode_key
         for i, b in enumerate(copies.tolist()):
-            key = self._episode_key(keys[b])
+            key = KeyedDraws.episode_key(self.seed, keys[b])
             for m in range(M):
                 gen = self._draws.at(key, (0, slot, m, 0))
                 g = i * M + m
@@ -309,15 +307,6 @@ class LookaheadPlanner(GeometricGreedy):
                     else:
                         gen.random(out=noise[name][g], dtype=dtype)
         return noise, z
-
-    def _episode_key(self, key: np.ndarray) -> np.ndarray:
-        k = (int(key[0]), int(key[1]))
-        hit = self._keys.get(k)
-        if hit is None:
-            if len(self._keys) > 4096:
-                self._keys.clear()
-            hit = self._keys[k] = KeyedDraws.key(self.seed, *k)
-        return hit
 
     def _start(self, view: BeliefView, copies: np.ndarray, z: dict[str, np.ndarray]
                ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:

@@ -26,6 +26,7 @@ order, so the numbers are the same for any thread count
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -214,6 +215,12 @@ class KeyedDraws:
         """(2,) uint64: a Philox key hashed from non-negative integers (any size)."""
         return np.random.SeedSequence([int(w) for w in words]).generate_state(2, np.uint64)
 
+    @staticmethod
+    def episode_key(seed: int, episode_key: np.ndarray) -> np.ndarray:
+        """(2,) uint64, read-only: :meth:`key` of a policy's ``seed`` and the two words of a
+        view's episode key, cached (the last 4,096 episodes): a policy's streams per episode."""
+        return _cached_key(int(seed), int(episode_key[0]), int(episode_key[1]))
+
     def at(self, key: np.ndarray, counter: Sequence[int]) -> np.random.Generator:
         self._bits.state = {"bit_generator": "Philox",
                             "state": {"counter": np.asarray(counter, np.uint64),
@@ -221,6 +228,13 @@ class KeyedDraws:
                             "buffer": self._buffer, "buffer_pos": 4, "has_uint32": 0,
                             "uinteger": 0}
         return self._gen
+
+
+@functools.lru_cache(maxsize=4096)
+def _cached_key(*words: int) -> np.ndarray:
+    key = KeyedDraws.key(*words)
+    key.setflags(write=False)
+    return key
 
 
 class DrawBuffer:

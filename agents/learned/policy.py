@@ -50,7 +50,6 @@ class ModelPolicy(Policy):
         self.actions = one_of("actions", actions, ACTIONS)
         self.seed = integer("seed", 0 if seed is None else seed, 0)
         self._draws = KeyedDraws()
-        self._key_cache: dict[tuple[int, int], np.ndarray] = {}
         self._keys: np.ndarray | None = None
         self._slots: np.ndarray | None = None
         self.rng = np.random.default_rng(self.seed)
@@ -114,22 +113,13 @@ class ModelPolicy(Policy):
             return self.rng.random((B, width))
         u = np.empty((B, width))
         for b, (k, t) in enumerate(zip(self._keys, self._slots)):
-            u[b] = self._draws.at(self._episode_key(k), (0, int(t), 0, 0)).random(width)
+            key = KeyedDraws.episode_key(self.seed, k)
+            u[b] = self._draws.at(key, (0, int(t), 0, 0)).random(width)
         return u
-
-    def _episode_key(self, key: np.ndarray) -> np.ndarray:
-        k = (int(key[0]), int(key[1]))
-        hit = self._key_cache.get(k)
-        if hit is None:
-            if len(self._key_cache) > 4096:
-                self._key_cache.clear()
-            hit = self._key_cache[k] = KeyedDraws.key(self.seed, *k)
-        return hit
 
     def reset(self, seed: int | None = None) -> None:
         """Clear the per-copy state; ``seed`` (if given) becomes the sampling seed."""
         if seed is not None:
             self.seed = integer("seed", seed, 0)
-            self._key_cache.clear()
         self.rng = np.random.default_rng(self.seed)
         self.pipeline.reset(seed)
