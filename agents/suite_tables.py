@@ -12,13 +12,12 @@ from __future__ import annotations
 
 import math
 import os
-import re
 from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
-from coopnav_env.io import atomic_write_text
+from coopnav_env.io import check_markers, write_between
 from coopnav_env.tasks import TaskReferences, get_task
 
 from .registry import make_policy
@@ -162,27 +161,6 @@ def suite_markdown(results: Mapping[str, Mapping[str, EvalResult]],
             text += f"\n![{tid}]({Path(link).as_posix()})\n"
         parts.append(text)
     return "\n".join(parts).rstrip()
-
-
-def check_markers(path: str | Path, markers: tuple[str, str], arg: str) -> None:
-    """ValueError (naming ``arg``) unless ``path`` is a file holding both ``markers``."""
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"{arg} {p}: no such file (it must hold {markers[0]} ... "
-                         f"{markers[1]} markers)")
-    text = p.read_text()
-    if markers[0] not in text or markers[1] not in text:
-        raise ValueError(f"{arg} {p}: has no {markers[0]} ... {markers[1]} markers")
-
-
-def write_between(path: str | Path, markers: tuple[str, str], body: str) -> None:
-    """Replace the text between ``markers`` in ``path`` with ``body`` (atomically)."""
-    start, end = markers
-    check_markers(path, markers, "file")
-    text = Path(path).read_text()
-    block = f"{start}\n{body.strip()}\n{end}"
-    atomic_write_text(path, re.sub(re.escape(start) + ".*?" + re.escape(end),
-                                   lambda m: block, text, count=1, flags=re.S))
 
 
 def picture(task: str, path: str | Path, seed: int, policy_seed: int = 0) -> None:

@@ -394,6 +394,7 @@ def _run_all(quick: bool, progress: bool) -> dict[str, Any]:
     t1 = bench_table1(runs=4 if quick else 400, repeat=1 if quick else 2)
     out["table1_s"] = t1["seconds"]
     out["table1_runs"] = t1["runs"]
+    out["table1_estimators"] = len(t1["estimators"])
     say("filterpy per-run loop ...")
     fp = bench_filterpy(runs_timed=1 if quick else 3, runs_total=t1["runs"])
     out["filterpy_table1_s_extrapolated"] = fp["extrapolated_seconds"]

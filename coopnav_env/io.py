@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -27,7 +28,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["atomic_write_text", "atomic_write_json", "file_mode", "OutputDir", "to_jsonable",
-           "check_output_dir", "check_output_file", "MARKER"]
+           "check_output_dir", "check_output_file", "MARKER", "check_markers", "write_between"]
 
 #: the file that marks a folder as published by :class:`OutputDir` (replaceable)
 MARKER = ".coopnav-output"
@@ -243,3 +244,24 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def check_markers(path: str | Path, markers: tuple[str, str], arg: str) -> None:
+    """ValueError (naming ``arg``) unless ``path`` is a file holding both ``markers``."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"{arg} {p}: no such file (it must hold {markers[0]} ... "
+                         f"{markers[1]} markers)")
+    text = p.read_text()
+    if markers[0] not in text or markers[1] not in text:
+        raise ValueError(f"{arg} {p}: has no {markers[0]} ... {markers[1]} markers")
+
+
+def write_between(path: str | Path, markers: tuple[str, str], body: str) -> None:
+    """Replace the text between ``markers`` in ``path`` with ``body`` (atomically)."""
+    start, end = markers
+    check_markers(path, markers, "file")
+    text = Path(path).read_text()
+    block = f"{start}\n{body.strip()}\n{end}"
+    atomic_write_text(path, re.sub(re.escape(start) + ".*?" + re.escape(end),
+                                   lambda m: block, text, count=1, flags=re.S))

@@ -40,3 +40,31 @@ def test_filterpy_baseline_is_a_real_filter():
     alg1 = sum(filterpy_table1_run(s, "alg1", duration=150.0) for s in range(3))
     pred = sum(filterpy_table1_run(s, "prediction", duration=150.0) for s in range(3))
     assert alg1 < pred
+
+
+def test_bench_docs_writes_its_printout_between_the_markers(capsys, tmp_path):
+    page = tmp_path / "speed.md"
+    page.write_text("# Speed\n\nbefore\n<!-- bench-output -->\nold figures\n"
+                    "<!-- /bench-output -->\nafter\n")
+    assert main(["bench", "--quick", "--docs", str(page)]) == 0
+    printed = capsys.readouterr().out
+    text = page.read_text()
+    assert "old figures" not in text
+    assert text.startswith("# Speed\n\nbefore\n<!-- bench-output -->\n`coopnav bench --quick` on ")
+    assert text.endswith("```\n<!-- /bench-output -->\nafter\n")
+    body = text.split("```text\n", 1)[1].split("\n```", 1)[0]
+    assert body.splitlines() == [ln for ln in printed.splitlines() if not ln.endswith(" ...")]
+    assert "Table I (4 runs x 300 s" in body and "vector env: B = 1:" in body
+
+
+def test_bench_docs_is_checked_before_any_work(capsys, tmp_path):
+    page = tmp_path / "speed.md"
+    page.write_text("# Speed, no markers\n")
+    assert main(["bench", "--quick", "--docs", str(page)]) == 2
+    err = capsys.readouterr().err
+    assert "--docs" in err
+    assert "has no <!-- bench-output --> ... <!-- /bench-output --> markers" in err
+    assert main(["bench", "--quick", "--docs", str(tmp_path / "nope.md")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert main(["bench", "--planner", "--docs", str(page)]) == 2
+    assert page.read_text() == "# Speed, no markers\n"
