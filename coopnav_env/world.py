@@ -919,9 +919,13 @@ class World:
 
     # ------------------------------------------------------------------ helpers
     def _speed_scale_mean(self, B: int) -> np.ndarray:
-        """(B, N) the speed scale errors' prior means (the vehicles' odometry models)."""
-        return np.tile(np.array([o.speed_scale for o in self.cfg.odometry_per_vehicle],
-                                float), (B, 1))
+        """(B, N) the speed scale errors' prior means (the vehicles' odometry models, read
+        once: imagined worlds restart from them at every decision)."""
+        prior = self.__dict__.get("_scale_prior")
+        if prior is None:
+            prior = self._scale_prior = np.array(
+                [o.speed_scale for o in self.cfg.odometry_per_vehicle], float)
+        return np.tile(prior, (B, 1))
 
     def _check_target(self, target) -> np.ndarray:
         if target is None:

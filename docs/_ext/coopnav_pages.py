@@ -660,14 +660,15 @@ def missing_optional() -> list[str]:
     return missing
 
 
-def generate() -> dict[str, list[str]]:
-    """Write every generated page; returns the names per kind."""
+def generate(missing: list[str] | None = None) -> dict[str, list[str]]:
+    """Write every generated page; returns the names per kind. ``missing``: the
+    :func:`missing_optional` libraries, if the caller has looked already."""
     from sphinx.ext.autodoc.mock import mock
 
     if str(ROOT) not in sys.path:
         sys.path.insert(0, str(ROOT))
     write_inventories()
-    with mock(missing_optional()):
+    with mock(missing_optional() if missing is None else missing):
         out = {"tasks": write_task_pages(), "estimators": write_estimator_pages(),
                "api": write_api_pages()}
         write_env_manual()
@@ -870,8 +871,9 @@ def _napoleon_plain_attributes() -> None:
 
 
 def _config_inited(app: Any, config: Any) -> None:
-    config.autodoc_mock_imports = list(config.autodoc_mock_imports) + missing_optional()
-    generate()
+    missing = missing_optional()
+    config.autodoc_mock_imports = list(config.autodoc_mock_imports) + missing
+    generate(missing)
 
 
 def setup(app: Any) -> dict[str, Any]:
