@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import math
 import re
@@ -50,11 +51,26 @@ from agents.learned.artifacts import (
     weights_checksum,
 )
 from agents.suite import policy_kwargs
-from coopnav_env.io import atomic_write_json, atomic_write_text, to_jsonable
+from coopnav_env.io import (
+    atomic_write_json,
+    atomic_write_text,
+    check_markers,
+    to_jsonable,
+    write_between,
+)
 from coopnav_env.metrics import ci95
 from coopnav_env.tasks import get_task, suite_tasks
 
 VALIDATION_SEED = 1_100_000_000
+#: the docs page's per-task tables and the README's headline rows: their markers
+TABLES_MARKERS = ("<!-- learned-tables -->", "<!-- /learned-tables -->")
+HEADLINE_MARKERS = ("<!-- learned-headline -->", "<!-- /learned-headline -->")
+#: table's marker-file options: the markers each file must hold, the option's help
+MARKER_FILES = {
+    "--readme": (TABLES_MARKERS, "also replace these tasks' tables between FILE's {} markers "
+                 "(docs/results/learned.md)"),
+    "--headline": (HEADLINE_MARKERS, "with --readme, also write one row per task between "
+                   "FILE's {} markers (README.md)")}
 
 
 def _evaluate(name: str, task: str, episodes: int, seed: int, actions: str | None = None,
@@ -280,11 +296,9 @@ def write_readme_tables(readme: Path, md: str, tasks, headline: Path | None = No
     ``readme`` (the docs' page ``docs/results/learned.md``): a task's block (from its
     ``**id**`` line to the next) is replaced, other tasks' kept; then, with ``headline``
     (the README), one row per task between its ``<!-- learned-headline -->`` markers."""
-    begin, end = "<!-- learned-tables -->\n", "<!-- /learned-tables -->"
-    text = readme.read_text()
-    if begin not in text or end not in text:
-        raise SystemExit(f"{readme} has no {begin.strip()} ... {end} markers")
-    head, rest = text.split(begin, 1)
+    check_markers(readme, TABLES_MARKERS, "--readme")
+    begin, end = TABLES_MARKERS[0] + "\n", TABLES_MARKERS[1]
+    head, rest = readme.read_text().split(begin, 1)
     body, tail = rest.split(end, 1)
 
     def blocks(s: str) -> dict[str, str]:
@@ -312,10 +326,6 @@ HEADLINE_HEAD = ("| task | central scheduler: score | vs greedy | vs planner | d
 def write_headline(readme: Path, task_blocks: list[str]) -> None:
     """One row per task (its shipped central scheduler's row of the tables) between the
     README's ``<!-- learned-headline -->`` markers."""
-    begin, end = "<!-- learned-headline -->\n", "<!-- /learned-headline -->"
-    text = readme.read_text()
-    if begin not in text or end not in text:
-        raise SystemExit(f"{readme} has no {begin.strip()} ... {end} markers")
     rows = []
     for block in task_blocks:
         task = re.match(r"\*\*(\S+)\*\*", block).group(1)
@@ -331,9 +341,7 @@ def write_headline(readme: Path, task_blocks: list[str]) -> None:
             dec = cells.get("pretrained-decentralized")
             rows.append(f"| {task} | {c[3]} | {c[4]} | {c[5]} | {ms} | {c[8]} | "
                         f"{dec[3] if dec else 'none'} |")
-    head, rest = text.split(begin, 1)
-    atomic_write_text(readme, head + begin + HEADLINE_HEAD + "\n" + "\n".join(rows) + "\n"
-                      + end + rest.split(end, 1)[1])
+    write_between(readme, HEADLINE_MARKERS, HEADLINE_HEAD + "\n" + "\n".join(rows))
 
 
 def curve(args: argparse.Namespace) -> None:
@@ -385,10 +393,7 @@ def curve(args: argparse.Namespace) -> None:
         print(json.dumps(rows[-1]), flush=True)
     png = Path(args.out)
     png.parent.mkdir(parents=True, exist_ok=True)
-    with open(png.with_suffix(".csv"), "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    _write_csv(png.with_suffix(".csv"), rows)
     plot(rows, task.id, args.episodes, args.seed, png, args.references,
          None if args.planner else args.suite)
     print(f"wrote {png} and {png.with_suffix('.csv')}")
@@ -438,7 +443,8 @@ def plot(rows: list[dict], task: str, episodes: int, seed: int, png: Path,
                            (axes[1], "wall_seconds", "training wall time (s)")):
         x = np.array([float(r[key]) for r in rows])
         ax.plot(x, y, "o-", label=f"checkpoint ({rows[0].get('actions', 'mode')} actions)")
-        ax.fill_between(x, y - e, y + e, alpha=0.2, label="95 % CI (paired)")
+        ax.fill_between(x, y - e, y + e, alpha=0.2, label="95 % CI (paired" + (
+            "; a bound, re-based)" if rows[0].get("ci95_bound") else ")"))
         for (name, v), (color, ls) in zip(levels.items(), styles):
             ax.axhline(v, color=color, ls=ls, label=f"{name} ({v:.{0 if span > 0 else 3}f}"
                        f"{unit})")
@@ -453,14 +459,71 @@ def plot(rows: list[dict], task: str, episodes: int, seed: int, png: Path,
     plt.close(fig)
 
 
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    w = io.StringIO()
+    writer = csv.DictWriter(w, fieldnames=list(rows[0]), lineterminator="\r\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, w.getvalue())
+
+
+def rebase(rows: list[dict], task: str, episodes: int, seed: int) -> list[dict]:
+    """A curve's rows re-based on the best fixed schedule as the table runs it now.
+
+    The fixed schedules are evaluated again on the curve's validation seeds; the schedule
+    its ``level_best fixed (NAME)`` column was measured with is re-run by NAME (as the
+    suite runs it, else with its defaults) and must give that level to the last digit,
+    else the CSV is refused. Each checkpoint's gain over the new best fixed schedule is
+    exact in the mean (``new - old`` fixed per episode, plus the recorded gain); its paired
+    CI is bounded by the recorded half-width plus that of ``new - old`` (the standard
+    deviation of a sum is at most the sum of theirs): ``ci95_bound`` says so."""
+    from agents.scores import FIXED_SCHEDULES, best_fixed
+
+    kw = {"task": task}
+    old_key = next((k for k in rows[0] if k.startswith("level_best fixed (")), None)
+    if old_key is None:
+        raise SystemExit("--rebase: the CSV has no level_best fixed (NAME) column (a curve "
+                         "in an older format: draw it again with curve)")
+    old_name, old_level = old_key[len("level_best fixed ("):-1], float(rows[0][old_key])
+
+    def ev(name: str, **extra: Any) -> EvalResult:
+        return evaluate_policy(make_policy(name, kw, **extra), episodes=episodes, seed=seed,
+                               env_kwargs=kw, n_envs=episodes, name=name)
+
+    runs = {n: ev(n, **policy_kwargs(n)) for n in FIXED_SCHEDULES}
+    best = best_fixed(runs, get_task(task).surfacing_budget) or "periodic"
+    old = next((r for r in (runs.get(old_name), ev(old_name))
+                if r is not None and r.mean("cauv_error_m") == old_level), None)
+    if old is None:
+        raise SystemExit(f"--rebase: {old_name} does not give the CSV's level {old_level} m on "
+                         f"{episodes} seeds from {seed} (other seeds, or other code)")
+    shift = runs[best].per_episode["cauv_error_m"] - old.per_episode["cauv_error_m"]
+    out = []
+    for r in rows:
+        r = {(f"level_best fixed ({best})" if k == old_key else k): v for k, v in r.items()}
+        r[f"level_best fixed ({best})"] = runs[best].mean("cauv_error_m")
+        r["fixed_minus_m"] = float(r["fixed_minus_m"]) + float(shift.mean())
+        if np.any(shift):
+            r["ci95_fixed_minus_m"] = float(r["ci95_fixed_minus_m"]) + ci95(shift)
+            r["ci95_bound"] = r.get("ci95_bound") or f"rebased from {old_name} ({old_level} m)"
+        out.append(r)
+    print(f"{task}: best fixed {old_name} {old_level:.4f} m -> {best} "
+          f"{runs[best].mean('cauv_error_m'):.4f} m on the validation seeds")
+    return out
+
+
 def replot(args: argparse.Namespace) -> None:
-    """Redraw a curve's PNG from its CSV."""
+    """Redraw a curve's PNG from its CSV (``--rebase``: on the best fixed schedule as the
+    table runs it now, the CSV rewritten; :func:`rebase`)."""
     png = Path(args.csv).with_suffix(".png")
     with open(args.csv) as f:
         rows = list(csv.DictReader(f))
-    plot(rows, get_task(args.task).id, args.episodes, args.seed, png, args.references,
-         args.suite)
-    print(f"wrote {png}")
+    task = get_task(args.task).id
+    if args.rebase:
+        rows = rebase(rows, task, args.episodes, args.seed)
+        _write_csv(Path(args.csv), rows)
+    plot(rows, task, args.episodes, args.seed, png, args.references, args.suite)
+    print(f"wrote {png}" + (f" and {args.csv}" if args.rebase else ""))
 
 
 def ship(args: argparse.Namespace) -> None:
@@ -525,12 +588,8 @@ def main() -> None:
                    help="also evaluate a model that is not shipped (a retrained one), as "
                         "row LABEL of TASK's table")
     t.add_argument("--out", default="results/learned")
-    t.add_argument("--readme", default=None, metavar="FILE",
-                   help="also replace these tasks' tables between FILE's "
-                        "<!-- learned-tables --> markers (docs/results/learned.md)")
-    t.add_argument("--headline", default=None, metavar="FILE",
-                   help="with --readme, also write one row per task between FILE's "
-                        "<!-- learned-headline --> markers (README.md)")
+    for flag, (markers, what) in MARKER_FILES.items():
+        t.add_argument(flag, default=None, metavar="FILE", help=what.format(markers[0]))
     c = sub.add_parser("curve", help="learning curve of a training run's checkpoints")
     c.add_argument("run", help="the training run folder (coopnav train --out)")
     c.add_argument("--task", required=True)
@@ -554,6 +613,10 @@ def main() -> None:
     rp.add_argument("--references", default=None, metavar="DIR")
     rp.add_argument("--suite", default=None, help="the planner's line from this coopnav "
                     "suite folder")
+    rp.add_argument("--rebase", action="store_true", help="evaluate the fixed schedules "
+                    "again on the validation seeds and re-base the curve on the best of them "
+                    "as the table runs it (for a CSV measured with another fixed schedule); "
+                    "rewrites the CSV")
     h = sub.add_parser("ship", help="copy a run's best validation checkpoint to "
                                     "agents/pretrained/<task>/")
     h.add_argument("run")
@@ -565,10 +628,13 @@ def main() -> None:
     args = ap.parse_args()
     if getattr(args, "headline", None) and not args.readme:
         ap.error("--headline needs --readme (its rows come from the tables --readme writes)")
-    for flag, name in (("readme", "learned-tables"), ("headline", "learned-headline")):
-        f = getattr(args, flag, None)  # checked before any evaluation runs
-        if f and (not Path(f).is_file() or f"<!-- {name} -->" not in Path(f).read_text()):
-            ap.error(f"--{flag} {f}: no <!-- {name} --> markers in it")
+    for flag, (markers, _) in MARKER_FILES.items():
+        f = getattr(args, flag[2:], None)  # checked before any evaluation runs
+        try:
+            if f:
+                check_markers(f, markers, flag)
+        except ValueError as e:
+            ap.error(str(e))
     if getattr(args, "episodes", 1) < 1 or math.isnan(float(getattr(args, "episodes", 1))):
         raise SystemExit("--episodes must be a positive integer")
     {"table": table, "curve": curve, "ship": ship, "replot": replot}[args.cmd](args)

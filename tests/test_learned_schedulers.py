@@ -196,7 +196,8 @@ def test_advice_features_and_the_teacher_data_cache(tmp_path):
     np.testing.assert_array_equal(A2, A)
     np.testing.assert_array_equal(X2, X)
     assert venv2.episode_batches == venv.episode_batches  # the seed counter moved on
-    with pytest.raises(ValueError, match="warm_start must be None or one of greedy, planner"):
+    with pytest.raises(ValueError,
+                       match="distill_teacher must be one of greedy, planner, got 'oracle'"):
         teacher_policy("oracle", venv.config)
 
 
@@ -509,3 +510,44 @@ def test_the_teacher_search_refines_its_finalists_on_more_episodes():
     plain = search_teacher(make_env_config(task=task), grid, seed, episodes)
     assert plain["seeds"] == [seed, seed + episodes]
     assert plain["best"] == ranked[0]["kwargs"]
+
+
+def test_a_curve_is_rebased_on_the_best_fixed_schedule_as_the_table_runs_it(tmp_path):
+    """A curve measured against another fixed schedule (the periodic one before it spread
+    the task's budget) is re-based exactly in the mean, its CI widened to a bound, and a
+    CSV whose level its schedule does not reproduce is refused."""
+    import importlib.util
+    from pathlib import Path
+
+    from agents.scores import FIXED_SCHEDULES, best_fixed
+    from agents.suite import policy_kwargs
+    from coopnav_env.tasks import get_task
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location(
+        "learned_schedulers", root / "examples" / "learned_schedulers.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    task, seed, n = "coopnav/Heterogeneous-v1", 1_100_000_000, 3
+    kw = {"task": task}
+
+    def ev(name, **extra):
+        return evaluate_policy(make_policy(name, kw, **extra), episodes=n, seed=seed,
+                               env_kwargs=kw, n_envs=n)
+
+    old = ev("periodic")  # the task's periodic schedule at its default rate
+    runs = {s: ev(s, **policy_kwargs(s)) for s in FIXED_SCHEDULES}
+    best = best_fixed(runs, get_task(task).surfacing_budget)
+    rows = [{"timesteps": "0", "cauv_error_m": "1.5", "fixed_minus_m": "0.25",
+             "ci95_fixed_minus_m": "0.1", "level_best fixed (periodic)": repr(old.mean(
+                 "cauv_error_m")), "level_greedy": "1.3"}]
+    out = mod.rebase([dict(r) for r in rows], task, n, seed)[0]
+    shift = runs[best].per_episode["cauv_error_m"] - old.per_episode["cauv_error_m"]
+    assert abs(shift).max() > 0  # the two schedules differ on this task
+    assert out[f"level_best fixed ({best})"] == runs[best].mean("cauv_error_m")
+    assert out["fixed_minus_m"] == pytest.approx(0.25 + shift.mean(), abs=1e-12)
+    assert out["ci95_fixed_minus_m"] > 0.1 and out["ci95_bound"].startswith("rebased from")
+    assert out["level_greedy"] == "1.3" and list(out)[4] == f"level_best fixed ({best})"
+    rows[0]["level_best fixed (periodic)"] = "1.2345"
+    with pytest.raises(SystemExit, match="does not give the CSV's level"):
+        mod.rebase(rows, task, n, seed)

@@ -236,7 +236,8 @@ def test_difference_reward_cancels_for_the_reference_policy():
         obs, rew, *_ = venv2.step(f8.act(obs))
         total += rew
     assert (total != 0).all()
-    with pytest.raises(ValueError, match="reference must be None or one of"):
+    with pytest.raises(ValueError,
+                       match="reference must be one of round_robin, periodic, greedy or none"):
         TrainingVectorEnv(num_envs=1, reference="fig8", estimator="prediction")
 
 

@@ -39,7 +39,7 @@ from coopnav_env.io import atomic_write_json, file_mode
 from ..base import PolicySpec, spec_of, task_of
 from ..registry import MODEL_LOADERS, register_policy
 from ..seeds import training_seed_range
-from .config import SCHEDULERS
+from .config import check_field
 from .config_files import task_file_stem
 from .pipeline import ACTIONS
 from .policy import ModelPolicy
@@ -47,8 +47,7 @@ from .policy import ModelPolicy
 __all__ = ["save_model", "save_checkpoint", "check_weights", "latest_checkpoint", "run_metadata",
            "model_meta", "load_policy", "weights_checksum", "obs_fingerprint", "check_model_fits",
            "env_arguments_of", "training_seed_range", "intended_actions", "pretrained_path",
-           "PRETRAINED",
-           "PRETRAINED_DIR"]
+           "PRETRAINED", "PRETRAINED_DIR"]
 
 #: the shipped models: ``pretrained/<Name>-v<k>/model.zip`` (central) and
 #: ``decentralized.zip`` (decentralized), each with its ``.json``
@@ -134,12 +133,10 @@ def latest_checkpoint(out: str | Path) -> Path | None:
     """The checkpoint with the most timesteps in ``out/checkpoints`` that has its JSON
     (None if there is none)."""
     d = Path(out) / "checkpoints"
-    best, best_t = None, -1
-    for p in d.glob("step_*.zip") if d.is_dir() else ():
-        m = re.fullmatch(r"step_(\d+)\.zip", p.name)
-        if m and int(m.group(1)) > best_t and p.with_suffix(".json").is_file():
-            best, best_t = p, int(m.group(1))
-    return best
+    found = [(int(m.group(1)), p) for p in (d.glob("step_*.zip") if d.is_dir() else ())
+             if (m := re.fullmatch(r"step_(\d+)\.zip", p.name))
+             and p.with_suffix(".json").is_file()]
+    return max(found)[1] if found else None
 
 
 def run_metadata(cfg: Any, venv: Any, env_kw: dict[str, Any], advice_kwargs: dict[str, Any],
@@ -235,9 +232,7 @@ def intended_actions(meta: dict[str, Any]) -> str:
     """How the model of ``meta`` is meant to act (``mode`` or ``sample``): its
     ``actions`` (a run's ``train_config.json`` has it too), ``mode`` for files written
     before the choice existed."""
-    a = meta.get("actions")
-    if a is None:
-        a = (meta.get("config") or {}).get("actions")
+    a = meta.get("actions") or (meta.get("config") or {}).get("actions")
     return "mode" if a is None else str(a)
 
 
@@ -294,9 +289,7 @@ def pretrained_path(task: Any, scheduler: str = "central") -> Path:
     ValueError
         If the task has no shipped model of that kind (naming the tasks that have).
     """
-    if scheduler not in SCHEDULERS:
-        raise ValueError(f"scheduler must be one of {', '.join(SCHEDULERS)}, got "
-                         f"{scheduler!r}")
+    check_field("scheduler", scheduler)
     p = PRETRAINED_DIR / task_file_stem(task) / MODEL_FILE[scheduler]
     if not p.is_file():
         have = sorted(d.name for d in PRETRAINED_DIR.glob("*")

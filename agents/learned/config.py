@@ -16,14 +16,17 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from coopnav_env.env import make_env_config
+from coopnav_env.tasks import get_task
+
 from ..budget import Budget
 from ..registry import make_policy
 from ..seeds import MAX_TRAIN_SEED, SEED_STRIDE
 from .pipeline import ACTIONS
 from .schema import check, metas, opt
 
-__all__ = ["TrainConfig", "check_greedy_kwargs", "check_teacher_search", "SEED_STRIDE",
-           "MAX_TRAIN_SEED", "REFERENCES", "TEACHERS", "SCHEDULERS", "METHODS"]
+__all__ = ["TrainConfig", "check_field", "check_greedy_kwargs", "check_teacher_search",
+           "SEED_STRIDE", "MAX_TRAIN_SEED", "REFERENCES", "TEACHERS", "SCHEDULERS", "METHODS"]
 
 #: reference schedules of the difference reward (``TrainConfig.reference``)
 REFERENCES = ("round_robin", "periodic", "greedy")
@@ -185,8 +188,6 @@ class TrainConfig:
         for name, meta in metas(type(self)).items():
             setattr(self, name, check(meta, name, getattr(self, name), label(name)))
         if self.task is not None:
-            from coopnav_env.tasks import get_task
-
             self.task = get_task(self.task).id  # ValueError naming the registered ids
         if self.actions is None:
             self.actions = "mode" if self.method == "distill" else "sample"
@@ -219,22 +220,21 @@ class TrainConfig:
         if rollout % self.batch_size:
             raise ValueError(f"{label('batch_size')} must divide n_steps * n_envs = {rollout}, "
                              f"got {self.batch_size}")
-        env = self._check_env(label)
+        try:
+            env = make_env_config(**self.env_arguments())
+        except ValueError as e:
+            origin = label("env_kwargs")
+            raise ValueError(f"{origin}: {e}" if origin != "env_kwargs" else str(e)) from None
         check_greedy_kwargs(env, self.teacher_kwargs, label("teacher_kwargs"))
         if self.teacher_search is not None:
             check_teacher_search(env, self.teacher_search, self.teacher_kwargs,
                                  label("teacher_search"))
-        self._check_seed_range(env.max_steps)
+        need = self.episode_batches_needed(env.max_steps) * self.n_envs
+        if need > SEED_STRIDE:
+            raise ValueError(f"the run needs about {need:,} training episodes, more than the "
+                             f"{SEED_STRIDE:,} seeds of one training seed: fewer timesteps or "
+                             f"episodes, or split the run")
         self._check_memory(env)
-
-    def _check_env(self, label: Any) -> Any:
-        from coopnav_env.env import make_env_config
-
-        try:
-            return make_env_config(**self.env_arguments())
-        except ValueError as e:
-            origin = label("env_kwargs")
-            raise ValueError(f"{origin}: {e}" if origin != "env_kwargs" else str(e)) from None
 
     def episode_batches_needed(self, max_steps: int) -> int:
         """Episode batches the run draws from its training seed range (at most)."""
@@ -248,13 +248,6 @@ class TrainConfig:
         if self.warm_start is not None:
             batches += self.warm_start_episodes + 1
         return batches
-
-    def _check_seed_range(self, max_steps: int) -> None:
-        need = self.episode_batches_needed(max_steps) * self.n_envs
-        if need > SEED_STRIDE:
-            raise ValueError(f"the run needs about {need:,} training episodes, more than the "
-                             f"{SEED_STRIDE:,} seeds of one training seed: fewer timesteps or "
-                             f"episodes, or split the run")
 
     def _check_memory(self, env: Any) -> None:
         """Refuse a run whose buffers and network would not fit the machine's memory."""
@@ -278,6 +271,8 @@ class TrainConfig:
                     * (4 * d + 8 * a + 8)
         copies = self.n_envs * (2 if self.reference is not None else 1)
         need += copies * env.n_fauvs * env.max_steps * 64.0  # the env's per-copy state
+        from coopnav_env.world import available_memory
+
         have = available_memory()
         if have is not None and need > MEMORY_SHARE * have:
             raise ValueError(f"the run needs about {need / 2**30:.1f} GiB of memory (n_envs "
@@ -294,8 +289,6 @@ class TrainConfig:
         kw["estimator"] = self.estimator
         budget = self.surfacing_budget
         if self.task is not None:
-            from coopnav_env.tasks import get_task
-
             kw["task"] = get_task(self.task).id
             budget = "task" if budget is None else budget
         budget = "fig8" if budget is None else budget
@@ -306,6 +299,12 @@ class TrainConfig:
         d = asdict(self)
         d["net_arch"] = list(self.net_arch)
         return d
+
+
+def check_field(name: str, value: Any) -> Any:
+    """``value`` of the :class:`TrainConfig` field ``name``, checked and normalized
+    (``ValueError`` naming the field and what it allows)."""
+    return check(metas(TrainConfig)[name], name, value)
 
 
 def _greedy_parameters(env: Any) -> tuple[str, list[str]]:
@@ -346,18 +345,3 @@ def check_teacher_search(env: Any, grid: dict[str, list], base: dict[str, Any],
     for key, values in grid.items():
         for v in values:
             check_greedy_kwargs(env, {**base, key: v}, f"{label} {key}")
-
-
-def available_memory() -> float | None:
-    """Bytes of memory available to a new run (``MemAvailable``; None where unknown)."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return float(line.split()[1]) * 1024.0
-    except OSError:
-        pass
-    try:
-        return float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):  # pragma: no cover
-        return None

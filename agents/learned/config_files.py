@@ -19,8 +19,10 @@ from pathlib import Path
 from typing import Any
 
 from coopnav_env.config import read_toml
+from coopnav_env.env import make_env_config
+from coopnav_env.tasks import get_task
 
-from .config import METHODS, SCHEDULERS, TrainConfig
+from .config import SCHEDULERS, TrainConfig, check_field, check_greedy_kwargs, check_teacher_search
 from .schema import check, metas, table_fields
 
 __all__ = ["CONFIG_DIR", "train_config_path", "task_file_stem", "read_config_file",
@@ -32,8 +34,6 @@ CONFIG_DIR = Path(__file__).resolve().parents[1] / "train_configs"
 
 def task_file_stem(task: Any) -> str:
     """``Spread-v1`` for the task ``coopnav/Spread-v1`` (an id or Task)."""
-    from coopnav_env.tasks import get_task
-
     return get_task(task).id.split("/", 1)[1]
 
 
@@ -42,10 +42,10 @@ def train_config_path(task: Any) -> Path:
     return CONFIG_DIR / f"{task_file_stem(task)}.toml"
 
 
-def _check_scheduler(scheduler: str) -> None:
-    if scheduler not in SCHEDULERS:
-        raise ValueError(f"scheduler must be one of {', '.join(SCHEDULERS)}, got "
-                         f"{scheduler!r}")
+def _check_args(scheduler: str, method: str | None) -> None:
+    check_field("scheduler", scheduler)
+    if method is not None:
+        check_field("method", method)
 
 
 def _table(doc: dict, key: str, where: str) -> dict[str, Any]:
@@ -66,10 +66,6 @@ def _checked(table: dict[str, Any], where: str) -> tuple[dict[str, Any], dict[st
 
 def _check_nested(fields: dict[str, Any], origins: dict[str, str], task: str | None) -> None:
     """The greedy parameters and env arguments inside an (unused) table, in ``task``'s env."""
-    from coopnav_env.env import make_env_config
-
-    from .config import check_greedy_kwargs, check_teacher_search
-
     kw = {"task": task} if task is not None else {}
     try:
         env = make_env_config(**{**kw, **fields.get("env_kwargs", {})})
@@ -99,9 +95,7 @@ def read_config_file(path: str | Path, scheduler: str = "central", method: str |
         One line naming the file (and table and key): a missing or unreadable file, a
         TOML syntax error, an unknown key at any depth, a value of the wrong type or range.
     """
-    _check_scheduler(scheduler)
-    if method is not None and method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    _check_args(scheduler, method)
     path = Path(path)
     doc = read_toml(path, "training config")
     unknown = sorted(set(doc) - {"task", *SCHEDULERS})
@@ -113,8 +107,6 @@ def read_config_file(path: str | Path, scheduler: str = "central", method: str |
     if file_task is not None and not isinstance(file_task, str):
         raise ValueError(f"{path}: task must be a task id string, got {file_task!r}")
     if task is None and file_task is not None:
-        from coopnav_env.tasks import get_task
-
         try:
             task = get_task(file_task).id
         except ValueError as e:
@@ -152,12 +144,8 @@ def task_train_config(task: Any, scheduler: str = "central",
         For a bad scheduler or method, or a key that is not a :class:`TrainConfig` field
         (naming the file and the allowed ones).
     """
-    _check_scheduler(scheduler)
-    if method is not None and method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    _check_args(scheduler, method)
     p = train_config_path(task)
     if not p.is_file():
         return {} if method is None else {"method": method}
-    from coopnav_env.tasks import get_task
-
     return read_config_file(p, scheduler, method, get_task(task).id)[0]

@@ -59,13 +59,11 @@ def agent_columns(layout: Any) -> tuple[list[int], list[list[int]]]:
     cauv : list of int
     fauvs : list of n lists of int (equal lengths)
     """
-    s = layout.agent_slice("cauv")
-    cauv = list(range(s.start, s.stop))
-    fauvs = []
-    for i in range(1, layout.n + 1):
-        f = layout.agent_slice(f"fauv_{i}")
-        fauvs.append(list(range(f.start, f.stop)))
-    return cauv, fauvs
+    def cols(agent: str) -> list[int]:
+        s = layout.agent_slice(agent)
+        return list(range(s.start, s.stop))
+
+    return cols("cauv"), [cols(f"fauv_{i}") for i in range(1, layout.n + 1)]
 
 
 def mlp(d_in: int, hidden: tuple[int, ...], act: type) -> nn.Sequential:

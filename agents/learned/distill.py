@@ -21,13 +21,14 @@ from typing import Any
 
 import numpy as np
 
+from coopnav_env.runner import progress_bar
 from coopnav_env.schedules import event_holds
 
 from ..base import Policy
 from ..greedy import GeometricGreedy
 from ..planner import LookaheadPlanner
 from .env import TrainingVectorEnv
-from .pipeline import network_logits
+from .pipeline import decode, network_logits
 
 __all__ = ["teacher_data", "surfacing_weights", "warm_start", "student_actions", "relevant",
            "distill", "train_distill"]
@@ -52,8 +53,6 @@ def teacher_data(venv: TrainingVectorEnv, teacher: Policy, episodes: int, gamma:
     teacher is deterministic on given seeds, so the cache only saves time: the planner
     takes minutes). The env's seed counter moves on either way.
     """
-    from coopnav_env.runner import progress_bar
-
     key = json.dumps({"teacher": teacher.name, "episodes": episodes, "gamma": gamma,
                       "first_batch": venv.episode_batches, "num_envs": venv.num_envs,
                       "seed_range": list(venv.seed_range()), "advice": venv.advisor is not None,
@@ -75,21 +74,18 @@ def teacher_data(venv: TrainingVectorEnv, teacher: Policy, episodes: int, gamma:
     bar = progress_bar(episodes * steps * venv.num_envs, f"warm start ({teacher.name})",
                        progress)
     for _ in range(episodes):
-        o_ep, a_ep, r_ep = [], [], []
+        r_ep = []
         for _ in range(steps):
             a = _teacher_action(teacher, venv, venv.raw_obs if venv.advisor is not None else obs)
-            o_ep.append(obs.copy())
-            a_ep.append(a)
+            obs_l.append(obs.copy())
+            act_l.append(a)
             obs, r, _, _, _ = venv.step(a)
             r_ep.append(r)
             bar.update(venv.num_envs)
-        ret = np.zeros_like(r_ep[0])
-        rets = []
-        for r in reversed(r_ep):
+        ret, rets = np.zeros_like(r_ep[0]), []
+        for r in reversed(r_ep):  # the discounted returns, from the episode's end
             ret = r + gamma * ret
             rets.append(ret)
-        obs_l += o_ep
-        act_l += a_ep
         rew_l += rets[::-1]
     bar.close()
     X, A, R = np.concatenate(obs_l), np.concatenate(act_l), np.concatenate(rew_l)
@@ -174,7 +170,7 @@ def student_actions(model: Any, venv: TrainingVectorEnv, obs: np.ndarray) -> np.
     ``venv``, decoded as the loaded model's (:class:`ActionPipeline`), before the env's
     events and shield."""
     raw = venv.raw_obs if venv.advisor is not None else obs
-    return venv.pipeline.decode(network_logits(model, obs), raw)
+    return decode(network_logits(model, obs), raw, venv.policy_spec)
 
 
 def relevant(venv: TrainingVectorEnv, raw: np.ndarray, teacher: Policy | None = None
@@ -277,8 +273,6 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     """
     import torch
 
-    from coopnav_env.runner import progress_bar
-
     pol = model.policy
     opt = torch.optim.Adam(pol.parameters(), lr=lr)
     rng = np.random.default_rng(venv.train_seed)
@@ -309,10 +303,9 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                 a_t = _teacher_action(teacher, venv, raw)
                 t1 = time.perf_counter()
                 rel = relevant(venv, raw, teacher if surface_slots == "teacher" else None)
-                data["X"].append(obs.copy())
-                data["A"].append(a_t)
-                data["M"].append(rel)
-                data["T"].append(venv.policy_spec.layout.in_transit(raw))
+                for key, x in zip("XAMT", (obs.copy(), a_t, rel,
+                                           venv.policy_spec.layout.in_transit(raw))):
+                    data[key].append(x)
                 if values:
                     v, c = teacher.last_decision().start_values(venv.n_fauvs)
                     data["V"].append(v)
@@ -381,8 +374,7 @@ def train_distill(plan: Any, progress: bool = True) -> Any:
     saved_config(plan, dict(cfg.teacher_kwargs))
     set_random_seed(cfg.seed)
     model = new_model(cfg, sb3env, venv)
-    teacher = teacher_policy(cfg.distill_teacher, venv.config,
-                             **(cfg.teacher_kwargs if cfg.distill_teacher == "greedy" else {}))
+    teacher = teacher_policy(cfg.distill_teacher, venv.config, cfg.teacher_kwargs)
 
     def checkpoint(k: int, env_steps: int, rec: dict[str, Any]) -> None:
         model.num_timesteps = env_steps

@@ -37,7 +37,7 @@ from estimators.validation import integer
 
 from ..base import spec_of
 from .config import MAX_TRAIN_SEED, SEED_STRIDE
-from .pipeline import ActionPipeline
+from .pipeline import ActionPipeline, delegate
 
 __all__ = ["TrainingVectorEnv", "TrainingSeeds", "DifferenceReward", "SurfacingActions",
            "AdviceObservations"]
@@ -235,23 +235,16 @@ class TrainingVectorEnv(VectorWrapper):
         self.env_seconds = 0.0
 
     # ------------------------------------------------------------------ views
-    @property
-    def config(self) -> Any:
-        """The env config (:class:`coopnav_env.env.EnvConfig`)."""
-        return self.unwrapped.config
-
-    @property
-    def core(self) -> Any:
-        """The batched env core (beliefs and schedule state for the planner)."""
-        return self.unwrapped.core
-
-    @property
-    def n_fauvs(self) -> int:
-        return self.unwrapped.n_fauvs
-
-    @property
-    def train_seed(self) -> int:
-        return self.seeds.train_seed
+    config = delegate("unwrapped.config", "The env config (:class:`coopnav_env.env.EnvConfig`).")
+    core = delegate("unwrapped.core", "The batched env core (beliefs and schedule state for "
+                    "the planner).")
+    n_fauvs = delegate("unwrapped.n_fauvs")
+    train_seed = delegate("seeds.train_seed")
+    raw_obs = delegate("raw.obs", "The env's own observations now (without any advice "
+                       "features).")
+    advisor = delegate("pipeline.advisor")
+    advice_candidates = delegate("pipeline.advice_candidates")
+    events = delegate("pipeline.events", "The surfacing-event adapter (None without events).")
 
     @property
     def episode_batches(self) -> int:
@@ -264,24 +257,6 @@ class TrainingVectorEnv(VectorWrapper):
 
     def seed_range(self) -> tuple[int, int]:
         return self.seeds.seed_range()
-
-    @property
-    def raw_obs(self) -> np.ndarray | None:
-        """The env's own observations now (without any advice features)."""
-        return self.raw.obs
-
-    @property
-    def advisor(self) -> Any:
-        return self.pipeline.advisor
-
-    @property
-    def advice_candidates(self) -> bool:
-        return self.pipeline.advice_candidates
-
-    @property
-    def events(self) -> Any:
-        """The surfacing-event adapter (None without events)."""
-        return self.pipeline.events
 
     def action_masks(self) -> np.ndarray:
         return self.unwrapped.action_masks()

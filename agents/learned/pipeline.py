@@ -20,6 +20,7 @@ distillation runs 2 and 3 for the student's actions: one implementation of each.
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
 from typing import Any
 
@@ -29,11 +30,18 @@ from coopnav_env.schedules import SurfacingEvents, shield_surfacing
 
 from ..base import PolicySpec
 
-__all__ = ["ActionPipeline", "network_logits", "decode", "sample", "ACTIONS"]
+__all__ = ["ActionPipeline", "network_logits", "decode", "sample", "delegate", "ACTIONS"]
 
 #: how a learned scheduler turns its distribution into an action: each component's mode,
 #: or a draw from it (the way PPO acts in training)
 ACTIONS = ("mode", "sample")
+
+
+def delegate(path: str, doc: str | None = None) -> property:
+    """A read-only property returning ``self.<path>`` (a dotted attribute path): what a
+    wrapper passes on from what it wraps."""
+    get = operator.attrgetter(path)
+    return property(lambda self: get(self), doc=doc)
 
 
 def network_logits(model: Any, x: np.ndarray, threads: int | None = None) -> list[np.ndarray]:
@@ -138,10 +146,6 @@ class ActionPipeline:
 
         return np.concatenate([obs, advice_features(self.advisor, obs, self.advice_candidates)],
                               axis=1)
-
-    def decode(self, logits: Sequence[np.ndarray], obs: np.ndarray) -> np.ndarray:
-        """:func:`decode` in this env."""
-        return decode(logits, obs, self.spec)
 
     def apply(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """The actions the env receives for the scheduler's ``actions`` in ``obs``."""

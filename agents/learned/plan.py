@@ -65,10 +65,6 @@ class Plan:
     env_kw: dict[str, Any]
     finished: TrainResult | None = None
 
-    @property
-    def config_path(self) -> Path:
-        return self.out / "train_config.json"
-
 
 def prepare(cfg: TrainConfig, resume: bool = False,
             origins: Mapping[str, str] | None = None) -> Plan:
@@ -86,7 +82,7 @@ def prepare(cfg: TrainConfig, resume: bool = False,
         raise ValueError(f"--out {out}: is an existing file, expected a folder")
     ckpt = latest_checkpoint(out)
     plan = Plan(cfg, out, bool(resume), ckpt, cfg.env_arguments())
-    cfg_path = plan.config_path
+    cfg_path = out / "train_config.json"
     if not resume:
         if ckpt is not None or (out / "model.zip").exists():
             raise ValueError(f"--out {out} already holds a training run; pass --resume to "
@@ -121,13 +117,12 @@ def _check_policies(cfg: TrainConfig, origins: Mapping[str, str]) -> None:
     from .teacher import reference_policy, teacher_policy
 
     env = make_env_config(**cfg.env_arguments())
-    greedy_kw = dict(cfg.teacher_kwargs)
-    wanted = [("distill_teacher", lambda: teacher_policy(
-        cfg.distill_teacher, env, **(greedy_kw if cfg.distill_teacher == "greedy" else {})))] \
+    wanted = [("distill_teacher", lambda: teacher_policy(cfg.distill_teacher, env,
+                                                          cfg.teacher_kwargs))] \
         if cfg.method == "distill" else []
     if cfg.method == "ppo" and cfg.warm_start is not None:
-        wanted.append(("warm_start", lambda: teacher_policy(
-            cfg.warm_start, env, **(greedy_kw if cfg.warm_start == "greedy" else {}))))
+        wanted.append(("warm_start", lambda: teacher_policy(cfg.warm_start, env,
+                                                            cfg.teacher_kwargs)))
     if cfg.method == "ppo" and cfg.reference is not None:
         wanted.append(("reference", lambda: reference_policy(cfg.reference, env)))
     for name, build in wanted:
@@ -143,6 +138,6 @@ def saved_config(plan: Plan, advice_kwargs: dict[str, Any]) -> None:
 
     from .artifacts import obs_fingerprint
 
-    atomic_write_json(plan.config_path, {
+    atomic_write_json(plan.out / "train_config.json", {
         **plan.cfg.to_dict(), "env_arguments": plan.env_kw, "advice_kwargs": advice_kwargs,
         "obs_fingerprint": obs_fingerprint(plan.env_kw)})

@@ -11,7 +11,7 @@ from coopnav_env.rng import KeyedDraws
 from estimators.validation import integer
 
 from ..base import Policy
-from .pipeline import ACTIONS, ActionPipeline, network_logits, sample
+from .pipeline import ACTIONS, ActionPipeline, decode, delegate, network_logits, sample
 
 __all__ = ["ModelPolicy"]
 
@@ -72,17 +72,9 @@ class ModelPolicy(Policy):
                              f"n_fauvs={n}{' plus the advice' if self.pipeline.extra else ''})"
                              f": the model belongs to another env")
 
-    @property
-    def shield(self) -> bool:
-        return self.pipeline.shield
-
-    @property
-    def events(self) -> Any:
-        return self.pipeline.events
-
-    @property
-    def advisor(self) -> Any:
-        return self.pipeline.advisor
+    shield = delegate("pipeline.shield")
+    events = delegate("pipeline.events")
+    advisor = delegate("pipeline.advisor")
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         if not np.isfinite(obs).all():
@@ -92,7 +84,7 @@ class ModelPolicy(Policy):
         # one intra-op thread: for networks this small, more threads only add overhead
         logits = network_logits(self.model, p.augment(obs), threads=1)
         if self.actions == "mode":
-            a = p.decode(logits, obs)
+            a = decode(logits, obs, self.spec)
         else:
             a = sample(logits, obs, self.spec, self._uniforms(obs.shape[0]))
         return p.apply(obs, a)

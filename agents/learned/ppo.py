@@ -11,12 +11,11 @@ Initialisation: the action head's bias gives a prior of rare surfacing and rare 
 on ``warm_start_episodes`` training episode batches, and PPO improves from there. With
 ``teacher_search`` the greedy teacher's parameters are first searched on the run's first
 training episodes (:func:`agents.learned.teacher.search_teacher`).
-
-SB3 and torch are imported inside functions: ``import agents`` does not import torch.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import time
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from coopnav_env.io import atomic_write_json
+from coopnav_env.runner import progress_bar
 
 from .artifacts import read_json, run_metadata, save_checkpoint, save_model
 from .config import SEED_STRIDE, TrainConfig
@@ -47,38 +47,30 @@ def _callback(cfg: TrainConfig, out: Path, venv: TrainingVectorEnv, progress: bo
             super().__init__()
             self.bar = None
             self.last_ckpt = 0
-            B = venv.num_envs
-            self.sums = {k: np.zeros(B) for k in ("err", "ss", "ret")}
+            # per copy: the sums over this episode of the CAUV error, surfacing and reward
+            self.sums = np.zeros((venv.num_envs, 3))
             self.slots = 0
-            self.episodes: dict[str, list[float]] = {k: [] for k in ("err", "ss", "ret")}
+            self.episodes: list[np.ndarray] = []  # per finished batch: (B, 3) episode means
 
         def _on_training_start(self) -> None:
             self.last_ckpt = self.num_timesteps
             if self.num_timesteps == 0:  # the starting point (after any warm start)
                 self.save_checkpoint()
-            if progress:
-                from tqdm.auto import tqdm
-
-                self.bar = tqdm(total=cfg.timesteps, initial=self.num_timesteps,
-                                desc=f"train {cfg.algo} {cfg.estimator}", unit="step",
-                                dynamic_ncols=True)
+            self.bar = progress_bar(cfg.timesteps, f"train {cfg.algo} {cfg.estimator}",
+                                    progress)
+            self.bar.update(self.num_timesteps)
 
         def _on_step(self) -> bool:
             infos = self.locals["infos"]
-            s = self.sums
-            s["err"] += np.fromiter((i["cauv_error_m"] for i in infos), float, len(infos))
-            s["ss"] += np.fromiter((i["surface_seconds"] for i in infos), float, len(infos))
-            s["ret"] += np.asarray(self.locals["rewards"], float)
+            self.sums += np.column_stack([[i["cauv_error_m"] for i in infos],
+                                          [i["surface_seconds"] for i in infos],
+                                          np.asarray(self.locals["rewards"], float)])
             self.slots += 1
-            if self.locals["dones"].all():
-                self.episodes["err"].extend((s["err"] / self.slots).tolist())
-                self.episodes["ss"].extend(s["ss"].tolist())
-                self.episodes["ret"].extend(s["ret"].tolist())
-                for v in s.values():
-                    v[:] = 0.0
+            if self.locals["dones"].all():  # the error's mean over slots, the others' sums
+                self.episodes.append(self.sums / [self.slots, 1.0, 1.0])
+                self.sums[:] = 0.0
                 self.slots = 0
-            if self.bar is not None:
-                self.bar.update(len(infos))
+            self.bar.update(len(infos))
             return True
 
         def _on_rollout_start(self) -> None:
@@ -87,28 +79,23 @@ def _callback(cfg: TrainConfig, out: Path, venv: TrainingVectorEnv, progress: bo
                 self.save_checkpoint()
 
         def _on_rollout_end(self) -> None:
-            ep = self.episodes
-            if ep["err"]:
-                self.logger.record("coopnav/cauv_error_m", float(np.mean(ep["err"])))
-                self.logger.record("coopnav/surface_seconds", float(np.mean(ep["ss"])))
-                self.logger.record("coopnav/episode_reward", float(np.mean(ep["ret"])))
-                for v in ep.values():
-                    v.clear()
+            if self.episodes:
+                means = np.concatenate(self.episodes).mean(axis=0)
+                for key, v in zip(("cauv_error_m", "surface_seconds", "episode_reward"), means):
+                    self.logger.record(f"coopnav/{key}", float(v))
+                self.episodes.clear()
             self.logger.record("coopnav/wall_seconds", self.wall())
 
         def wall(self) -> float:
             return wall_before + time.perf_counter() - t_start
 
-        def save_checkpoint(self) -> Path:
-            t = self.num_timesteps
-            p = save_checkpoint(self.model, out, t, {"episode_batches": venv.episode_batches,
-                                                     "wall_seconds": self.wall()})
-            self.last_ckpt = t
-            return p
+        def save_checkpoint(self) -> None:
+            save_checkpoint(self.model, out, self.num_timesteps, {
+                "episode_batches": venv.episode_batches, "wall_seconds": self.wall()})
+            self.last_ckpt = self.num_timesteps
 
         def _on_training_end(self) -> None:
-            if self.bar is not None:
-                self.bar.close()
+            self.bar.close()
 
     return CoopnavCallback()
 
@@ -183,20 +170,13 @@ def train_ppo(plan: Plan, progress: bool = True) -> TrainResult:
         model = new_model(cfg, sb3env, venv)
         if cfg.warm_start is not None:
             t_bc = time.perf_counter()
-            tkw = teacher_kw if cfg.warm_start == "greedy" else {}
-            bc = warm_start(model, venv, teacher_policy(cfg.warm_start, venv.config, **tkw),
+            bc = warm_start(model, venv, teacher_policy(cfg.warm_start, venv.config, teacher_kw),
                             cfg.warm_start_episodes, cfg.gamma, epochs=cfg.warm_start_epochs,
                             progress=progress, cache=cfg.warm_start_cache)
             bc["seconds"] = time.perf_counter() - t_bc
             bc_info = bc
     segment = len(list((out / "logs").glob("segment_*"))) if (out / "logs").is_dir() else 0
-    formats = ["csv"]
-    try:
-        import tensorboard  # noqa: F401
-
-        formats.append("tensorboard")
-    except ImportError:  # pragma: no cover
-        pass
+    formats = ["csv"] + (["tensorboard"] if importlib.util.find_spec("tensorboard") else [])
     model.set_logger(configure(str(out / "logs" / f"segment_{segment:02d}"), formats))
 
     if bc_info is not None:

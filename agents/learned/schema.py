@@ -33,6 +33,11 @@ __all__ = ["Meta", "opt", "metas", "check", "from_text", "add_flags", "given_fla
 
 #: value kinds: what a field holds and how its text is read
 KINDS = ("int", "float", "bool", "choice", "str", "budget", "ints", "table", "grid")
+#: the allowed values of the kinds that say them by themselves
+FIXED_WORDS = {"bool": "true or false",
+               "budget": "a positive number of vehicle-seconds, inf, fig8 or task",
+               "ints": "one or more positive integers", "table": "a table of names and values",
+               "grid": "a table of non-empty lists of values"}
 
 
 @dataclass(frozen=True)
@@ -72,16 +77,8 @@ class Meta:
             return self.words + none
         if self.kind == "choice":
             return "one of " + ", ".join(self.choices) + none
-        if self.kind == "bool":
-            return "true or false"
-        if self.kind == "budget":
-            return "a positive number of vehicle-seconds, inf, fig8 or task"
-        if self.kind == "ints":
-            return "one or more positive integers"
-        if self.kind == "table":
-            return "a table of names and values"
-        if self.kind == "grid":
-            return "a table of non-empty lists of values"
+        if self.kind in FIXED_WORDS:
+            return FIXED_WORDS[self.kind]
         if self.kind in ("int", "float"):
             word = "an integer" if self.kind == "int" else "a finite number"
             lo = -math.inf if self.lo is None else self.lo
@@ -125,42 +122,29 @@ def check(meta: Meta, name: str, value: Any, label: str | None = None) -> Any:
             return None
         raise bad
     k = meta.kind
-    if k == "int":
+    if k in ("int", "float"):
         try:
-            return integer(label, value, -2**62 if meta.lo is None else int(meta.lo),
-                           None if meta.hi is None else int(meta.hi))
-        except ValueError:
-            raise bad from None
-    if k == "float":
-        try:
+            if k == "int":
+                return integer(label, value, -2**62 if meta.lo is None else int(meta.lo),
+                               None if meta.hi is None else int(meta.hi))
             return number(label, value, -math.inf if meta.lo is None else meta.lo,
                           math.inf if meta.hi is None else meta.hi, lo_open=meta.lo_open,
                           hi_open=meta.hi_open)
         except ValueError:
             raise bad from None
-    if k == "bool":
-        if not isinstance(value, bool):
-            raise bad
-        return value
-    if k == "choice":
-        if not isinstance(value, str) or value not in meta.choices:
-            raise bad
-        return value
-    if k == "str":
-        if not isinstance(value, str) or not value:
+    if k in ("bool", "choice", "str"):
+        ok = isinstance(value, bool) if k == "bool" else isinstance(value, str) and (
+            value in meta.choices if k == "choice" else bool(value))
+        if not ok:
             raise bad
         return value
     if k == "budget":
         return Budget.parse(value, label).to_json()
     if k == "ints":
-        if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__iter__"):
+        iterable = hasattr(value, "__iter__") and not isinstance(value, (str, bytes, Mapping))
+        out = list(value) if iterable else []
+        if not out or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in out):
             raise bad
-        out = list(value)
-        if not out:
-            raise bad
-        for v in out:
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise bad
         return [int(v) for v in out]
     if not isinstance(value, Mapping) or not all(isinstance(key, str) for key in value):
         raise ValueError(f"{label} must be a table (of names and values), got {value!r}")
@@ -177,27 +161,14 @@ def check(meta: Meta, name: str, value: Any, label: str | None = None) -> Any:
 def from_text(meta: Meta, label: str, text: str | list[str]) -> Any:
     """A command-line value (text, or a list of texts for ``ints``) as the kind's Python
     value, then :func:`check`; one line naming ``label`` if it is not one."""
-    if meta.kind == "ints":
-        try:
-            value: Any = [int(t) for t in text]
-        except ValueError:
-            raise ValueError(f"{label} must be {meta.allowed()}, got "
-                             f"{' '.join(text)!r}") from None
-        return check(meta, label, value, label)
     if meta.nullable and text == "none":
         return None
-    if meta.kind == "int":
-        try:
-            value = int(text)
-        except ValueError:
-            raise ValueError(f"{label} must be {meta.allowed()}, got {text!r}") from None
-    elif meta.kind == "float":
-        try:
-            value = float(text)
-        except ValueError:
-            raise ValueError(f"{label} must be {meta.allowed()}, got {text!r}") from None
-    else:
-        value = text
+    convert = {"ints": lambda t: [int(x) for x in t], "int": int, "float": float}.get(meta.kind)
+    try:
+        value = text if convert is None else convert(text)
+    except ValueError:
+        shown = " ".join(text) if meta.kind == "ints" else text
+        raise ValueError(f"{label} must be {meta.allowed()}, got {shown!r}") from None
     return check(meta, label, value, label)
 
 
@@ -282,12 +253,8 @@ def markdown_table(cls: Any) -> str:
         meta = f.metadata.get("meta")
         if meta is None:
             continue
-        if f.default is not dataclasses.MISSING:
-            d = f.default
-        elif f.default_factory is not dataclasses.MISSING:
-            d = f.default_factory()
-        else:
-            d = "required"
+        d = f.default if f.default is not dataclasses.MISSING else f.default_factory() \
+            if f.default_factory is not dataclasses.MISSING else "required"
         default = "none" if d is None else str(d).lower() if isinstance(d, bool) else \
             " ".join(map(str, d)) if isinstance(d, (tuple, list)) else \
             "{}" if isinstance(d, dict) and not d else str(d)

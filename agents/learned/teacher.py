@@ -14,23 +14,25 @@ from __future__ import annotations
 import itertools
 from typing import Any
 
+from coopnav_env.runner import progress_bar
+
 from ..base import Policy
 from ..evaluation import evaluate_policy
 from ..registry import make_policy
-from .config import REFERENCES, TEACHERS, check_teacher_search
+from .config import check_field, check_teacher_search
 
 __all__ = ["teacher_policy", "reference_policy", "search_teacher"]
 
 
-def teacher_policy(name: str, config: Any, **kwargs: Any) -> Policy:
+def teacher_policy(name: str, config: Any, greedy_kwargs: dict[str, Any] | None = None
+                   ) -> Policy:
     """The warm-start teacher ``name``: ``greedy`` (GeometricGreedy on v1, else the v0
-    information-greedy heuristic) or ``planner`` (:class:`agents.planner.LookaheadPlanner`,
-    the belief-space rollout planner: it reads the env's beliefs, never the truth; the
-    student learns to imitate it from the observations, at a fraction of its cost)."""
-    if name not in TEACHERS:
-        raise ValueError(f"warm_start must be None or one of {', '.join(TEACHERS)}, got "
-                         f"{name!r}")
-    return make_policy(name, config, **kwargs)
+    information-greedy heuristic, with ``greedy_kwargs``) or ``planner``
+    (:class:`agents.planner.LookaheadPlanner`, the belief-space rollout planner: it reads the
+    env's beliefs, never the truth; the student learns to imitate it from the observations,
+    at a fraction of its cost)."""
+    check_field("distill_teacher", name)  # greedy or planner, the warm start's teachers too
+    return make_policy(name, config, **((greedy_kwargs or {}) if name == "greedy" else {}))
 
 
 def reference_policy(name: str, config: Any) -> Policy:
@@ -43,9 +45,7 @@ def reference_policy(name: str, config: Any) -> Policy:
     """
     from ..schedules import PeriodicSurfacing
 
-    if name not in REFERENCES:
-        raise ValueError(f"reference must be None or one of {', '.join(REFERENCES)}, got "
-                         f"{name!r}")
+    check_field("reference", name)
     if name == "periodic":
         if getattr(config, "task", None) is None:
             return PeriodicSurfacing(config, every=20)
@@ -72,8 +72,6 @@ def search_teacher(config: Any, grid: dict[str, list], seed: int, episodes: int,
     ValueError
         For a grid that is not a dict of non-empty lists, or without a task.
     """
-    from coopnav_env.runner import progress_bar
-
     check_teacher_search(config, grid, base or {})
     kw = {"task": config.task.id}
     names = sorted(grid)
