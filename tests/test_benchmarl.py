@@ -143,6 +143,19 @@ def test_training_example_writes_curve_and_paired_evaluation(tmp_path):
     assert len(rows) == 1 and rows[0]["algorithm"] == "ippo"
     assert rows[0]["vs_greedy_pct"] == pytest.approx(data["vs_greedy"]["pct"])
     assert (tmp_path / "c.png").stat().st_size > 0
+    suite = tmp_path / "suite"
+    suite.mkdir()
+    (suite / "LongCycle-v1.json").write_text(json.dumps({"task": "coopnav/LongCycle-v1",
+        "policies": {"planner": {"summary": {"score": 49.1, "score_ci95": 22.3}}}}))
+    readme = tmp_path / "README.md"
+    readme.write_text("a\n<!-- marl-headline -->\nold\n<!-- /marl-headline -->\nb\n")
+    tab.main([str(tmp_path), "--suite", str(suite), "--readme", str(readme)])
+    text = readme.read_text()
+    assert "old" not in text and text.startswith("a\n") and text.endswith("b\n")
+    row = next(line for line in text.splitlines() if line.startswith("| coopnav/LongCycle"))
+    assert "49.1 ± 22.3" in row and f"{rows[0]['vs_greedy_pct']:+.0f}" in row
+    with pytest.raises(SystemExit):  # a file without the markers: refused before any work
+        tab.main([str(tmp_path), "--readme", str(tmp_path / "eval_none.md")])
 
 
 def test_training_example_stops_at_its_time_budget(tmp_path):

@@ -1,7 +1,8 @@
 """Summarize MARL baseline runs (``benchmarl_train.py`` outputs): one table, one figure.
 
-    PYTHONPATH=$PWD python examples/marl/baselines_table.py runs/marl \\
-        --figure docs/figures/marl_learning_curves.png --json summary.json
+    PYTHONPATH=$PWD python examples/marl/baselines_table.py benchmarks/marl_baselines \\
+        --figure docs/figures/marl_learning_curves.png --json summary.json \\
+        --suite results/task_suite --readme README.md
 
 For each run's ``eval.json``: the test CAUV error (100 held-out seeds from 10**9) beside
 greedy's on the same seeds, the paired change, and the normalized task score
@@ -9,6 +10,9 @@ greedy's on the same seeds, the paired change, and the normalized task score
 the references that ship with the task, paired when they were measured on the same seeds)
 of the policy and of greedy. The figure has one panel per task: the learning curves
 (evaluation episodes' CAUV error against training frames) with greedy's test mean.
+``--readme`` writes one row per task (greedy's, the planner's and each algorithm's score)
+between the file's ``<!-- marl-headline -->`` markers; the planner's score comes from a
+``coopnav suite`` output folder (``--suite``) on the same seeds.
 """
 
 from __future__ import annotations
@@ -68,6 +72,44 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+MARKERS = ("<!-- marl-headline -->", "<!-- /marl-headline -->")
+
+
+def planner_scores(suite: Path) -> dict[str, tuple[float, float]]:
+    """``{task id: (score, ci95)}`` of the planner in a ``coopnav suite`` output folder
+    (its ``<Name>-v<version>.json`` files)."""
+    out = {}
+    for f in sorted(suite.glob("*-v*.json")):
+        d = json.loads(f.read_text())
+        s = d.get("policies", {}).get("planner", {}).get("summary", {})
+        if s.get("score") is not None:
+            out[d["task"]] = (s["score"], s["score_ci95"])
+    return out
+
+
+def headline(rows: list[dict], planner: dict[str, tuple[float, float]]) -> str:
+    """One row per task: greedy's score, the planner's, and each algorithm's (in brackets:
+    its paired change of CAUV error against greedy, and its training time)."""
+    algos = sorted({r["algorithm"] for r in rows})
+    out = ["| task | greedy score | planner score | "
+           + " | ".join(f"{a.upper()} score (vs greedy, training)" for a in algos) + " |",
+           "|---" * (3 + len(algos)) + "|"]
+    for task in sorted({r["task"] for r in rows}):
+        mine = {r["algorithm"]: r for r in rows if r["task"] == task}
+        g = next(iter(mine.values()))["greedy_score"]
+        p = planner.get(task)
+        cells = [task, "n/a" if g is None else f"{g:.1f}",
+                 "n/a" if p is None else f"{p[0]:.1f} ± {p[1]:.1f}"]
+        for a in algos:
+            r = mine.get(a)
+            cells.append("not run" if r is None else
+                         f"{r['score']:.1f} ± {r['score_ci95']:.1f} "
+                         f"({r['vs_greedy_pct']:+.0f} ± {r['vs_greedy_ci95_pct']:.0f} %, "
+                         f"{r['train_min']:.0f} min)")
+        out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
 def figure(rows: list[dict], path: Path) -> None:
     from coopnav_env.plotting import pyplot
 
@@ -98,9 +140,23 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ap.add_argument("runs", type=Path, help="the --out folder of benchmarl_train.py")
     ap.add_argument("--figure", type=Path)
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--suite", type=Path, default=None,
+                    help="a coopnav suite output folder: the planner's score per task")
+    ap.add_argument("--readme", type=Path, default=None,
+                    help="write the per-task headline between this file's "
+                         "<!-- marl-headline --> markers")
     args = ap.parse_args(argv)
     if not args.runs.is_dir():
         ap.error(f"runs must be a folder with <run>/eval.json files, got {args.runs}")
+    if args.suite is not None and not args.suite.is_dir():
+        ap.error(f"--suite {args.suite}: not a coopnav suite output folder")
+    if args.readme is not None:
+        from coopnav_env.io import check_markers
+
+        try:
+            check_markers(args.readme, MARKERS, "--readme")
+        except ValueError as e:
+            ap.error(str(e))
     rows = summarize(args.runs)
     if not rows:
         ap.error(f"no <run>/eval.json under {args.runs}")
@@ -112,6 +168,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
 
         atomic_write_json(args.json, [{k: v for k, v in r.items() if k != "curve"}
                                       for r in rows])
+    if args.readme:
+        from coopnav_env.io import write_between
+
+        write_between(args.readme, MARKERS,
+                      headline(rows, planner_scores(args.suite) if args.suite else {}))
     return rows
 
 
