@@ -151,9 +151,11 @@ def test_readme_markers_the_writers_fill_are_there():
     learned = (DOCS / "results" / "learned.md").read_text()
     assert "<!-- suite-tables -->" in suite and "<!-- /suite-tables -->" in suite
     assert "<!-- learned-tables -->" in learned and "<!-- /learned-tables -->" in learned
-    # the learned headline's rows are those of the page its writer fills
+    # the learned headline's rows are those of the page its writer fills (other README
+    # tables have rows per task too)
+    block = README.split("<!-- learned-headline -->", 1)[1].split("<!-- /learned-headline -->")[0]
     for task in suite_tasks():
-        head = next(r for r in README.splitlines() if r.startswith(f"| {task.id} |"))
+        head = next(r for r in block.splitlines() if r.startswith(f"| {task.id} |"))
         assert head.split("|")[2].strip() in learned
 
 
