@@ -152,8 +152,9 @@ def test_readme_markers_the_writers_fill_are_there():
     assert "<!-- suite-tables -->" in suite and "<!-- /suite-tables -->" in suite
     assert "<!-- learned-tables -->" in learned and "<!-- /learned-tables -->" in learned
     # the learned headline's rows are those of the page its writer fills
+    block = README.split("<!-- learned-headline -->")[1].split("<!-- /learned-headline -->")[0]
     for task in suite_tasks():
-        head = next(r for r in README.splitlines() if r.startswith(f"| {task.id} |"))
+        head = next(r for r in block.splitlines() if r.startswith(f"| {task.id} |"))
         assert head.split("|")[2].strip() in learned
 
 
