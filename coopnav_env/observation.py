@@ -161,10 +161,10 @@ class ObservationSpec:
         self._table_cols = {name: np.array([self._index[f"cauv.fauv_{i}.{name}"]
                                             for i in range(1, n + 1)], np.int64)
                             for name in self.table_names}
-        # the v0 encoder's columns (feature, vehicle) and per-column 1 / scale
-        self._v0_own = np.array([self._own_cols[f] for f in self.own_names], np.int64)
-        self._v0_table = np.array([self._table_cols[f] for f in self.table_names],
-                                  np.int64).reshape(len(self.table_names), n)
+        # the encoders' columns (feature, vehicle) and per-column 1 / scale
+        self._own_grid = np.array([self._own_cols[f] for f in self.own_names], np.int64)
+        self._table_grid = np.array([self._table_cols[f] for f in self.table_names],
+                                    np.int64).reshape(len(self.table_names), n)
         self._inv_scale = 1.0 / self._scale
 
     def _feature(self, name: str, row: tuple) -> Feature:
@@ -302,45 +302,14 @@ class ObservationSpec:
         if self.version == "v0":
             return _encode_v0(cov, st.t, st.t_fix, st.t_range, st.surfaced, st.transit,
                               st.time_left, st.budget_left, st.table_std, st.last_range,
-                              self._v0_own, self._v0_table, self._inv_scale, self.low,
+                              self._own_grid, self._table_grid, self._inv_scale, self.low,
                               self.high, st.obs)
-        return self._encode_v1(st, cov, mean, delivery)
-
-    def _encode_v1(self, st, cov, mean, delivery) -> bool:
-        B, N = st.t_fix.shape
-        pxx = np.maximum(cov[..., 0, 0], 0.0)
-        pyy = np.maximum(cov[..., 1, 1], 0.0)
-        pth = np.maximum(cov[..., 2, 2], 0.0)
-        ps = np.sqrt(pxx + pyy)
-        if not (np.all(np.isfinite(ps)) and np.all(np.isfinite(pth))):
-            return False
-        sx, sy = np.sqrt(pxx), np.sqrt(pyy)
-        rho = np.where(sx * sy > 0, cov[..., 0, 1] / np.maximum(sx * sy, 1e-300), 0.0)
-        o = st.obs
-        t = st.t
-        own = {"position_std": ps, "cov_sx": sx, "cov_sy": sy, "cov_rho": rho,
-               "heading_std": np.sqrt(pth), "time_since_fix": t - st.t_fix,
-               "time_since_range": t - st.t_range, "surfaced": st.surfaced.astype(float),
-               "in_transit": st.transit.astype(float),
-               "time_remaining": np.full((B, N), st.time_left),
-               "budget_remaining": np.broadcast_to(st.budget_left[:, None], (B, N))}
-        for name, val in own.items():
-            c = self._own_cols[name]
-            self._put(o, c, val, physical=name not in ("time_remaining", "budget_remaining"))
         rel = st.report_pos - mean[:, None, 0, :2]
-        dist = np.hypot(rel[..., 0], rel[..., 1])
-        table = {"position_std": st.table_std, "report_sx": st.report_shape[..., 0],
-                 "report_sy": st.report_shape[..., 1], "report_rho": st.report_shape[..., 2],
-                 "time_since_contact": t - st.t_range[:, 1:], "last_range": st.last_range,
-                 "rel_x": rel[..., 0], "rel_y": rel[..., 1], "p_deliver": delivery(dist)}
-        for name, val in table.items():
-            self._put(o, self._table_cols[name], val, physical=True)
-        return True
-
-    def _put(self, o: np.ndarray, cols: np.ndarray, val: np.ndarray, physical: bool) -> None:
-        if physical:
-            val = (val - self._offset[cols]) / self._scale[cols]
-        o[:, cols] = np.clip(val, self.low[cols], self.high[cols])
+        p_deliver = delivery(np.hypot(rel[..., 0], rel[..., 1]))
+        return _encode_v1(cov, st.t, st.t_fix, st.t_range, st.surfaced, st.transit,
+                          st.time_left, st.budget_left, st.table_std, st.last_range,
+                          st.report_shape, rel, p_deliver, self._own_grid, self._table_grid,
+                          self._offset, self._scale, self.low, self.high, st.obs)
 
     @property
     def encodes_reports(self) -> bool:
@@ -423,4 +392,62 @@ def _encode_v0(cov, t, t_fix, t_range, surfaced, transit, time_left, budget_left
             for f in range(3):
                 c = table_cols[f, i]
                 obs[b, c] = min(max(tab[f] * inv_scale[c], low[c]), high[c])
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _nonneg(x):
+    """``np.maximum(x, 0.0)`` of a float, bit for bit (-0.0 gives 0.0, NaN stays NaN)."""
+    return x if x > 0.0 or x != x else 0.0
+
+
+@njit(cache=True, nogil=True)
+def _put(obs, b, c, x, physical, offset, scale, low, high):
+    """``obs[b, c]`` <- ``clip((x - offset) / scale, low, high)`` (as ``np.clip`` with
+    array bounds: NaN stays, a value equal to a bound becomes the bound, -0.0 at a bound of
+    0.0 too); unscaled unless ``physical``."""
+    v = (x - offset[c]) / scale[c] if physical else x
+    if v <= low[c]:
+        v = low[c]
+    if v >= high[c]:
+        v = high[c]
+    obs[b, c] = v
+
+
+@njit(cache=True, nogil=True)
+def _encode_v1(cov, t, t_fix, t_range, surfaced, transit, time_left, budget_left, table_std,
+               last_range, report_shape, rel, p_deliver, own_cols, table_cols, offset, scale,
+               low, high, obs):
+    """The v1 features of every copy, in the columns the spec gives (``own_cols`` (11, N)
+    and ``table_cols`` (9, n) in the order of the v1 tables; ``rel`` (B, n, 2) the reported
+    positions minus the CAUV's estimate and ``p_deliver`` (B, n) the delivery probability
+    at that distance). Returns False if a belief's standard deviation is not finite."""
+    B, N = t_fix.shape
+    for b in range(B):
+        for v in range(N):
+            if not (math.isfinite(math.sqrt(_nonneg(cov[b, v, 0, 0]) + _nonneg(cov[b, v, 1, 1])))
+                    and math.isfinite(_nonneg(cov[b, v, 2, 2]))):
+                return False
+    own = np.empty(11)
+    for b in range(B):
+        for v in range(N):
+            pxx, pyy = _nonneg(cov[b, v, 0, 0]), _nonneg(cov[b, v, 1, 1])
+            sx, sy = math.sqrt(pxx), math.sqrt(pyy)
+            p = sx * sy
+            own[0] = math.sqrt(pxx + pyy)
+            own[1], own[2] = sx, sy
+            own[3] = cov[b, v, 0, 1] / (p if p > 1e-300 else 1e-300) if p > 0 else 0.0
+            own[4] = math.sqrt(_nonneg(cov[b, v, 2, 2]))
+            own[5], own[6] = t - t_fix[b, v], t - t_range[b, v]
+            own[7] = 1.0 if surfaced[b, v] else 0.0
+            own[8] = 1.0 if transit[b, v] else 0.0
+            own[9], own[10] = time_left, budget_left[b]
+            for f in range(11):
+                _put(obs, b, own_cols[f, v], own[f], f < 9, offset, scale, low, high)
+        for i in range(N - 1):
+            vals = (table_std[b, i], report_shape[b, i, 0], report_shape[b, i, 1],
+                    report_shape[b, i, 2], t - t_range[b, i + 1], last_range[b, i],
+                    rel[b, i, 0], rel[b, i, 1], p_deliver[b, i])
+            for f in range(9):
+                _put(obs, b, table_cols[f, i], vals[f], True, offset, scale, low, high)
     return True

@@ -85,6 +85,63 @@ def test_encode_is_pure_and_fills_every_column(version):
     assert not spec.encode(st, cov, mean, lambda d: np.exp(-d / 800.0))
 
 
+def _encode_v1_reference(spec: ObservationSpec, st: ObservationState, cov, mean, delivery):
+    """The v1 features written with numpy, one feature at a time (the encoder's reference)."""
+    B, N = st.t_fix.shape
+    pxx, pyy = np.maximum(cov[..., 0, 0], 0.0), np.maximum(cov[..., 1, 1], 0.0)
+    pth = np.maximum(cov[..., 2, 2], 0.0)
+    sx, sy = np.sqrt(pxx), np.sqrt(pyy)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho = np.where(sx * sy > 0, cov[..., 0, 1] / np.maximum(sx * sy, 1e-300), 0.0)
+    t = st.t
+    own = {"position_std": np.sqrt(pxx + pyy), "cov_sx": sx, "cov_sy": sy, "cov_rho": rho,
+           "heading_std": np.sqrt(pth), "time_since_fix": t - st.t_fix,
+           "time_since_range": t - st.t_range, "surfaced": st.surfaced.astype(float),
+           "in_transit": st.transit.astype(float)}
+    rel = st.report_pos - mean[:, None, 0, :2]
+    table = {"position_std": st.table_std, "report_sx": st.report_shape[..., 0],
+             "report_sy": st.report_shape[..., 1], "report_rho": st.report_shape[..., 2],
+             "time_since_contact": t - st.t_range[:, 1:], "last_range": st.last_range,
+             "rel_x": rel[..., 0], "rel_y": rel[..., 1],
+             "p_deliver": delivery(np.hypot(rel[..., 0], rel[..., 1]))}
+    out = np.empty((B, spec.dim), np.float32)
+    for cols, val, physical in [(spec.own_cols(k, "all"), v, True) for k, v in own.items()] + [
+            (spec.own_cols("time_remaining", "all"), np.full((B, N), st.time_left), False),
+            (spec.own_cols("budget_remaining", "all"),
+             np.broadcast_to(st.budget_left[:, None], (B, N)), False)] + [
+            (spec.table_cols(k), v, True) for k, v in table.items()]:
+        if physical:
+            val = (val - spec._offset[cols]) / spec._scale[cols]
+        out[:, cols] = np.clip(val, spec.low[cols], spec.high[cols])
+    return out
+
+
+@pytest.mark.parametrize("B", [1, 3, 40])
+def test_the_v1_encoder_equals_its_numpy_reference_bit_for_bit(B):
+    """Random states with the edge values (zeros, negative zeros, variances below zero,
+    values beyond the clipping bounds, rho at a zero std): the same float32 bits."""
+    rng = np.random.default_rng(B)
+    spec = make_spec("v1", 3, 120, 600.0, 125.0, pos_scale=5.0, time_scale=50.0,
+                     range_scale=300.0)
+    N = 4
+    st = _state(spec, B, rng)
+    mean, cov = _beliefs(B, N, rng)
+    edges = [lambda b: cov[b].__imul__(1e4),  # beyond the clipping bound
+             lambda b: cov[b, :, 0, 0].fill(-0.0), lambda b: cov[b, :, 1, 1].fill(-1e-12),
+             lambda b: cov[b, :, :2, :2].fill(0.0), lambda b: cov[b, :, 0, 1].fill(-0.0),
+             lambda b: st.t_fix[b].fill(st.t), lambda b: st.report_shape[b].fill(-0.0),
+             lambda b: st.table_std[b].fill(-0.0), lambda b: st.last_range[b].fill(0.0),
+             lambda b: st.report_pos[b].__setitem__(slice(None), mean[b, 0, :2])]
+    for j, edge in enumerate(edges):
+        for b in range(B):
+            if rng.random() < 0.3 or B == 1 and j % 3 == 0:
+                edge(b)
+    delivery = lambda d: 0.9 / (1.0 + np.exp((d - 800.0) / 120.0))  # noqa: E731
+    assert spec.encode(st, cov, mean, delivery)
+    want = _encode_v1_reference(spec, st, cov, mean, delivery)
+    np.testing.assert_array_equal(st.obs.view(np.int32), want.view(np.int32))
+
+
 def test_the_v0_encoder_takes_its_scales_and_columns_from_the_spec():
     """The v0 kernel writes where the spec says, scaled as the spec says: a spec with
     twice the position scale halves the position features, nothing else moves."""
