@@ -269,11 +269,11 @@ def _compose_chain(pose0: np.ndarray, raw: np.ndarray) -> np.ndarray:
     return out
 
 
-@batch_kernel("ab-bb-bb", work="8 * out.size // 3")  # u_true: (B or 1, T, N, 3)
+@batch_kernel("ab-bb--bb", work="8 * out.size // 3")  # u_true: (B or 1, T, N, 3)
 @njit(cache=True, nogil=True)
-def _measure_kernel(u_true, noise, sq, bias, scale, dt, out, raw):
+def _measure_kernel(u_true, noise, sq, bias, scale, scaled, dt, out, raw):
     """Measured controls: (1 + scale) u_true + sqrt(q_n) * standard normal draws on the
-    velocities (``scale`` (B, N): speed scale errors; 0 leaves u_true exactly), u_true +
+    velocities (``scale`` (B, N): speed scale errors, read only when ``scaled``), u_true +
     noise + the gyro bias on the turn rate (``sq`` (N, 3): each vehicle's own noise); and
     their raw chain from the origin (:func:`estimators.models.integrate`)."""
     B, T, N, _ = out.shape
@@ -282,14 +282,17 @@ def _measure_kernel(u_true, noise, sq, bias, scale, dt, out, raw):
         ub = 0 if shared else b
         for t in range(T):
             for n in range(N):
-                f = 1.0 + scale[b, n]
                 for i in range(2):
-                    out[b, t, n, i] = u_true[ub, t, n, i] * f \
-                        + np.float64(noise[b, t, n, i]) * sq[n, i]
+                    u = u_true[ub, t, n, i] * (1.0 + scale[b, n]) if scaled else \
+                        u_true[ub, t, n, i]
+                    out[b, t, n, i] = u + np.float64(noise[b, t, n, i]) * sq[n, i]
                 out[b, t, n, 2] = u_true[ub, t, n, 2] + np.float64(noise[b, t, n, 2]) * sq[n, 2]
                 out[b, t, n, 2] += bias[b, n]
         for n in range(N):
             integrate_vehicle(out, b, n, 0.0, 0.0, 0.0, dt, raw)
+
+
+_NO_SCALE = np.zeros((1, 1))  # the scale argument of a World without speed scale errors
 
 
 def measured_controls(u_src: np.ndarray, noise: np.ndarray, sq: np.ndarray, bias: np.ndarray,
@@ -298,16 +301,15 @@ def measured_controls(u_src: np.ndarray, noise: np.ndarray, sq: np.ndarray, bias
     """Measured controls (B, T, N, 3) from true ones ``u_src`` (B or 1, T, N, 3), standard
     normal ``noise`` (B, T, N, 3) scaled by ``sq`` (N, 3) (each vehicle's standard
     deviations; a (3,) row is used for every vehicle), the gyro ``bias`` (B, N) and the
-    speed ``scale`` errors (B, N) (None: no scale error); and their raw chain from the
-    origin (B, T + 1, N, 3): the odometry every estimator reads."""
+    speed ``scale`` errors (B, N) (None: no scale error, nothing scaled); and their raw
+    chain from the origin (B, T + 1, N, 3): the odometry every estimator reads."""
     B, T, N, _ = noise.shape
     if sq.shape != (N, 3):
         sq = np.ascontiguousarray(np.broadcast_to(sq, (N, 3)), dtype=np.float64)
-    if scale is None:
-        scale = np.zeros((B, N))
     u_meas = np.empty((B, T, N, 3))
     raw = np.empty((B, T + 1, N, 3))
-    _measure_kernel(u_src, noise, sq, bias, np.ascontiguousarray(scale, dtype=np.float64), dt,
+    _measure_kernel(u_src, noise, sq, bias, _NO_SCALE if scale is None else
+                    np.ascontiguousarray(scale, dtype=np.float64), scale is not None, dt,
                     u_meas, raw)
     return u_meas, raw
 
@@ -581,6 +583,7 @@ class World:
         if np.any(scale_std > 0):  # drawn after the gyro biases: they are unchanged
             scale += scale_std * self.streams.normal("bias", (N,))
         self.speed_scale = scale
+        self._scaled = bool(np.any(scale != 0))  # else the odometry skips the scaling
         #: the Q of each block's odometry: the scenario's tuple, or (N, 3) per vehicle
         self._block_q = cfg.q_per_vehicle if cfg.vehicle_odometry else od.q
         #: (B, 2) ocean current of each run (m/s, east/north), None without one: the
@@ -768,11 +771,13 @@ class World:
         if self._groups is not None and not self.mission.closed_loop:
             u_meas, raw = measured_controls(u_src, self._odo_bank.take(T, expand=False),
                                             self._odo_sq, self.bias[self._lead], dt,
-                                            self.speed_scale[self._lead])
+                                            self.speed_scale[self._lead] if self._scaled
+                                            else None)
             truth, u_meas, raw = truth[self._groups], u_meas[self._groups], raw[self._groups]
         else:
             u_meas, raw = measured_controls(u_src, self._odo_bank.take(T), self._odo_sq,
-                                            self.bias, dt, self.speed_scale)
+                                            self.bias, dt,
+                                            self.speed_scale if self._scaled else None)
         events: list = []
 
         # ---- surfacing and GPS: fixes of surfaced vehicles every gps.period
@@ -874,6 +879,7 @@ class World:
             self._chan_bank, self._gps_bank = noise["channel"], noise["gps"]
             self.bias = np.tile(bias_mean, (B, 1))
             self.speed_scale = self._speed_scale_mean(B)
+            self._scaled = bool(np.any(self.speed_scale != 0))
             self.current = np.tile(cur_mean, (B, 1)) if cfg.has_current else None
             self.total_bytes = np.zeros(B, np.int64)
             self._mission_state = {}
