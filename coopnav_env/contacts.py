@@ -1,4 +1,4 @@
-"""The contact table and the action masks, kept by :class:`~coopnav_env.env.Core`.
+"""The contact table and the action masks, kept by :class:`~coopnav_env.core.Core`.
 
 After every slot the CAUV knows, about each FAUV, what its last delivered exchange told it:
 the time of that exchange, the range measured, and (estimators that send messages) the

@@ -38,7 +38,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from .env import CoopNavParallelEnv, one_of
+from .env import CoopNavParallelEnv
+from .env_config import one_of
 
 __all__ = ["HomogeneousParallelEnv", "homogeneous_env", "EXTRA_ACTIONS", "MASK_MODES"]
 

@@ -4,7 +4,7 @@ An :class:`ObservationSpec` names every feature of the flat observation (the
 agents' observations concatenated in the order ``cauv, fauv_1, .., fauv_n``),
 with its scale, offset and bounds. The env encodes observations through the
 spec (:meth:`ObservationSpec.encode`, a pure encoder of the beliefs and of the contact table
-and schedule state that :class:`~coopnav_env.env.Core` keeps, :mod:`coopnav_env.contacts`),
+and schedule state that :class:`~coopnav_env.core.Core` keeps, :mod:`coopnav_env.contacts`),
 and every policy reads them *by name*
 (:meth:`ObservationSpec.values`, :meth:`ObservationSpec.own`,
 :meth:`ObservationSpec.table`), decoded to physical units. No other module
@@ -294,7 +294,7 @@ class ObservationSpec:
                delivery: Any) -> bool:
         """Write the features of every copy into ``st.obs`` from the beliefs (``mean``,
         ``cov``) and the contact table and schedule state in ``st`` (a pure encoder: the
-        state is kept by :class:`~coopnav_env.env.Core`, :mod:`coopnav_env.contacts`).
+        state is kept by :class:`~coopnav_env.core.Core`, :mod:`coopnav_env.contacts`).
         ``delivery``: the channel's delivery probability at a distance (v1's ``p_deliver``).
 
         Returns False if a belief's standard deviation is not finite.
@@ -321,7 +321,7 @@ class ObservationSpec:
 class ObservationState:
     """What the features are encoded from besides the beliefs: the contact table and the
     schedule state of the B copies (estimator outputs and schedule state only, never the
-    truth; kept by :class:`~coopnav_env.env.Core`)."""
+    truth; kept by :class:`~coopnav_env.core.Core`)."""
 
     t: float
     t_fix: np.ndarray  # (B, N) time of the last GPS fix

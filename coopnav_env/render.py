@@ -229,7 +229,7 @@ class Renderer:
 
 class EnvRenderer:
     """What an env's ``render()`` and ``close()`` call: draws copy 0 of the env's
-    :class:`~coopnav_env.env.Core` (its :meth:`~coopnav_env.env.Core.frame`), with a
+    :class:`~coopnav_env.core.Core` (its :meth:`~coopnav_env.core.Core.frame`), with a
     :class:`Renderer` made at the first frame.
 
     Parameters

@@ -55,7 +55,8 @@ from gymnasium.vector.utils import batch_space
 
 from estimators.validation import integer
 
-from .env import Core, check_seed, episode_seed, make_env_config
+from .core import Core
+from .env_config import check_seed, episode_seed, make_env_config
 from .render import EnvRenderer
 from .views import BeliefView, PrivilegedView
 from .world import check_scenario_memory

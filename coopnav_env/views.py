@@ -1,13 +1,13 @@
 """What a policy decides from: the truth-free :class:`BeliefView` of a batch of env copies.
 
 Every policy acts on a view (:meth:`agents.base.Policy.act`); the env core builds it
-(:meth:`coopnav_env.env.Core.belief_view`,
+(:meth:`coopnav_env.core.Core.belief_view`,
 :meth:`coopnav_env.vector_env.CoopNavVectorEnv.belief_view`,
 :meth:`coopnav_env.env.CoopNavParallelEnv.belief_view`). A view holds
 *values* only, copied when it is built, never a live object:
 
 =====================  ====================================================================
-``config``             the env's public settings (:class:`~coopnav_env.env.EnvConfig`)
+``config``             the env's public settings (:class:`~coopnav_env.env_config.EnvConfig`)
 ``obs``                (B, D) float32 observations (:mod:`coopnav_env.observation`)
 ``slot``               (B,) the slot each copy is about to play (0: first of its episode)
 ``episode_key``        (B, 2) uint64, each copy's opaque episode key
@@ -47,7 +47,7 @@ def _frozen(a: np.ndarray | None) -> np.ndarray | None:
 class CoreSnapshot:
     """What every copy's next slot depends on, *without the truth* (values only).
 
-    Built by :meth:`coopnav_env.env.Core.snapshot`: beliefs ``mean`` (B, N, 3) and
+    Built by :meth:`coopnav_env.core.Core.snapshot`: beliefs ``mean`` (B, N, 3) and
     ``cov`` (B, N, 3, 3), the contact table (``table_std``, ``last_range``,
     ``report_pos``, ``report_shape``, ``t_range``), times of the last fixes, surfacing
     flags, the budget used, each vehicle's depth state (``depth``) and ``filters``, a

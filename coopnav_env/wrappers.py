@@ -41,7 +41,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .env import Core, check_seed, episode_seed, make_env_config, render_modes
+from .core import Core
+from .env_config import check_seed, episode_seed, make_env_config, render_modes
 from .render import EnvRenderer
 
 __all__ = ["SchedulingEnv", "flat_action_mask", "check_flat_actions"]
