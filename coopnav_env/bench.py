@@ -348,8 +348,9 @@ def bench_noise_floor(B: int = 64, seconds: float = 1.0) -> dict[str, Any]:
     * the measured controls and their dead-reckoning chain, which every estimator
       reads: one cosine and one sine per vehicle and sub-step (``chain_us_per_copy_step``).
     """
+    from .block import measured_controls
     from .config import preset
-    from .world import World, measured_controls
+    from .world import World
 
     cfg = preset("paper_table1")
     N, T, dt = cfg.n_auvs, cfg.slot_steps, cfg.dt

@@ -57,9 +57,9 @@ from estimators.validation import integer
 
 from .core import Core
 from .env_config import check_seed, episode_seed, make_env_config
+from .memory import check_scenario_memory
 from .render import EnvRenderer
 from .views import BeliefView, PrivilegedView
-from .world import check_scenario_memory
 from .wrappers import check_flat_actions, flat_action_mask
 
 __all__ = ["CoopNavVectorEnv", "SB3VecEnv"]  # noqa: F822 (SB3VecEnv: module __getattr__)
@@ -75,7 +75,7 @@ class CoopNavVectorEnv(VectorEnv):
     ----------
     num_envs : int
         Number of copies B (checked against the machine's available memory before
-        anything is allocated: :func:`coopnav_env.world.check_memory`).
+        anything is allocated: :func:`coopnav_env.memory.check_memory`).
     render_mode : None or "rgb_array"
         ``render()`` returns a tuple with the frame of copy 0 (rendering every
         copy of a large batch would dominate the run time).

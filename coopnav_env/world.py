@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -30,214 +29,17 @@ from numba import njit
 
 from coopnav_kernels import batch_kernel, get_threads
 from estimators.events import GpsEvent, RangeEvent, TxEvent
-from estimators.models import OdometryBlock, first_outside, integrate, integrate_vehicle
+from estimators.models import first_outside, integrate
 
+from .block import Block, RangeStats, measured_controls
 from .config import ScenarioConfig
+from .memory import available_memory, check_memory, check_scenario_memory, run_bytes
 from .missions import Mission, make_mission
 from .rng import DrawBuffer, RunStreams, as_seed_sequences
 from .schedules import EventSchedule, event_hold, round_robin
 
-__all__ = ["World", "Block", "RangeStats", "available_memory", "run_bytes", "check_memory",
-           "check_scenario_memory"]
-
-#: share of the available memory one batch may take (the estimate is conservative too)
-MEMORY_FRACTION = 0.8
-#: needs up to this many bytes are not checked against the machine
-SMALL_BYTES = 64 * 2**20
-
-
-def available_memory() -> int | None:
-    """Bytes of memory this process may still allocate: ``MemAvailable`` of
-    ``/proc/meminfo`` (else ``os.sysconf``'s available pages), capped by a cgroup v2
-    limit (``memory.max`` minus ``memory.current``) where one applies; None if unknown."""
-    import os
-
-    avail = None
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    avail = int(line.split()[1]) * 1024
-                    break
-    except (OSError, ValueError, IndexError):
-        pass
-    if avail is None:
-        try:
-            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-        except (ValueError, OSError, AttributeError):
-            return None
-    try:
-        with open("/sys/fs/cgroup/memory.max") as f:
-            limit = f.read().strip()
-        if limit != "max":
-            with open("/sys/fs/cgroup/memory.current") as f:
-                avail = min(avail, int(limit) - int(f.read().strip()))
-    except (OSError, ValueError):
-        pass
-    return max(int(avail), 0)
-
-
-def run_bytes(config: ScenarioConfig, estimators: int = 1) -> int:
-    """Estimated peak bytes of one run (one env copy) while a slot is simulated and
-    ``estimators`` estimators are driven on it.
-
-    With A the bytes of one slot's poses ((T + 1) x N x 3 float64) and C those of one
-    joint covariance (3N x 3N float64): 16 A (truth, controls, odometry, noise, the
-    estimator's track and temporaries), 2 A more per further estimator, 4 C per
-    estimator, and 4 kB of generators and bookkeeping. Measured peaks (tracemalloc:
-    the vector env over the suite's tasks and estimators, the Monte Carlo runner with
-    one and with every estimator) lie between 0.45 and 0.85 of it
-    (``tests/test_robustness.py``).
-    """
-    N, T = config.n_auvs, config.slot_steps
-    A, C = (T + 1) * N * 3 * 8, (3 * N) ** 2 * 8
-    k = max(int(estimators), 1)
-    return (16 + 2 * (k - 1)) * A + 4 * k * C + 4096
-
-
-def _size(n: float) -> str:
-    for unit in ("B", "kB", "MB", "GB", "TB"):
-        if abs(n) < 1000 or unit == "TB":
-            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
-        n /= 1000
-    raise AssertionError  # pragma: no cover
-
-
-def check_scenario_memory(config: ScenarioConfig, runs: int, runs_name: str = "batch",
-                          duration_name: str = "duration", estimators: int = 1,
-                          mission: Mission | None = None) -> None:
-    """:func:`check_memory` of ``runs`` runs of ``config`` (:func:`run_bytes`) and of its
-    open-loop mission's controls and chain, computed once for the whole mission (4
-    arrays of n_steps x N x 3 float64), each naming its argument."""
-    mission = make_mission(config.mission, config.n_auvs) if mission is None else mission
-    chain = 0
-    if not mission.closed_loop:
-        per_step = 4 * config.n_auvs * 3 * 8
-        chain = config.n_steps * per_step
-        check_memory(duration_name, config.n_steps, per_step, scale=config.dt, unit="s")
-    check_memory(runs_name, int(runs), run_bytes(config, estimators), fixed=chain)
-
-
-def check_memory(name: str, count: int, per_item: int, fixed: int = 0,
-                 available: int | None = None, scale: float = 1.0, unit: str = "") -> None:
-    """``ValueError`` naming ``name`` unless ``count`` items of ``per_item`` bytes (and
-    ``fixed`` more) fit in :data:`MEMORY_FRACTION` of the :func:`available_memory`.
-
-    Parameters
-    ----------
-    name : str
-        The argument (``"num_envs"``) or command-line flag (``"--n-envs"``) that sets
-        ``count``; the message names it and the largest value that fits.
-    count, per_item, fixed : int
-        How many, bytes each, bytes besides.
-    available : int, optional
-        Bytes available (default: :func:`available_memory`; unknown: no check).
-    scale, unit : float, str
-        ``name``'s value is ``count * scale`` ``unit`` (a duration of ``count`` steps).
-    """
-    need = count * per_item + fixed
-    if available is None and need <= SMALL_BYTES:
-        return  # no machine lacks this much: skip reading /proc (env resets call this)
-    avail = available_memory() if available is None else available
-    if avail is None:
-        return
-    budget = int(MEMORY_FRACTION * avail)
-    if need <= budget:
-        return
-    largest = max((budget - fixed) // max(per_item, 1), 0)
-
-    def value(n: int) -> str:
-        return f"{n}" if scale == 1.0 and not unit else f"{n * scale:g}{' ' + unit if unit else ''}"
-
-    shown = f"{name} {value(count)}" if name.startswith("-") else f"{name}={value(count)}"
-    fit = f"the largest {name} that fits is {value(largest)}" if largest >= 1 else \
-        "not even one fits"
-    each = f"{_size(per_item)} per {'step' if unit else 'copy'}"
-    raise ValueError(f"{shown} needs about {_size(need)} of memory ({each}) but "
-                     f"{_size(avail)} is available: {fit}")
-
-
-@dataclass
-class RangeStats:
-    """What happened to this slot's exchange in each run (for diagnostics and tests)."""
-
-    attempted: np.ndarray  # (B,) bool: a target was scheduled in a complete slot
-    delivered: np.ndarray  # (B,) bool: a range and message reached the CAUV
-    lost: np.ndarray  # (B,) packet loss
-    out_of_range: np.ndarray  # (B,) beyond max_range
-    late: np.ndarray  # (B,) travel time longer than the guard time
-    outlier: np.ndarray  # (B,) multipath outlier added
-    true_range: np.ndarray  # (B,) distance travelled by the signal
-    travel_time: np.ndarray  # (B,) s
-
-
-@dataclass
-class Block:
-    """One simulated slot of every run.
-
-    ``truth`` is for metrics, rendering and rewards only; estimators get
-    ``odometry()`` and ``events``.
-    """
-
-    k0: int
-    T: int
-    t0: float
-    dt: float
-    truth: np.ndarray  # (B, T+1, N, 3) true poses at sub-steps 0..T
-    u_src: np.ndarray  # (B or 1, T, N, 3) true controls (1: open loop, shared by every run)
-    u_meas: np.ndarray  # (B, T, N, 3)
-    q: tuple[float, float, float]
-    target: np.ndarray  # (B,) FAUV index ranged in this slot, 0 = silence
-    events: list = field(default_factory=list)
-    ranges: RangeStats | None = None
-    surfaced: np.ndarray | None = None  # (B, T+1, N) bool: at the surface (GPS available)
-    away: np.ndarray | None = None  # (B, T, N) bool: not at depth during step i
-    away_steps: np.ndarray | None = None  # (B, N) int: steps away from depth (sum of away)
-    #: (B, T+1, N) bool: at the surface with the GPS receiver acquired (fixes possible;
-    #: ``surfaced`` for at least ``gps.acquisition_time``)
-    acquired: np.ndarray | None = None
-    _odo: OdometryBlock | None = None
-    _odo_raw: np.ndarray | None = None  # the measured controls' chain from the origin
-    _truth_c: np.ndarray | None = None
-
-    @property
-    def u_true(self) -> np.ndarray:
-        """True controls (B, T, N, 3) (a broadcast view when shared by every run)."""
-        B = self.truth.shape[0]
-        return self.u_src if self.u_src.shape[0] == B else \
-            np.broadcast_to(self.u_src, (B,) + self.u_src.shape[1:])
-
-    @property
-    def truth_complex(self) -> np.ndarray:
-        """True positions x + i y at sub-steps 1 .. T, (B, N, T) complex, time innermost
-        (metrics only)."""
-        if self._truth_c is None:
-            c = np.empty((self.truth.shape[0], self.truth.shape[2], self.T), complex)
-            _truth_complex_kernel(self.truth, c)
-            self._truth_c = c
-        return self._truth_c
-
-    def odometry(self) -> OdometryBlock:
-        """The measured controls, integrated once and shared by every estimator."""
-        if self._odo is None:
-            self._odo = OdometryBlock(self.u_meas, self.dt, self.q, raw=self._odo_raw)
-        return self._odo
-
-    @property
-    def surface_seconds(self) -> np.ndarray:
-        """(B, N) seconds each vehicle spent away from depth (ascending, surfaced, diving)."""
-        steps = self.away.sum(axis=1) if self.away_steps is None else self.away_steps
-        return steps * self.dt
-
-
-@batch_kernel("bb", work="8 * out.size")
-@njit(cache=True, nogil=True)
-def _truth_complex_kernel(truth, out):
-    B, T1, N, _ = truth.shape
-    for b in range(B):
-        for n in range(N):
-            for t in range(1, T1):
-                out[b, n, t - 1] = complex(truth[b, t, n, 0], truth[b, t, n, 1])
+__all__ = ["World", "Block", "RangeStats", "measured_controls", "available_memory",
+           "run_bytes", "check_memory", "check_scenario_memory"]
 
 
 @batch_kernel("b-b", work="4 * out.size")
@@ -267,51 +69,6 @@ def _compose_chain(pose0: np.ndarray, raw: np.ndarray) -> np.ndarray:
     out = np.empty((B,) + raw.shape[1:])
     _compose_kernel(pose0, raw, out)
     return out
-
-
-@batch_kernel("ab-bb--bb", work="8 * out.size // 3")  # u_true: (B or 1, T, N, 3)
-@njit(cache=True, nogil=True)
-def _measure_kernel(u_true, noise, sq, bias, scale, scaled, dt, out, raw):
-    """Measured controls: (1 + scale) u_true + sqrt(q_n) * standard normal draws on the
-    velocities (``scale`` (B, N): speed scale errors, read only when ``scaled``), u_true +
-    noise + the gyro bias on the turn rate (``sq`` (N, 3): each vehicle's own noise); and
-    their raw chain from the origin (:func:`estimators.models.integrate`)."""
-    B, T, N, _ = out.shape
-    shared = u_true.shape[0] == 1
-    for b in range(B):
-        ub = 0 if shared else b
-        for t in range(T):
-            for n in range(N):
-                for i in range(2):
-                    u = u_true[ub, t, n, i] * (1.0 + scale[b, n]) if scaled else \
-                        u_true[ub, t, n, i]
-                    out[b, t, n, i] = u + np.float64(noise[b, t, n, i]) * sq[n, i]
-                out[b, t, n, 2] = u_true[ub, t, n, 2] + np.float64(noise[b, t, n, 2]) * sq[n, 2]
-                out[b, t, n, 2] += bias[b, n]
-        for n in range(N):
-            integrate_vehicle(out, b, n, 0.0, 0.0, 0.0, dt, raw)
-
-
-_NO_SCALE = np.zeros((1, 1))  # the scale argument of a World without speed scale errors
-
-
-def measured_controls(u_src: np.ndarray, noise: np.ndarray, sq: np.ndarray, bias: np.ndarray,
-                      dt: float, scale: np.ndarray | None = None
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Measured controls (B, T, N, 3) from true ones ``u_src`` (B or 1, T, N, 3), standard
-    normal ``noise`` (B, T, N, 3) scaled by ``sq`` (N, 3) (each vehicle's standard
-    deviations; a (3,) row is used for every vehicle), the gyro ``bias`` (B, N) and the
-    speed ``scale`` errors (B, N) (None: no scale error, nothing scaled); and their raw
-    chain from the origin (B, T + 1, N, 3): the odometry every estimator reads."""
-    B, T, N, _ = noise.shape
-    if sq.shape != (N, 3):
-        sq = np.ascontiguousarray(np.broadcast_to(sq, (N, 3)), dtype=np.float64)
-    u_meas = np.empty((B, T, N, 3))
-    raw = np.empty((B, T + 1, N, 3))
-    _measure_kernel(u_src, noise, sq, bias, _NO_SCALE if scale is None else
-                    np.ascontiguousarray(scale, dtype=np.float64), scale is not None, dt,
-                    u_meas, raw)
-    return u_meas, raw
 
 
 @batch_kernel("bb-----bbbb-bb", work="8 * surfaced.size")

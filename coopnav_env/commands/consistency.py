@@ -294,7 +294,7 @@ def _estimators(args: argparse.Namespace) -> list[str]:
 def check(args: argparse.Namespace) -> None:
     """The scenario, the estimators, ``--plot`` and the memory of a ``--batch``."""
     from ..io import check_output_file
-    from ..world import check_memory, run_bytes
+    from ..memory import check_memory, run_bytes
 
     cfg = scenario_from_args(args)
     names = _estimators(args)
