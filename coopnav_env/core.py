@@ -101,17 +101,20 @@ class Core:
         self.surfaced = np.zeros((B, N), bool)
         self.transit = np.zeros((B, N), bool)
         self.budget_used = np.zeros(B)
-        self.reward = np.zeros(B)
         d = self.world.pose[..., :2] - mean[..., :2]
-        self.err = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
-        self.delivered = np.zeros(B, bool)
-        self.target = np.zeros(B, np.int64)
-        self.surface_seconds = np.zeros((B, N))
-        self.invalid_cauv = np.zeros(B, bool)
-        self.invalid_fauv = np.zeros((B, n), bool)
-        self._observe(cov, mean)
+        self._start(cov, mean, np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2))
         self.history = {b: Trail.for_scenario(self.world.pose[b], mean[b], self.cfg)
                         for b in self.record}  # fixed size: what a frame shows
+
+    def _start(self, cov: np.ndarray, mean: np.ndarray, err: np.ndarray) -> None:
+        """No slot played yet: its outputs zero (``err`` the errors now), masks and features
+        from the beliefs."""
+        B = self.B
+        self.err, self.reward = err, np.zeros(B)
+        self.delivered, self.target = np.zeros(B, bool), np.zeros(B, np.int64)
+        self.surface_seconds = np.zeros((B, self.N))
+        self.invalid_cauv, self.invalid_fauv = np.zeros(B, bool), np.zeros((B, self.n), bool)
+        self._observe(cov, mean)
         self.cov = cov
 
     def step(self, target: np.ndarray, surface: np.ndarray) -> None:
@@ -247,18 +250,10 @@ class Core:
         for name in ("t_fix", "t_range", "table_std", "last_range", "report_pos",
                      "report_shape", "surfaced", "transit", "budget_used"):
             setattr(self, name, getattr(snap, name).copy())
-        mean, cov = self.est.beliefs()
-        self.delivered = np.zeros(B, bool)
-        self.target = np.zeros(B, np.int64)
-        self.surface_seconds = np.zeros((B, self.N))
-        self.invalid_cauv = np.zeros(B, bool)
-        self.invalid_fauv = np.zeros((B, self.n), bool)
-        self.err = np.zeros((B, self.N))
-        self.reward = np.zeros(B)
         self.episode_keys = np.zeros((B, 2), np.uint64)  # imagined: no episode of its own
         self.record, self.history = (), {}
-        self._observe(cov, mean)
-        self.cov = cov
+        mean, cov = self.est.beliefs()
+        self._start(cov, mean, np.zeros((B, self.N)))
 
     # ------------------------------------------------------------------
     def _observe(self, cov: np.ndarray, mean: np.ndarray, range_ev: RangeEvent | None = None,

@@ -351,18 +351,15 @@ class CoopNavParallelEnv(ParallelEnv):
         return spaces.Dict({"observation": box, "action_mask": spaces.Box(0, 1, (k,), np.int8)})
 
     def observation_space(self, agent: str) -> spaces.Space:
-        try:
-            return self._obs_spaces[agent]
-        except (KeyError, TypeError):
-            raise ValueError(f"unknown agent {agent!r}; agents are "
-                             f"{', '.join(self.possible_agents)}") from None
+        return self._space(self._obs_spaces, agent)
 
     def action_space(self, agent: str) -> spaces.Space:
-        try:
-            return self._act_spaces[agent]
-        except (KeyError, TypeError):
-            raise ValueError(f"unknown agent {agent!r}; agents are "
-                             f"{', '.join(self.possible_agents)}") from None
+        return self._space(self._act_spaces, agent)
+
+    def _space(self, spaces_of: dict[str, spaces.Space], agent: str) -> spaces.Space:
+        if isinstance(agent, str) and agent in spaces_of:
+            return spaces_of[agent]
+        raise ValueError(f"unknown agent {agent!r}; agents are {', '.join(self.possible_agents)}")
 
     @property
     def np_random(self) -> np.random.Generator:
@@ -446,9 +443,7 @@ class CoopNavParallelEnv(ParallelEnv):
         the allowed values (nothing changes: the AEC view checks each step with it)."""
         if agent == "cauv":
             return _as_action(action, "cauv", self.n_fauvs + 1, self._cauv_meaning)
-        if agent not in self._index:
-            raise ValueError(f"unknown agent {agent!r}; agents are "
-                             f"{', '.join(self.possible_agents)}")
+        self._space(self._act_spaces, agent)  # an unknown agent: ValueError
         return _as_action(action, agent, 2, self._fauv_meaning)
 
     def _observations(self) -> dict[str, Any]:
