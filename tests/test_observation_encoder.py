@@ -45,6 +45,36 @@ def test_observations_and_masks_are_bit_identical_to_the_recorded_ones(task):
     assert _rollout_hash(task) == RECORDED[task]
 
 
+#: the v0 env and every v1 task, with truth infos: observations, rewards and every info key,
+#: recorded on the tree before the single env's step was made faster
+RECORDED_STEPS = {
+    None: "2c6ab043ac4002a34e90",
+    "coopnav/DeepSurfacing-v1": "ad7a08f5c9cf5ebfc116",
+    "coopnav/Heterogeneous-v1": "4798d653eabba6eb46be",
+    "coopnav/LargeTeam-v1": "8d5f4d89d762ec44525e",
+    "coopnav/LongCycle-v1": "885f2c323a7fc7939e78",
+    "coopnav/Paper-v1": "2e0761a97ef4cfda9300",
+    "coopnav/Spread-v1": "94dacb4d35561a3a7455",
+}
+
+
+@pytest.mark.parametrize("task", list(RECORDED_STEPS), ids=lambda t: str(t))
+def test_observations_rewards_and_infos_are_bit_identical_to_the_recorded_ones(task):
+    env = parallel_env(task=task, truth_infos=True) if task else parallel_env()
+    env.reset(seed=3)
+    rng = np.random.default_rng(8)
+    h = hashlib.sha256(env.state().tobytes())
+    for _ in range(30):
+        a = {"cauv": int(rng.integers(0, env.n_fauvs + 1))}
+        a.update({f"fauv_{i}": int(rng.integers(0, 2)) for i in range(1, env.n_fauvs + 1)})
+        _, rewards, _, _, infos = env.step(a)
+        h.update(env.state().tobytes())
+        h.update(np.array([rewards[ag] for ag in env.possible_agents]).tobytes())
+        for ag in env.possible_agents:
+            h.update(repr(sorted((k, v.tobytes() if isinstance(v, np.ndarray) else v)
+                                 for k, v in infos[ag].items())).encode())
+    assert h.hexdigest()[:20] == RECORDED_STEPS[task]
+
 def _state(spec: ObservationSpec, B: int, rng: np.random.Generator) -> ObservationState:
     N, n = spec.n + 1, spec.n
     return ObservationState(

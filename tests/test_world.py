@@ -406,3 +406,21 @@ def test_lazy_track_errors_equal_materialized_trajectory_errors():
             slow = position_error(b.truth[:, 1:], tr.array)
             np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-9)
             assert len(tr.marks) >= 1  # the range posterior is recorded
+
+
+def test_measured_controls_skip_a_missing_speed_scale_bit_for_bit():
+    """No scale (None: the World without speed scale errors) equals a zero scale bit for bit;
+    a scale changes the measured velocities only."""
+    from coopnav_env.block import measured_controls
+
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(1, 20, 3, 3))
+    noise = rng.normal(size=(2, 20, 3, 3)).astype(np.float32)
+    sq, bias = np.full((3, 3), 0.1), rng.normal(0, 0.01, (2, 3))
+    none = measured_controls(u, noise, sq, bias, 0.1)
+    zero = measured_controls(u, noise, sq, bias, 0.1, np.zeros((2, 3)))
+    for a, b in zip(none, zero):
+        np.testing.assert_array_equal(a, b)
+    scaled = measured_controls(u, noise, sq, bias, 0.1, np.full((2, 3), 0.05))[0]
+    np.testing.assert_array_equal(scaled[..., 2], none[0][..., 2])
+    assert not np.array_equal(scaled[..., :2], none[0][..., :2])
