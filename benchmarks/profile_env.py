@@ -1,6 +1,7 @@
 """Where the time goes (not a test): cProfile of one of the speed targets.
 
     PYTHONPATH=$PWD python benchmarks/profile_env.py env          # ParallelEnv, B = 1
+    PYTHONPATH=$PWD python benchmarks/profile_env.py env 1200 coopnav/Spread-v1  # a v1 task
     PYTHONPATH=$PWD python benchmarks/profile_env.py vector 1024  # CoopNavVectorEnv
     PYTHONPATH=$PWD python benchmarks/profile_env.py table1 400   # Table I runner
 
@@ -22,8 +23,9 @@ def main() -> None:
     what = sys.argv[1] if len(sys.argv) > 1 else "env"
     size = int(sys.argv[2]) if len(sys.argv) > 2 else None
     if what == "env":
-        bench_env(steps=100)
-        run = lambda: bench_env(steps=size or 1200)  # noqa: E731
+        task = sys.argv[3] if len(sys.argv) > 3 else None
+        bench_env(steps=100, task=task)
+        run = lambda: bench_env(steps=size or 1200, task=task)  # noqa: E731
     elif what == "vector":
         B = size or 1024
         bench_vector(B, steps=3)

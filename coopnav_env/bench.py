@@ -5,8 +5,8 @@
    with filterpy's ``ExtendedKalmanFilter`` (prediction and Alg1 only, timed on
    a few runs and extrapolated to 400; labelled as extrapolated).
 2. The PettingZoo env (one copy, random actions, Alg2, 4 AUVs, 50 sub-steps a
-   step) against PettingZoo MPE ``simple_spread`` (N = 3) measured in the same
-   process when the ``mpe2`` package is importable.
+   step, and the :data:`V1_TASK`) against PettingZoo MPE ``simple_spread`` (N = 3)
+   measured in the same process when the ``mpe2`` package is importable.
 3. The batched vector env at B = 1, 64 and 1024.
 4. SB3 PPO training: the share of the training wall time spent in the env,
    beside its floor: what the odometry noise and the measured-control chain alone
@@ -29,6 +29,10 @@ import numpy as np
 __all__ = ["filterpy_table1_run", "bench_table1", "bench_filterpy", "bench_env", "bench_mpe",
            "bench_vector", "bench_env_vs_mpe", "bench_torchrl", "bench_ppo", "bench_noise_floor",
            "run_all", "machine", "random_actions"]
+
+
+#: the v1 task the single env is also measured on beside MPE (the suite's most varied channel)
+V1_TASK = "coopnav/Spread-v1"
 
 
 def machine() -> dict[str, Any]:
@@ -415,6 +419,8 @@ def _run_all(quick: bool, progress: bool) -> dict[str, Any]:
     out["vector_env_steps_per_s"] = {str(B): bench_vector(B, seconds=secs) for B in sizes}
     say("PettingZoo env and MPE alternated ...")
     out["env_vs_mpe"] = bench_env_vs_mpe(rounds=1 if quick else 3, seconds=secs)
+    out["env_vs_mpe_v1"] = bench_env_vs_mpe(rounds=1 if quick else 3, seconds=secs,
+                                            task=V1_TASK)
     say("TorchRL env beside the vector env ...")
     out["torchrl_env"] = bench_torchrl(B=8 if quick else 1024, steps=3 if quick else 30,
                                        rounds=1 if quick else 3)

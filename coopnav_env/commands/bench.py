@@ -72,7 +72,7 @@ def run_section(name: str, args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..bench import run_all
+    from ..bench import V1_TASK, run_all
     from ..io import atomic_write_json, to_jsonable
 
     if args.planner:
@@ -113,11 +113,12 @@ def run(args: argparse.Namespace) -> int:
     say("  MPE simple_spread (N = 3): " + (f"{mpe:.0f} steps/s (reference, same run)"
                                              if mpe is not None
                                              else r.get("mpe_note", "skipped")))
-    em = r.get("env_vs_mpe")
-    if em is not None:
-        say("  alternated in one run: env / MPE = "
-              + ", ".join(f"{x:.2f}x" for x in em["ratios"])
-              + _target(em["median_ratio"], 1.2, "x (median)", show=full))
+    for key, name in (("env_vs_mpe", "env"), ("env_vs_mpe_v1", V1_TASK)):
+        em = r.get(key)
+        if em is not None:
+            say(f"  alternated in one run: {name} / MPE = "
+                + ", ".join(f"{x:.2f}x" for x in em["ratios"])
+                + _target(em["median_ratio"], 1.2, "x (median)", show=full))
     vec = r["vector_env_steps_per_s"]
     say("vector env: " + ", ".join(f"B = {b}: {v:.0f} env steps/s" for b, v in vec.items())
           + (_target(vec["1024"], 50000, " env steps/s at B = 1024", show=full)
