@@ -21,14 +21,7 @@ from agents.planner import LookaheadPlanner
 from coopnav_env.cli import main as cli_main
 from coopnav_env.env import Core, make_env_config
 from coopnav_env.observation import POS_SCALE, RANGE_SCALE, TIME_SCALE, make_spec
-from coopnav_env.tasks import (
-    Task,
-    TaskReferences,
-    get_task,
-    references_path,
-    suite_tasks,
-    task_references,
-)
+from coopnav_env.tasks import Task, get_task, suite_tasks
 
 TASK = "coopnav/Spread-v1"
 
@@ -180,25 +173,6 @@ def test_a_distillation_checkpoint_records_its_iteration_and_times(tmp_path):
 
 
 # ---------------------------------------------------------------------- the tasks
-@pytest.mark.parametrize("task_id", [t.id for t in suite_tasks()])
-def test_shipped_references_read_back_whole(task_id, tmp_path):
-    ref = task_references(task_id)
-    assert ref is not None and ref.task == task_id
-    n = ref.episodes
-    assert n > 0 and len(ref.fixed_cauv_error_m) == len(ref.privileged_cauv_error_m) == n
-    assert ref.e_priv == pytest.approx(float(np.mean(ref.privileged_cauv_error_m)))
-    assert ref.e_fixed == pytest.approx(float(np.mean(ref.fixed_cauv_error_m)))
-    again = TaskReferences.from_json(json.loads(json.dumps(ref.to_json())))
-    assert again == ref
-    # a file that lacks the privileged errors is named with the field
-    doc = ref.to_json()
-    del doc["per_episode"]["privileged_cauv_error_m"]
-    p = references_path(task_id, tmp_path)
-    p.write_text(json.dumps(doc))
-    with pytest.raises(ValueError, match=rf"{re.escape(str(p))}: no 'privileged_cauv_error_m'"):
-        task_references(task_id, tmp_path)
-
-
 def test_a_task_without_scales_of_its_own_observes_at_the_v0_scales():
     base = get_task("coopnav/Paper-v1")
     t = Task(name="ScalesProbe", version=1, description="default scales",

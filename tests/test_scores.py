@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -143,9 +144,14 @@ def test_references_from_results():
 
 # ------------------------------------------------------------------- reference files
 @pytest.mark.parametrize("task", [t.id for t in suite_tasks()])
-def test_every_suite_task_ships_references(task):
+def test_every_suite_task_ships_references(task, tmp_path):
     r = task_references(task)
     assert r is not None, f"no {references_path(task)}"
+    n = r.episodes
+    assert n > 0 and len(r.fixed_cauv_error_m) == len(r.privileged_cauv_error_m) == n
+    assert r.e_priv == pytest.approx(float(np.mean(r.privileged_cauv_error_m)))
+    assert r.e_fixed == pytest.approx(float(np.mean(r.fixed_cauv_error_m)))
+    assert TaskReferences.from_json(json.loads(json.dumps(r.to_json()))) == r
     t = get_task(task)
     assert r.task == t.id and r.command.startswith(f"coopnav suite --tasks {t.id} ")
     assert r.best_fixed in r.fixed_schedules and r.fixed_schedules[r.best_fixed]["within_budget"]
@@ -155,6 +161,13 @@ def test_every_suite_task_ships_references(task):
     assert r.fixed_schedules[r.best_fixed]["mean_cauv_error_m"] == pytest.approx(r.e_fixed)
     assert r.e_fixed > 0 and r.e_priv > 0 and r.coopnav_version and r.commit
     assert f"--episodes {r.episodes} --seed {r.seed} " in r.command
+    # a file that lacks the privileged errors is named with the field
+    doc = r.to_json()
+    del doc["per_episode"]["privileged_cauv_error_m"]
+    p = references_path(task, tmp_path)
+    p.write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match=rf"{re.escape(str(p))}: no 'privileged_cauv_error_m'"):
+        task_references(task, tmp_path)
 
 
 def test_a_user_task_has_no_references(tmp_path):
