@@ -78,12 +78,10 @@ import numpy as np
 from coopnav_env.observation import ObservationSpec, make_spec
 from coopnav_env.schedules import SurfacingEvents, event_cost, event_hold, shield_surfacing
 from coopnav_env.views import BeliefView
-from estimators.validation import integer, number
 
 from .seeds import training_seed_range
 
-__all__ = ["Policy", "PolicySpec", "shield_surfacing", "check_surfacing_rule", "spec_of",
-           "task_of", "SurfacingEvents"]
+__all__ = ["Policy", "PolicySpec", "shield_surfacing", "spec_of", "task_of", "SurfacingEvents"]
 
 
 @dataclass(frozen=True)
@@ -180,17 +178,6 @@ def task_of(env: Any) -> Any:
     if not hasattr(cfg, "task"):
         cfg = getattr(getattr(env, "unwrapped", None), "config", None)
     return getattr(cfg, "task", None)
-
-
-def check_surfacing_rule(spec: PolicySpec, threshold_m: Any, dwell: Any, max_away: Any,
-                         pace_events: Any) -> None:
-    """``ValueError`` naming the argument unless the heuristics' surfacing parameters are
-    valid: ``threshold_m`` a finite number >= 0 (m), ``dwell`` a positive number of
-    slots, ``max_away`` an integer in [1, n_fauvs], ``pace_events`` a number >= 0."""
-    number("threshold_m", threshold_m, 0.0)
-    integer("dwell", dwell, 1)
-    integer("max_away", max_away, 1, spec.n_fauvs)
-    number("pace_events", pace_events, 0.0, allow_inf=True)
 
 
 class Policy:

@@ -76,9 +76,9 @@ from coopnav_env.schedules import (
     range_gain,
     shield_surfacing,
 )
-from estimators.validation import number
+from estimators.validation import integer, number
 
-from .base import Policy, check_surfacing_rule, spec_of
+from .base import Policy, spec_of
 
 __all__ = ["InformationGreedy", "GeometricGreedy", "greedy_policy", "range_gain"]
 
@@ -86,8 +86,9 @@ __all__ = ["InformationGreedy", "GeometricGreedy", "greedy_policy", "range_gain"
 class _Greedy(Policy):
     """What both greedy heuristics share: the surfacing rule's parameters (checked), the
     event's hold and cost, the dead-reckoning growth per slot (m^2 per axis, from the CAUV's
-    Q) and the range target (the largest :meth:`gains`, silence if every FAUV is in
-    transit)."""
+    Q), the per-copy state (event holds ``holds``, direction weights ``w``), the FAUVs that
+    may start an event and the range target (the largest :meth:`gains`, silence if every
+    FAUV is in transit)."""
 
     name = "greedy"
     stateful = True
@@ -95,7 +96,10 @@ class _Greedy(Policy):
     def __init__(self, env: Any, threshold_m: float, dwell: int, max_away: int,
                  pace_events: float) -> None:
         super().__init__(env)
-        check_surfacing_rule(self.spec, threshold_m, dwell, max_away, pace_events)
+        number("threshold_m", threshold_m, 0.0)
+        integer("dwell", dwell, 1)
+        integer("max_away", max_away, 1, self.spec.n_fauvs)
+        number("pace_events", pace_events, 0.0, allow_inf=True)
         self.threshold_m = float(threshold_m)
         self.max_away = max_away
         self.pace_events = float(pace_events)
@@ -104,6 +108,40 @@ class _Greedy(Policy):
         self.event_cost = s.event_cost(dwell)
         q = np.asarray(s.q, float).reshape(-1, 3)[0]
         self.growth = 0.5 * (q[0] + q[1]) * s.dt * s.observation_time
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        self.holds = np.zeros((0, self.spec.n_fauvs), np.int64)
+        self.w = np.ones((0, self.spec.n_fauvs))
+
+    def _state(self, obs: np.ndarray) -> None:
+        self.holds = event_holds(self.holds, self.layout.slot_index(obs), self.spec.n_fauvs)
+
+    def _weights(self, obs: np.ndarray, v: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """The direction weights advanced by the last slot (growth everywhere, then the
+        direction of the range just delivered shrinks; 1 at a copy's first slot)."""
+        B = obs.shape[0]
+        if self.w.shape[0] != B:
+            self.w = np.ones((B, self.spec.n_fauvs))
+        k = self.layout.slot_index(obs)
+        self.w[k == 0] = 1.0
+        started = (k > 0)[:, None]
+        just = (self.layout.raw(obs, "cauv.fauv_{i}.time_since_contact") == 0.0) & started
+        self.w = direction_weights(self.w, v, f, self.spec.range_var, self.growth, started, just)
+        return self.w
+
+    def _may_start(self, obs: np.ndarray, holds: np.ndarray, pace: float | None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(B, n) the FAUVs at depth and not holding whose std exceeds the threshold, where
+        a whole event fits the budget (``pace``: events ahead of a linear schedule, None:
+        unpaced); (B, n) their std and (B,) the FAUVs away or holding."""
+        lay = self.layout
+        std = lay.own(obs, "position_std")
+        away = lay.in_transit(obs) | lay.surfaced(obs)
+        holding = holds > 0
+        fits = event_fits(self.spec, obs, away | holding, self.event_cost, pace)
+        cand = ~away & ~holding & (std > self.threshold_m) & fits[:, None]
+        return cand, std, (holding | away).sum(axis=1)
 
     def gains(self, obs: np.ndarray) -> np.ndarray:
         """(B, n) the value of ranging each FAUV (-inf: in transit). Subclasses."""
@@ -143,36 +181,18 @@ class InformationGreedy(_Greedy):
         super().__init__(env, threshold_m, dwell, max_away, pace_events)
         self.dwell = dwell
         self.pace = bool(pace)
-        self.reset()
-
-    def reset(self, seed: int | None = None) -> None:
-        self._w = np.zeros((0, self.spec.n_fauvs))
-        self._hold_left = np.zeros((0, self.spec.n_fauvs), np.int64)
 
     # ------------------------------------------------------------------ parts
-    def _state(self, B: int, k: np.ndarray) -> None:
-        n = self.spec.n_fauvs
-        if self._w.shape[0] != B:
-            self._w = np.ones((B, n))
-        self._w[k == 0] = 1.0
-        self._hold_left = event_holds(self._hold_left, k, n)
-
     def direction_variances(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(v, f) (B, n): CAUV variance along each FAUV direction and the FAUVs' (m^2).
 
         Updates the direction weights with the last slot's delivered range.
         """
-        lay, s = self.layout, self.spec
-        sc2 = lay.own(obs, "position_std", "cauv") ** 2
-        sf = lay.own(obs, "position_std")
+        sc2 = self.layout.own(obs, "position_std", "cauv") ** 2
+        sf = self.layout.own(obs, "position_std")
         f = 0.5 * sf * sf
-        k = lay.slot_index(obs)
         half = np.maximum(0.5 * sc2, 1e-12)[:, None]
-        # the last slot: growth everywhere, then the delivered direction shrinks
-        started = (k > 0)[:, None]
-        just = (lay.raw(obs, "cauv.fauv_{i}.time_since_contact") == 0.0) & started
-        self._w = direction_weights(self._w, half, f, s.range_var, self.growth, started, just)
-        return self._w * half, f
+        return self._weights(obs, half, f) * half, f
 
     def gains(self, obs: np.ndarray) -> np.ndarray:
         """(B, n) variance removed by a range to each FAUV (advances the weights one slot)."""
@@ -181,16 +201,11 @@ class InformationGreedy(_Greedy):
 
     def surfacing(self, obs: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Fill a[:, 1:] with the surfacing commands (and update the hold counters)."""
-        lay, s = self.layout, self.spec
-        B, n = obs.shape[0], s.n_fauvs
-        std = lay.own(obs, "position_std")
-        away = lay.in_transit(obs) | lay.surfaced(obs)
-        holding = self._hold_left > 0
-        busy = (holding | away).sum(axis=1)
+        B, n = obs.shape[0], self.spec.n_fauvs
+        holding = self.holds > 0
         # a whole event (ascent, dwell, dive) must fit beside what is spent and owed
-        budget_ok = (lay.budget_fraction(obs) > 0.0) & event_fits(
-            s, obs, away | holding, self.event_cost, self.pace_events if self.pace else None)
-        cand = (~away) & (~holding) & (std > self.threshold_m) & budget_ok[:, None]
+        cand, std, busy = self._may_start(obs, self.holds, self.pace_events if self.pace else None)
+        cand &= (self.layout.budget_fraction(obs) > 0.0)[:, None]
         # serve the largest std first, up to max_away FAUVs away at once
         order = np.argsort(-np.where(cand, std, -np.inf), axis=1, kind="stable")
         start = np.zeros((B, n), bool)
@@ -201,18 +216,16 @@ class InformationGreedy(_Greedy):
             ok = cand[b, i] & (room > 0)
             start[b[ok], i[ok]] = True
             room = room - ok
-        self._hold_left = np.where(start, self.hold, self._hold_left)
-        up = self._hold_left > 0
-        a[:, 1:] = up
+        self.holds = np.where(start, self.hold, self.holds)
+        a[:, 1:] = self.holds > 0
         prio = np.where(holding, 2.0, 1.0) * n + std / max(std.max(), 1e-9)
-        a[:] = shield_surfacing(obs, a, s, priority=prio)
-        self._hold_left = advance_holds(self._hold_left, a[:, 1:] == 1)
+        a[:] = shield_surfacing(obs, a, self.spec, priority=prio)
+        self.holds = advance_holds(self.holds, a[:, 1:] == 1)
         return a
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        B = obs.shape[0]
-        self._state(B, self.layout.slot_index(obs))
-        a = np.zeros((B, 1 + self.spec.n_fauvs), np.int64)
+        self._state(obs)
+        a = np.zeros((obs.shape[0], 1 + self.spec.n_fauvs), np.int64)
         a[:, 0] = self.targets(obs)
         return self.surfacing(obs, a)
 
@@ -247,11 +260,6 @@ class GeometricGreedy(_Greedy):
         if not self.layout.has("cauv.fauv_1.rel_x"):
             raise ValueError(f"GeometricGreedy needs observations with geometry (v1), got "
                              f"{self.layout.version}; use InformationGreedy on v0")
-        self.reset()
-
-    def reset(self, seed: int | None = None) -> None:
-        self.holds = np.zeros((0, self.spec.n_fauvs), np.int64)
-        self.w = np.ones((0, self.spec.n_fauvs))
 
     # ------------------------------------------------------------------ parts
     def gains(self, obs: np.ndarray, update: bool = True) -> np.ndarray:
@@ -282,29 +290,11 @@ class GeometricGreedy(_Greedy):
         g = lay.table(obs, "p_deliver") * v * v / (v + f + R)
         return np.where(lay.in_transit(obs), -np.inf, g)
 
-    def _weights(self, obs: np.ndarray, v: np.ndarray, f: np.ndarray) -> np.ndarray:
-        B = obs.shape[0]
-        if self.w.shape[0] != B:
-            self.w = np.ones((B, self.spec.n_fauvs))
-        k = self.layout.slot_index(obs)
-        self.w[k == 0] = 1.0
-        started = (k > 0)[:, None]
-        just = (self.layout.raw(obs, "cauv.fauv_{i}.time_since_contact") == 0.0) & started
-        self.w = direction_weights(self.w, v, f, self.spec.range_var, self.growth, started, just)
-        return self.w
-
     def eligible(self, obs: np.ndarray, holds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(B, n) FAUVs that may start an event now, and their priority p_i sigma_i."""
-        lay, s = self.layout, self.spec
-        std = lay.own(obs, "position_std")
-        away = lay.in_transit(obs) | lay.surfaced(obs)
-        holding = holds > 0
-        busy = (holding | away).sum(axis=1)
-        ok = event_fits(s, obs, away | holding, self.event_cost, self.pace_events)
-        ok &= busy < self.max_away
-        cand = (~away) & (~holding) & (std > self.threshold_m) & ok[:, None]
-        prio = lay.table(obs, "p_deliver") * std
-        return cand, np.where(cand, prio, -np.inf)
+        cand, std, busy = self._may_start(obs, holds, self.pace_events)
+        cand &= (busy < self.max_away)[:, None]
+        return cand, np.where(cand, self.layout.table(obs, "p_deliver") * std, -np.inf)
 
     def surfacing(self, obs: np.ndarray, holds: np.ndarray,
                   start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -337,9 +327,6 @@ class GeometricGreedy(_Greedy):
             raise ValueError(f"event holds must be non-negative integers of shape (B, "
                              f"{self.spec.n_fauvs}), got {h.dtype} {h.shape}")
         self.holds = h.astype(np.int64)
-
-    def _state(self, obs: np.ndarray) -> None:
-        self.holds = event_holds(self.holds, self.layout.slot_index(obs), self.spec.n_fauvs)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         self._state(obs)
