@@ -77,8 +77,17 @@ class Score:
         return f"{self.score:.1f}" + ("" if self.ci95 is None else f" ± {self.ci95:.1f}")
 
 
-def _finite(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
+def _points(f: np.ndarray, e: np.ndarray, span: float, episodes: int,
+            means: tuple[float, float] | None = None) -> Score:
+    """100 (f - e) / span: paired over the episodes, or unpaired from ``means`` (f, e)."""
+    if means is None:
+        d = np.asarray(f, float) - np.asarray(e, float)
+        value, ci = 100.0 * math.fsum(d) / d.size / span, 100.0 * ci95(d) / span
+    else:
+        value = 100.0 * (means[0] - means[1]) / span
+        ci = 100.0 * math.hypot(ci95(e), ci95(f)) / span
+    return Score(value, float(ci) if math.isfinite(ci) else None,
+                 "unpaired" if means else "paired", episodes)
 
 
 def normalized_score(errors: Sequence[float] | np.ndarray, seeds: Sequence[int] | np.ndarray,
@@ -101,13 +110,8 @@ def normalized_score(errors: Sequence[float] | np.ndarray, seeds: Sequence[int] 
         return Score(None, None, f"undefined: e_fixed - e_priv = {span:.6g} m is not positive "
                                  f"(the privileged reference does not beat {refs.best_fixed})",
                      e.size)
-    if e.size == f.size and np.array_equal(s, np.asarray(refs.seeds, np.int64)):
-        d = f - e
-        return Score(100.0 * math.fsum(d) / d.size / span, _finite(100.0 * ci95(d) / span),
-                     "paired", e.size)
-    value = 100.0 * (refs.e_fixed - math.fsum(e) / e.size) / span
-    return Score(value, _finite(100.0 * math.hypot(ci95(e), ci95(f)) / span), "unpaired",
-                 e.size)
+    paired = e.size == f.size and np.array_equal(s, np.asarray(refs.seeds, np.int64))
+    return _points(f, e, span, e.size, None if paired else (refs.e_fixed, math.fsum(e) / e.size))
 
 
 def score_of(result: EvalResult, refs: TaskReferences) -> Score:
@@ -124,13 +128,9 @@ def score_difference(a: EvalResult, b: EvalResult, refs: TaskReferences) -> Scor
         return Score(None, None, f"undefined: e_fixed - e_priv = {span:.6g} m is not positive",
                      a.episodes)
     ea, eb = a.per_episode["cauv_error_m"], b.per_episode["cauv_error_m"]
-    if a.seed == b.seed and ea.shape == eb.shape:
-        d = np.asarray(eb, float) - np.asarray(ea, float)
-        return Score(100.0 * math.fsum(d) / d.size / span, _finite(100.0 * ci95(d) / span),
-                     "paired", a.episodes)
-    value = 100.0 * (b.mean("cauv_error_m") - a.mean("cauv_error_m")) / span
-    return Score(value, _finite(100.0 * math.hypot(ci95(ea), ci95(eb)) / span), "unpaired",
-                 a.episodes)
+    paired = a.seed == b.seed and ea.shape == eb.shape
+    return _points(eb, ea, span, a.episodes,
+                   None if paired else (b.mean("cauv_error_m"), a.mean("cauv_error_m")))
 
 
 def best_fixed(results: Mapping[str, EvalResult], budget: float) -> str | None:
