@@ -6,16 +6,9 @@ Kept for scripts written against it; new code imports from the modules of
 
 from __future__ import annotations
 
-from .budget import Budget
 from .learned import *  # noqa: F403
 from .learned import __all__ as _learned_all
 from .learned.distill import distill
 from .learned.plan import TrainResult
 
-__all__ = [*_learned_all, "distill", "TrainResult", "Budget", "resolve_budget"]
-
-
-def resolve_budget(value, env_kwargs):  # noqa: ANN001, ANN201 (the old signature)
-    """The budget ``value`` in vehicle-seconds for ``env_kwargs``
-    (:meth:`agents.budget.Budget.resolve`)."""
-    return Budget.parse(value).resolve(env_kwargs)
+__all__ = [*_learned_all, "distill", "TrainResult"]

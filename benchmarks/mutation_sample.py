@@ -56,7 +56,7 @@ PLAN = {
     "coopnav_env/world.py": (6, ["tests/test_world.py", "tests/test_mutants.py"]),
     "coopnav_env/env.py": (6, ["tests/test_env_api.py", "tests/test_env_behaviour.py",
                                "tests/test_mutants.py"]),
-    "agents/heuristic.py": (3, ["tests/test_agents.py"]),
+    "agents/greedy.py": (3, ["tests/test_agents.py"]),
     "agents/schedules.py": (3, ["tests/test_agents.py"]),
 }
 #: the newer modules: the planner, the observation spec, the tasks, training and

@@ -129,8 +129,6 @@ def test_the_old_import_paths_lead_to_the_new_homes():
                               "METRICS": "agents.results", "paired_change": "agents.report",
                               "format_table": "agents.report", "EVAL_SEED": "agents.seeds",
                               "TRAIN_SEED_LIMIT": "agents.seeds"},
-        "agents.heuristic": {"InformationGreedy": "agents.greedy", "range_gain": "agents.greedy"},
-        "agents.geometric_greedy": {"GeometricGreedy": "agents.greedy"},
         "agents.planner": {"GeometricGreedy": "agents.greedy"},
         "agents.suite": {"task_table": "agents.suite_tables", "write_between":
                          "agents.suite_tables", "DOCS_MARKERS": "agents.suite_tables"},
