@@ -121,12 +121,7 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
             if bar is None:
                 bar = progress_bar(episodes * steps, f"evaluate {name or policy.name}", progress)
         obs, _ = venv.reset(seed=[int(seed) + done + b for b in range(B)])
-        cauv = np.zeros(B)
-        team = np.zeros(B)
-        ss = np.zeros(B)
-        ret = np.zeros(B)
-        ups = np.zeros(B)
-        std = np.zeros(B)
+        cauv, team, ss, ret, ups, std = np.zeros((6, B))
         spec = venv.config.obs_spec
         away_prev = np.zeros((B, lay_n), bool)
         for _ in range(steps):
@@ -147,18 +142,15 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
             bar.update(B)
         N = lay_n + 1
         decisions += B * steps
-        cols["cauv_error_m"].append(cauv / steps)
-        cols["fauv_error_m"].append((team * N - cauv) / (steps * lay_n))
-        cols["surfacing_seconds"].append(ss)
-        cols["surfacings"].append(ups)
-        cols["reward"].append(ret)
-        cols["cauv_std_m"].append(std / steps)
+        for k, v in zip(METRICS, (cauv / steps, (team * N - cauv) / (steps * lay_n), ss, ups,
+                                  ret, std / steps)):
+            cols[k].append(v)
         done += B
     if bar is not None:
         bar.close()
-    res = EvalResult(policy=name or policy.name, episodes=episodes, seed=int(seed),
-                     env_kwargs=kw, per_episode={k: np.concatenate(v) for k, v in cols.items()})
-    res.seconds = time.perf_counter() - t0
-    res.decision_ms = 1e3 * policy_seconds / max(decisions, 1)
-    res.task = venv.config.task.id if venv.config.task is not None else None
-    return res
+    task = venv.config.task
+    return EvalResult(policy=name or policy.name, episodes=episodes, seed=int(seed),
+                      env_kwargs=kw, per_episode={k: np.concatenate(v) for k, v in cols.items()},
+                      seconds=time.perf_counter() - t0,
+                      decision_ms=1e3 * policy_seconds / max(decisions, 1),
+                      task=None if task is None else task.id)

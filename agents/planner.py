@@ -122,36 +122,33 @@ class LookaheadPlanner(GeometricGreedy):
                  **greedy: Any) -> None:
         self.seed = integer("seed", seed, 0)
         super().__init__(env, **greedy)
-        samples, targets = integer("samples", samples, 1), integer("targets", targets, 1)
-        surface_options = integer("surface_options", surface_options, 0)
+        n = self.spec.n_fauvs
+        self.samples = integer("samples", samples, 1)
+        self.n_targets = min(integer("targets", targets, 1), n)
+        self.surface_options = min(integer("surface_options", surface_options, 0), n)
         if horizon is None:
             horizon = max(6, self.hold + int(math.ceil(self.spec.dive_time /
                                                        self.spec.observation_time)) + 4)
-        horizon = integer("horizon (slots)", horizon, 1)
-        terminal_weight = number("terminal_weight", terminal_weight, 0.0)
-        if surface_stride is None:
-            surface_stride = max(1, self.hold // 3)
-        range_horizon = integer("range_horizon (slots)", range_horizon, 1)
-        surface_stride = integer("surface_stride (slots)", surface_stride, 1)
-        cost = self.default_cost if cost is None else cost
-        if cost not in ("belief", "error"):
+        self.horizon = integer("horizon (slots)", horizon, 1)
+        self.terminal_weight = float(number("terminal_weight", terminal_weight, 0.0))
+        self.range_horizon = min(integer("range_horizon (slots)", range_horizon, 1),
+                                 self.horizon)
+        self.surface_stride = integer("surface_stride (slots)", max(1, self.hold // 3)
+                                      if surface_stride is None else surface_stride, 1)
+        self.cost = self.default_cost if cost is None else cost
+        if self.cost not in ("belief", "error"):
             raise ValueError(f"cost must be 'belief' or 'error', got {cost!r}")
         if search not in ("staged", "joint"):
             raise ValueError(f"search must be 'staged' or 'joint', got {search!r}")
         self.search = search
-        self.cost = cost
-        self.horizon = horizon
-        self.range_horizon = min(range_horizon, horizon)
-        self.surface_stride = surface_stride
-        self.samples = samples
-        self.n_targets = min(targets, self.spec.n_fauvs)
-        self.surface_options = min(surface_options, self.spec.n_fauvs)
-        self.terminal_weight = float(terminal_weight)
         self.decision_seconds = 0.0
         self.decisions = 0
         self.simulated_slots = 0
         self._plan = None
-        self._rollout = None
+        #: the greedy that continues every imagined future after its first slot
+        self._rollout = GeometricGreedy(self.spec, threshold_m=self.threshold_m,
+                                        max_away=self.max_away, pace_events=self.pace_events,
+                                        los_weight=self.los_weight)
         self._draws = KeyedDraws()
         self._last: PlannerDecision | None = None
 
@@ -252,7 +249,7 @@ class LookaheadPlanner(GeometricGreedy):
         pick = lambda a: None if a is None else a[group]  # noqa: E731
         plan.restart_from(view.state.take(rows), truth[group], pick(bias), pick(current),
                           noise=buffers)
-        rollout = self._rollout_policy()
+        rollout = self._rollout
         holds = self.holds[rows]
         rollout.w = self.w[rows]
         t_first, s_first = np.repeat(ct, M), np.repeat(cs, M)
@@ -357,14 +354,6 @@ class LookaheadPlanner(GeometricGreedy):
             self._plan = Core(config, 1, errors=self.cost == "error")
             self._plan.world = World(config.scenario, seeds=[np.random.SeedSequence(0)])
         return self._plan
-
-    def _rollout_policy(self) -> GeometricGreedy:
-        if self._rollout is None:
-            self._rollout = GeometricGreedy(self.spec, threshold_m=self.threshold_m,
-                                            max_away=self.max_away,
-                                            pace_events=self.pace_events,
-                                            los_weight=self.los_weight)
-        return self._rollout
 
     # ------------------------------------------------------------------ the results
     def last_decision(self) -> PlannerDecision | None:

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from coopnav_env import __version__
 from coopnav_env.io import atomic_write_json
 from coopnav_env.tasks import (
     FIXED_SCHEDULES,
@@ -53,27 +54,11 @@ from .evaluation import evaluate_policy
 from .registry import make_policy
 from .results import EvalResult
 from .scores import references_from_results, score_fields
-from .suite_tables import (
-    DOCS_MARKERS,
-    GOAL_POINTS,
-    GOAL_TASKS,
-    README_MARKERS,
-    check_markers,
-    goal_table,
-    headline_table,
-    picture,
-    suite_markdown,
-    task_table,
-    write_between,
-)
+from .suite_tables import headline_table
 
 __all__ = ["SuiteSpec", "REFERENCE_POLICIES", "REFERENCE_INPUTS", "plan_chunks", "run_chunk",
            "run_suite", "suite_references", "write_references", "reference_command",
-           "code_commit", "headline_markdown",
-           # re-exported from agents.suite_tables
-           "task_table", "goal_table", "headline_table", "suite_markdown", "write_between",
-           "check_markers", "picture", "DOCS_MARKERS", "README_MARKERS", "GOAL_POINTS",
-           "GOAL_TASKS"]
+           "code_commit", "headline_markdown"]
 
 #: the reference ladder, in table order
 REFERENCE_POLICIES = ("round_robin", "fig8", "periodic", "greedy", "planner", "privileged")
@@ -312,19 +297,17 @@ def suite_references(task: str, results: Mapping[str, EvalResult], spec: SuiteSp
         return None
     if "privileged" in results and any(n in results for n in FIXED_SCHEDULES):
         try:
-            return references_from_results(task, results, policy_seed=spec.policy_seed,
-                                           command=reference_command(spec, task),
-                                           coopnav_version=_version(),
-                                           commit=code_commit())
+            return _own_references(task, results, spec)
         except ValueError:  # no fixed schedule within the budget
             return None
     return task_references(task)
 
 
-def _version() -> str:
-    from coopnav_env import __version__
-
-    return __version__
+def _own_references(task: str, results: Mapping[str, EvalResult], spec: SuiteSpec
+                    ) -> TaskReferences:
+    return references_from_results(task, results, policy_seed=spec.policy_seed,
+                                   command=reference_command(spec, task),
+                                   coopnav_version=__version__, commit=code_commit())
 
 
 def write_references(spec: SuiteSpec, results: Mapping[str, Mapping[str, EvalResult]],
@@ -333,11 +316,8 @@ def write_references(spec: SuiteSpec, results: Mapping[str, Mapping[str, EvalRes
     package's ``coopnav_env/tasks/references``) from this run's results."""
     paths = []
     for tid, res in results.items():
-        refs = references_from_results(tid, res, policy_seed=spec.policy_seed,
-                                       command=reference_command(spec, tid),
-                                       coopnav_version=_version(), commit=code_commit())
         path = references_path(tid, folder)
-        atomic_write_json(path, refs.to_json())
+        atomic_write_json(path, _own_references(tid, res, spec).to_json())
         paths.append(path)
     return paths
 

@@ -130,8 +130,6 @@ def test_the_old_import_paths_lead_to_the_new_homes():
                               "format_table": "agents.report", "EVAL_SEED": "agents.seeds",
                               "TRAIN_SEED_LIMIT": "agents.seeds"},
         "agents.planner": {"GeometricGreedy": "agents.greedy"},
-        "agents.suite": {"task_table": "agents.suite_tables", "write_between":
-                         "agents.suite_tables", "DOCS_MARKERS": "agents.suite_tables"},
         "agents.decentralized": {"FactorizedActorCritic": "agents.learned.decentralized"},
         "agents.training": {"TrainConfig": "agents.learned.config",
                             "search_teacher": "agents.learned.teacher"},
