@@ -31,7 +31,7 @@ import argparse
 import json
 import math
 
-from coopnav_env.commands.common import positive_int, require_extra, show_progress
+from coopnav_env.commands.common import nonneg_int, positive_int, require_extra, show_progress
 
 NAME = "evaluate"
 OUT_KIND = "file"
@@ -47,7 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="a registered task (coopnav tasks); default: the v0 env of the "
                         "other options")
     p.add_argument("--episodes", type=positive_int, default=100, help="episodes (default 100)")
-    p.add_argument("--seed", type=int, default=None,
+    p.add_argument("--seed", type=nonneg_int, default=None,
                    help="first episode seed (default 10**9, disjoint from training seeds)")
     p.add_argument("--estimator", default=None,
                    help="env estimator (default alg2, or the model's)")
@@ -61,7 +61,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "750; with --task: the task's budget)")
     p.add_argument("--threshold", type=float, default=None,
                    help="--policy greedy: FAUV position std (m) that triggers surfacing")
-    p.add_argument("--policy-seed", type=int, default=0, metavar="SEED",
+    p.add_argument("--policy-seed", type=nonneg_int, default=0, metavar="SEED",
                    help="the policy's own seed (fig8's picks, the planner's imagined "
                         "futures; default 0): with each episode's seed it decides the "
                         "policy's draws, whatever --seed and --n-envs are")
@@ -164,11 +164,6 @@ def _setup(args: argparse.Namespace) -> tuple[int, dict, dict | None, dict]:
         raise ValueError(f"--policy must be one of {', '.join(policy_names())} or a path to "
                          f"a model .zip, got {args.policy!r}")
     seed = EVAL_SEED if args.seed is None else args.seed
-    if seed < 0:
-        raise ValueError(f"--seed must be a non-negative integer, got {seed}")
-    if args.policy_seed < 0:
-        raise ValueError(f"--policy-seed must be a non-negative integer, got "
-                         f"{args.policy_seed}")
     kw, meta = env_kwargs_for(args)
     if meta is not None:
         check_training_seeds(meta, seed, args.episodes)
