@@ -69,7 +69,7 @@ baselines whose budget the others must respect).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from types import MappingProxyType
 from typing import Any
 
@@ -135,26 +135,19 @@ class PolicySpec:
                           self.dive_time, dwell)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"n_fauvs": self.n_fauvs, "max_steps": self.max_steps,
-                "observation_time": self.observation_time, "surface_time": self.surface_time,
-                "dive_time": self.dive_time, "gps_period": self.gps_period,
-                "surfacing_budget": self.surfacing_budget, "estimator": self.estimator,
-                "q": list(self.q), "dt": self.dt, "range_var": self.range_var}
+        """The settings a model file records (all but the observation spec and the time to
+        first fix)."""
+        return {f.name: list(self.q) if f.name == "q" else getattr(self, f.name)
+                for f in fields(self) if f.name not in ("obs_spec", "acquisition_time")}
 
 
 def spec_of(source: Any) -> PolicySpec:
     """A :class:`PolicySpec` from a PolicySpec, an EnvConfig, an env with ``.config``,
     or a dict of env keyword arguments (``make_env_config(**kw)``)."""
-    from coopnav_env.env import EnvConfig, make_env_config
-
     if isinstance(source, PolicySpec):
         return source
-    if isinstance(source, Mapping):
-        source = make_env_config(**source)
-    cfg = getattr(source, "config", source)
-    if not isinstance(cfg, EnvConfig):
-        cfg = getattr(getattr(source, "unwrapped", None), "config", None)
-    if not isinstance(cfg, EnvConfig):
+    cfg = _config_of(source)
+    if cfg is None:
         raise ValueError(f"a policy needs a PolicySpec, an EnvConfig, an env or a dict of env "
                          f"arguments, got {type(source).__name__}")
     sc = cfg.scenario
@@ -168,16 +161,22 @@ def spec_of(source: Any) -> PolicySpec:
                       range_var=sc.acoustic.range_var, obs_spec=cfg.obs_spec)
 
 
+def _config_of(source: Any) -> Any:
+    """The EnvConfig of an EnvConfig, an env (or a wrapper of one) or a dict of env
+    arguments; None for anything else."""
+    from coopnav_env.env import EnvConfig, make_env_config
+
+    if isinstance(source, Mapping):
+        source = make_env_config(**source)
+    cfg = getattr(source, "config", source)
+    if not isinstance(cfg, EnvConfig):
+        cfg = getattr(getattr(source, "unwrapped", None), "config", None)
+    return cfg if isinstance(cfg, EnvConfig) else None
+
+
 def task_of(env: Any) -> Any:
     """The task of ``env`` (an env, EnvConfig or dict of env arguments); None for v0."""
-    from coopnav_env.env import make_env_config
-
-    if isinstance(env, Mapping):
-        env = make_env_config(**env)
-    cfg = getattr(env, "config", env)
-    if not hasattr(cfg, "task"):
-        cfg = getattr(getattr(env, "unwrapped", None), "config", None)
-    return getattr(cfg, "task", None)
+    return getattr(_config_of(env), "task", None)
 
 
 class Policy:

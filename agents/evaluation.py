@@ -107,7 +107,6 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
     policy.reset()
     privileged = isinstance(policy, Policy) and policy.privileged
     policy_seconds = 0.0
-    decisions = 0
     cols: dict[str, list[np.ndarray]] = {k: [] for k in METRICS}
     venv = None
     bar = None
@@ -141,7 +140,6 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
             away_prev = away
             bar.update(B)
         N = lay_n + 1
-        decisions += B * steps
         for k, v in zip(METRICS, (cauv / steps, (team * N - cauv) / (steps * lay_n), ss, ups,
                                   ret, std / steps)):
             cols[k].append(v)
@@ -152,5 +150,5 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
     return EvalResult(policy=name or policy.name, episodes=episodes, seed=int(seed),
                       env_kwargs=kw, per_episode={k: np.concatenate(v) for k, v in cols.items()},
                       seconds=time.perf_counter() - t0,
-                      decision_ms=1e3 * policy_seconds / max(decisions, 1),
+                      decision_ms=1e3 * policy_seconds / (episodes * steps),
                       task=None if task is None else task.id)

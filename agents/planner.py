@@ -215,25 +215,16 @@ class LookaheadPlanner(GeometricGreedy):
         counts = np.bincount(cb, minlength=view.batch)
         h = np.where(counts > 1, np.minimum(horizon, left), 0)[cb]
         score = np.full(len(cb), np.nan)
-        sim = np.nonzero(h > 0)[0]
-        if len(sim):
-            score[sim] = self._scores(view, cb[sim], t[sim], s[sim], h[sim])
+        # the mean imagined cost: one batched rollout of every (candidate, sample) per slot
+        # and horizon
+        groups = np.where(h > 0, view.slot[cb] * (self.horizon + 1) + h, -1)
+        for g in np.unique(groups[h > 0]):
+            ci = np.nonzero(groups == g)[0]
+            score[ci] = self._rollouts(view, cb[ci], t[ci], s[ci], int(h[ci[0]]),
+                                       int(view.slot[cb[ci[0]]])
+                                       ).reshape(len(ci), self.samples).mean(1)
         return {"copy": cb, "target": t, "start": s, "stage": np.full(len(cb), stage),
                 "horizon": h, "score": score}
-
-    def _scores(self, view: BeliefView, cb: np.ndarray, ct: np.ndarray, cs: np.ndarray,
-                horizon: np.ndarray) -> np.ndarray:
-        """Mean imagined cost of candidates (copy ``cb``, first target ``ct``, start ``cs``,
-        ``horizon`` slots): one batched rollout of every (candidate, sample) per slot and
-        horizon."""
-        M = self.samples
-        out = np.empty(len(cb))
-        groups = view.slot[cb] * (self.horizon + 1) + horizon
-        for g in np.unique(groups):
-            ci = np.nonzero(groups == g)[0]
-            out[ci] = self._rollouts(view, cb[ci], ct[ci], cs[ci], int(horizon[ci[0]]),
-                                     int(view.slot[cb[ci[0]]])).reshape(len(ci), M).mean(1)
-        return out
 
     def _rollouts(self, view: BeliefView, cb: np.ndarray, ct: np.ndarray, cs: np.ndarray,
                   H: int, slot: int) -> np.ndarray:

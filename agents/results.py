@@ -103,22 +103,21 @@ class EvalResult:
             raise ValueError(f"per_episode: metrics of different lengths {sorted(n)}")
         episodes = n.pop()
         first = head.get("seed", seeds[0] if seeds else None)
-        if seeds is not None and first is not None and \
+        if first is None:
+            raise ValueError("an evaluation JSON needs the first episode 'seed'")
+        if seeds is not None and \
                 [int(x) for x in seeds] != list(range(int(first), int(first) + episodes)):
             raise ValueError(f"per_episode seeds must be {first} .. {int(first) + episodes - 1} "
                              f"in order (one episode per seed)")
-        if first is None:
-            raise ValueError("an evaluation JSON needs the first episode 'seed'")
-        res = cls(policy=str(head.get("policy", doc.get("policy", "?"))), episodes=episodes,
+        return cls(policy=str(head.get("policy", doc.get("policy", "?"))), episodes=episodes,
                   seed=int(first), env_kwargs=dict(head.get("env") or {}), per_episode=per,
                   seconds=float(head.get("wall_seconds") or 0.0),
                   decision_ms=float(head.get("decision_ms") or 0.0), task=head.get("task"))
-        return res
 
     def summary(self) -> dict[str, Any]:
         """The ``coopnav evaluate --json`` dict (required keys first, then CIs and extras,
         then ``per_episode``: :meth:`episode_rows`)."""
-        out: dict[str, Any] = {
+        return {
             "policy": self.policy, "episodes": self.episodes,
             "mean_cauv_error_m": self.mean("cauv_error_m"),
             "mean_fauv_error_m": self.mean("fauv_error_m"),
@@ -137,4 +136,3 @@ class EvalResult:
             "task": self.task, "decision_ms": self.decision_ms,
             "per_episode": self.episode_rows(),
         }
-        return out
