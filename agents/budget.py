@@ -108,9 +108,9 @@ class Budget:
         return seconds
 
     def _seconds(self, env: Any) -> float:
-        if self.marker == "budget":
-            from .base import spec_of
+        from .base import spec_of, task_of
 
+        if self.marker == "budget":
             return float(spec_of(env).surfacing_budget)
         if isinstance(env, Mapping):  # the marker is what sets the budget here
             env = {k: v for k, v in env.items() if k != "surfacing_budget"}
@@ -118,14 +118,9 @@ class Budget:
             from .schedules import fig8_budget
 
             return float(fig8_budget(env))
-        if self.marker == "task":
-            from coopnav_env.env import make_env_config
-
-            cfg = make_env_config(**env) if isinstance(env, Mapping) else \
-                getattr(env, "config", env)
-            task = getattr(cfg, "task", None)
-            if task is None:
-                raise ValueError("surfacing_budget 'task' needs a task (the task's own budget)")
+        task = task_of(env)
+        if task is None:
+            raise ValueError("surfacing_budget 'task' needs a task (the task's own budget)")
         return float(task.surfacing_budget)
 
     def to_json(self) -> float | str:

@@ -201,21 +201,15 @@ class InformationGreedy(_Greedy):
 
     def surfacing(self, obs: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Fill a[:, 1:] with the surfacing commands (and update the hold counters)."""
-        B, n = obs.shape[0], self.spec.n_fauvs
+        n = self.spec.n_fauvs
         holding = self.holds > 0
         # a whole event (ascent, dwell, dive) must fit beside what is spent and owed
         cand, std, busy = self._may_start(obs, self.holds, self.pace_events if self.pace else None)
         cand &= (self.layout.budget_fraction(obs) > 0.0)[:, None]
-        # serve the largest std first, up to max_away FAUVs away at once
+        # serve the largest std first (the candidates lead the order), up to max_away FAUVs
+        # away at once
         order = np.argsort(-np.where(cand, std, -np.inf), axis=1, kind="stable")
-        start = np.zeros((B, n), bool)
-        room = self.max_away - busy
-        b = np.arange(B)
-        for j in range(n):
-            i = order[:, j]
-            ok = cand[b, i] & (room > 0)
-            start[b[ok], i[ok]] = True
-            room = room - ok
+        start = cand & (np.argsort(order, axis=1) < (self.max_away - busy)[:, None])
         self.holds = np.where(start, self.hold, self.holds)
         a[:, 1:] = self.holds > 0
         prio = np.where(holding, 2.0, 1.0) * n + std / max(std.max(), 1e-9)

@@ -167,8 +167,8 @@ class LookaheadPlanner(GeometricGreedy):
         obs = view.obs
         self._state(obs)
         B = obs.shape[0]
-        self.gains(obs)  # advance the greedy's weights by this slot
-        tg, tv = self._candidate_targets(obs)  # (B, Kt) targets, which are candidates
+        # (B, Kt) targets, which are candidates (the gains advance the weights by this slot)
+        tg, tv = self._candidate_targets(self.gains(obs))
         weigh = view.slot % self.surface_stride == 0
         sf, sv = self._candidate_starts(obs, weigh)  # (B, Ks) starts (0 first)
         left = self.spec.max_steps - view.slot
@@ -312,10 +312,10 @@ class LookaheadPlanner(GeometricGreedy):
         current = c_mean + c_std * z["current"] if "current" in z else None
         return truth, bias, current
 
-    def _candidate_targets(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(B, Kt) the best range targets by the greedy gain and which are candidates:
-        those not in transit, or silence alone when every FAUV is (no duplicates)."""
-        g = self.gains(obs, update=False)
+    def _candidate_targets(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(B, Kt) the best range targets by the greedy gains ``g`` (B, n) and which are
+        candidates: those not in transit, or silence alone when every FAUV is (no
+        duplicates)."""
         order = np.argsort(-g, axis=1, kind="stable")[:, :self.n_targets]
         ok = np.isfinite(np.take_along_axis(g, order, axis=1))
         tg = np.where(ok, order + 1, 0)

@@ -129,18 +129,12 @@ def headline_table(results: Mapping[str, Mapping[str, EvalResult]],
              "| planner score |", "|---|---|---|---|---|---|---|"]
     for tid, res in results.items():
         ref = refs.get(tid)
-
-        def metres(name: str) -> str:
-            return f"{res[name].mean('cauv_error_m'):.3f}" if name in res else "n/a"
-
-        def score(name: str) -> str:
-            return score_of(res[name], ref).text() if name in res and ref is not None \
-                else "n/a"
-
-        best = f"{ref.e_fixed:.3f} ({ref.best_fixed})" if ref is not None else "n/a"
-        lines.append(f"| {tid.split('/')[1]} | {best} | {metres('greedy')} | "
-                     f"{metres('planner')} | {metres('privileged')} | {score('greedy')} | "
-                     f"{score('planner')} |")
+        cells = [f"{ref.e_fixed:.3f} ({ref.best_fixed})" if ref is not None else "n/a"]
+        cells += [f"{res[n].mean('cauv_error_m'):.3f}" if n in res else "n/a"
+                  for n in ("greedy", "planner", "privileged")]
+        cells += [score_of(res[n], ref).text() if n in res and ref is not None else "n/a"
+                  for n in ("greedy", "planner")]
+        lines.append(f"| {tid.split('/')[1]} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

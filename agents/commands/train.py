@@ -45,14 +45,12 @@ ENV_FLAGS = {"mission_time": ("SECONDS", "episode length in s (default: the env'
 def _defaults() -> dict[str, str]:
     from ..learned.config import TrainConfig
 
-    out = {}
-    for f in dataclasses.fields(TrainConfig):
-        if f.default is dataclasses.MISSING:
-            continue
-        v = f.default
-        out[f.name] = "none" if v is None else ("on" if v else "off") if isinstance(v, bool) \
+    def text(v: Any) -> str:
+        return "none" if v is None else ("on" if v else "off") if isinstance(v, bool) \
             else " ".join(map(str, v)) if isinstance(v, tuple) else str(v)
-    return out
+
+    return {f.name: text(f.default) for f in dataclasses.fields(TrainConfig)
+            if f.default is not dataclasses.MISSING}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
