@@ -108,21 +108,18 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
     privileged = isinstance(policy, Policy) and policy.privileged
     policy_seconds = 0.0
     cols: dict[str, list[np.ndarray]] = {k: [] for k in METRICS}
-    venv = None
-    bar = None
-    done = 0
-    while done < episodes:
+    venv = bar = None
+    for done in range(0, episodes, n_envs):
         B = min(n_envs, episodes - done)
         if venv is None or venv.num_envs != B:
             venv = CoopNavVectorEnv(num_envs=B, **kw)
-            lay_n = venv.n_fauvs
-            steps = venv.config.max_steps
+            n, steps = venv.n_fauvs, venv.config.max_steps
             if bar is None:
                 bar = progress_bar(episodes * steps, f"evaluate {name or policy.name}", progress)
         obs, _ = venv.reset(seed=[int(seed) + done + b for b in range(B)])
         cauv, team, ss, ret, ups, std = np.zeros((6, B))
         spec = venv.config.obs_spec
-        away_prev = np.zeros((B, lay_n), bool)
+        away_prev = np.zeros((B, n), bool)
         for _ in range(steps):
             ta = time.perf_counter()
             a = policy.act(venv.privileged_view() if privileged else venv.belief_view())
@@ -139,13 +136,10 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
             ups += (away & ~away_prev).sum(axis=1)
             away_prev = away
             bar.update(B)
-        N = lay_n + 1
-        for k, v in zip(METRICS, (cauv / steps, (team * N - cauv) / (steps * lay_n), ss, ups,
-                                  ret, std / steps)):
+        for k, v in zip(METRICS, (cauv / steps, (team * (n + 1) - cauv) / (steps * n), ss,
+                                  ups, ret, std / steps)):
             cols[k].append(v)
-        done += B
-    if bar is not None:
-        bar.close()
+    bar.close()
     task = venv.config.task
     return EvalResult(policy=name or policy.name, episodes=episodes, seed=int(seed),
                       env_kwargs=kw, per_episode={k: np.concatenate(v) for k, v in cols.items()},

@@ -183,20 +183,13 @@ class InformationGreedy(_Greedy):
         self.pace = bool(pace)
 
     # ------------------------------------------------------------------ parts
-    def direction_variances(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(v, f) (B, n): CAUV variance along each FAUV direction and the FAUVs' (m^2).
-
-        Updates the direction weights with the last slot's delivered range.
-        """
-        sc2 = self.layout.own(obs, "position_std", "cauv") ** 2
+    def gains(self, obs: np.ndarray) -> np.ndarray:
+        """(B, n) variance removed by a range to each FAUV (advances the weights one slot),
+        from the CAUV's variance along each FAUV's direction and the FAUVs' (m^2)."""
         sf = self.layout.own(obs, "position_std")
         f = 0.5 * sf * sf
-        half = np.maximum(0.5 * sc2, 1e-12)[:, None]
-        return self._weights(obs, half, f) * half, f
-
-    def gains(self, obs: np.ndarray) -> np.ndarray:
-        """(B, n) variance removed by a range to each FAUV (advances the weights one slot)."""
-        gain = range_gain(*self.direction_variances(obs), self.spec.range_var)
+        half = np.maximum(0.5 * self.layout.own(obs, "position_std", "cauv") ** 2, 1e-12)[:, None]
+        gain = range_gain(self._weights(obs, half, f) * half, f, self.spec.range_var)
         return np.where(self.layout.in_transit(obs), -np.inf, gain)
 
     def surfacing(self, obs: np.ndarray, a: np.ndarray) -> np.ndarray:
