@@ -70,6 +70,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from functools import cached_property
 from types import MappingProxyType
 from typing import Any
 
@@ -109,17 +110,13 @@ class PolicySpec:
     #: seconds at the surface before the first GPS fix (time to first fix)
     acquisition_time: float = 0.0
 
-    @property
+    @cached_property
     def layout(self) -> ObservationSpec:
         """The observation spec: policies read features by name through it."""
         if self.obs_spec is not None:
             return self.obs_spec
-        spec = self.__dict__.get("_v0")
-        if spec is None:
-            spec = make_spec("v0", self.n_fauvs, self.max_steps,
-                             self.max_steps * self.observation_time, self.surfacing_budget)
-            object.__setattr__(self, "_v0", spec)
-        return spec
+        return make_spec("v0", self.n_fauvs, self.max_steps,
+                         self.max_steps * self.observation_time, self.surfacing_budget)
 
     @property
     def obs_dim(self) -> int:

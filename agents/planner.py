@@ -306,8 +306,7 @@ class LookaheadPlanner(GeometricGreedy):
         cov = np.repeat(view.cov[copies], M, axis=0)
         L = np.linalg.cholesky(cov + 1e-12 * np.eye(3))
         truth = mean + (L * z["truth"][:, :, None, :]).sum(axis=-1)
-        world = self._plan.world
-        (b_mean, b_std), (c_mean, c_std) = world.priors()
+        (b_mean, b_std), (c_mean, c_std) = self._plan.world.priors()
         bias = b_mean + b_std * z["bias"] if "bias" in z else None
         current = c_mean + c_std * z["current"] if "current" in z else None
         return truth, bias, current

@@ -40,27 +40,17 @@ def _periodic(env: Any, seed: int | None, **kwargs: Any) -> Policy:
     return PeriodicSurfacing.from_budget(env, rate, **kwargs)
 
 
-def _greedy(env: Any, seed: int | None, **kwargs: Any) -> Policy:
-    from .greedy import greedy_policy
-
-    return greedy_policy(env, **kwargs)
-
-
-def _lookahead(privileged: bool) -> Callable[..., Policy]:
+def _lazy(module: str, name: str, seeded: bool = False) -> Callable[..., Policy]:
+    """The factory of ``name`` from ``agents.<module>``, imported when called (``seeded``: it
+    takes the policy seed; a planner's None is 0)."""
     def make(env: Any, seed: int | None, **kwargs: Any) -> Policy:
-        from .planner import LookaheadPlanner, PrivilegedReference
+        from . import greedy, planner, schedules
 
-        cls = PrivilegedReference if privileged else LookaheadPlanner
-        return cls(env, seed=0 if seed is None else seed, **kwargs)
-    return make
-
-
-def _schedule(cls_name: str, seeded: bool = False) -> Callable[..., Policy]:
-    def make(env: Any, seed: int | None, **kwargs: Any) -> Policy:
-        from . import schedules
-
-        cls = getattr(schedules, cls_name)
-        return cls(env, seed=seed, **kwargs) if seeded else cls(env, **kwargs)
+        build = getattr({"greedy": greedy, "planner": planner, "schedules": schedules}[module],
+                        name)
+        if module == "planner" and seed is None:
+            seed = 0
+        return build(env, seed=seed, **kwargs) if seeded else build(env, **kwargs)
     return make
 
 
@@ -73,9 +63,11 @@ def _check(name: str, factory: Any) -> None:
 #: policy name -> factory(env, seed, **kwargs) (``register_policy`` adds to it)
 POLICY_FACTORIES = Registry("policy", check=_check)
 for _name, _factory in {
-        "round_robin": _schedule("RoundRobin"), "fig7": _schedule("Fig7Schedule"),
-        "fig8": _schedule("Fig8Schedule", seeded=True), "periodic": _periodic,
-        "greedy": _greedy, "planner": _lookahead(False), "privileged": _lookahead(True)}.items():
+        "round_robin": _lazy("schedules", "RoundRobin"), "fig7": _lazy("schedules", "Fig7Schedule"),
+        "fig8": _lazy("schedules", "Fig8Schedule", seeded=True), "periodic": _periodic,
+        "greedy": _lazy("greedy", "greedy_policy"),
+        "planner": _lazy("planner", "LookaheadPlanner", seeded=True),
+        "privileged": _lazy("planner", "PrivilegedReference", seeded=True)}.items():
     POLICY_FACTORIES.register(_name, _factory)
 #: file suffix -> loader(path, env=...) of trained models (:mod:`agents.learned` registers
 #: ``.zip`` and the shipped models' names ``pretrained``, ``pretrained-decentralized``)

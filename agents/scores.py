@@ -173,11 +173,10 @@ def references_from_results(task: Any, results: Mapping[str, EvalResult], *,
     if best is None:
         raise ValueError(f"{t.id}: no fixed schedule kept to the budget "
                          f"{t.surfacing_budget:g} veh-s in every episode")
+    worst = {n: float(np.max(results[n].per_episode["surfacing_seconds"])) for n in fixed}
     table = {n: {"mean_cauv_error_m": results[n].mean("cauv_error_m"),
-                 "max_surfacing_seconds": float(np.max(
-                     results[n].per_episode["surfacing_seconds"])),
-                 "within_budget": bool(np.max(results[n].per_episode["surfacing_seconds"])
-                                       <= t.surfacing_budget + BUDGET_TOLERANCE)}
+                 "max_surfacing_seconds": worst[n],
+                 "within_budget": worst[n] <= t.surfacing_budget + BUDGET_TOLERANCE}
              for n in fixed}
     return TaskReferences(
         task=t.id, seeds=tuple(int(s) for s in priv.seeds), best_fixed=best,

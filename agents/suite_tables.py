@@ -79,22 +79,6 @@ def task_table(task: str, results: Mapping[str, EvalResult],
             f"{first.seed}; {note}.\n\n" + "\n".join(lines))
 
 
-def _goal_cells(results: Mapping[str, EvalResult], refs: TaskReferences | None
-                ) -> tuple[list[str], bool, bool] | None:
-    if refs is None or not {"greedy", "planner"} <= set(results):
-        return None
-    g, p = results["greedy"], results["planner"]
-    gs, ps, diff = score_of(g, refs), score_of(p, refs), score_difference(p, g, refs)
-    if diff.score is None:
-        return None
-    behind = p.mean("cauv_error_m") > g.mean("cauv_error_m")
-    ci = diff.ci95 if diff.ci95 is not None else math.inf
-    ahead = diff.score >= GOAL_POINTS and diff.score - ci > 0
-    cells = [_change(p, g), gs.text(), ps.text(), diff.text(),
-             "no" if behind else "yes", "**yes**" if ahead else "no"]
-    return cells, not behind, ahead
-
-
 def goal_table(results: Mapping[str, Mapping[str, EvalResult]],
                refs: Mapping[str, TaskReferences | None]) -> str | None:
     """Where the planner goal stands per task (planner against greedy: paired CAUV
@@ -102,12 +86,21 @@ def goal_table(results: Mapping[str, Mapping[str, EvalResult]],
     when no task has greedy, the planner and references."""
     rows, n_not_behind, n_ahead = [], 0, 0
     for tid, res in results.items():
-        cells = _goal_cells(res, refs.get(tid))
-        if cells is None:
+        ref = refs.get(tid)
+        if ref is None or not {"greedy", "planner"} <= set(res):
             continue
-        row, not_behind, ahead = cells
-        rows.append("| " + " | ".join([tid.split("/")[1], *row]) + " |")
-        n_not_behind += not_behind
+        g, p = res["greedy"], res["planner"]
+        diff = score_difference(p, g, ref)
+        if diff.score is None:
+            continue
+        behind = p.mean("cauv_error_m") > g.mean("cauv_error_m")
+        ci = diff.ci95 if diff.ci95 is not None else math.inf
+        ahead = diff.score >= GOAL_POINTS and diff.score - ci > 0
+        cells = [tid.split("/")[1], _change(p, g), score_of(g, ref).text(),
+                 score_of(p, ref).text(), diff.text(), "no" if behind else "yes",
+                 "**yes**" if ahead else "no"]
+        rows.append("| " + " | ".join(cells) + " |")
+        n_not_behind += not behind
         n_ahead += ahead
     if not rows:
         return None

@@ -164,19 +164,14 @@ def config_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, str]]:
     return cfg, origins
 
 
-def prepare_from_args(args: argparse.Namespace) -> Any:
-    """Every check of ``coopnav train`` (flags, files, env, teacher, output folder,
-    resume), before any output exists: the :class:`agents.learned.plan.Plan` to run."""
+def check(args: argparse.Namespace) -> None:
+    """The CLI's check phase: every check of ``coopnav train`` (flags, files, env, teacher,
+    output folder, resume; nothing written yet) and the ``rl`` extra; the
+    :class:`agents.learned.plan.Plan` to run is kept on ``args`` for :func:`run`."""
     from ..learned.plan import prepare
 
     cfg, origins = config_from_args(args)
-    return prepare(cfg, args.resume, origins)
-
-
-def check(args: argparse.Namespace) -> None:
-    """The CLI's check phase: :func:`prepare_from_args` (every check, nothing written yet)
-    and the ``rl`` extra; the plan is kept on ``args`` for :func:`run`."""
-    args.plan = prepare_from_args(args)
+    args.plan = prepare(cfg, args.resume, origins)
     require_extra("rl", "torch", "stable_baselines3", what="coopnav train")
 
 
