@@ -69,7 +69,8 @@ baselines whose budget the others must respect).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from functools import cached_property
 from types import MappingProxyType
 from typing import Any
 
@@ -78,12 +79,10 @@ import numpy as np
 from coopnav_env.observation import ObservationSpec, make_spec
 from coopnav_env.schedules import SurfacingEvents, event_cost, event_hold, shield_surfacing
 from coopnav_env.views import BeliefView
-from estimators.validation import integer, number
 
 from .seeds import training_seed_range
 
-__all__ = ["Policy", "PolicySpec", "shield_surfacing", "check_surfacing_rule", "spec_of",
-           "task_of", "SurfacingEvents"]
+__all__ = ["Policy", "PolicySpec", "shield_surfacing", "spec_of", "task_of", "SurfacingEvents"]
 
 
 @dataclass(frozen=True)
@@ -111,17 +110,13 @@ class PolicySpec:
     #: seconds at the surface before the first GPS fix (time to first fix)
     acquisition_time: float = 0.0
 
-    @property
+    @cached_property
     def layout(self) -> ObservationSpec:
         """The observation spec: policies read features by name through it."""
         if self.obs_spec is not None:
             return self.obs_spec
-        spec = self.__dict__.get("_v0")
-        if spec is None:
-            spec = make_spec("v0", self.n_fauvs, self.max_steps,
-                             self.max_steps * self.observation_time, self.surfacing_budget)
-            object.__setattr__(self, "_v0", spec)
-        return spec
+        return make_spec("v0", self.n_fauvs, self.max_steps,
+                         self.max_steps * self.observation_time, self.surfacing_budget)
 
     @property
     def obs_dim(self) -> int:
@@ -137,26 +132,19 @@ class PolicySpec:
                           self.dive_time, dwell)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"n_fauvs": self.n_fauvs, "max_steps": self.max_steps,
-                "observation_time": self.observation_time, "surface_time": self.surface_time,
-                "dive_time": self.dive_time, "gps_period": self.gps_period,
-                "surfacing_budget": self.surfacing_budget, "estimator": self.estimator,
-                "q": list(self.q), "dt": self.dt, "range_var": self.range_var}
+        """The settings a model file records (all but the observation spec and the time to
+        first fix)."""
+        return {f.name: list(self.q) if f.name == "q" else getattr(self, f.name)
+                for f in fields(self) if f.name not in ("obs_spec", "acquisition_time")}
 
 
 def spec_of(source: Any) -> PolicySpec:
     """A :class:`PolicySpec` from a PolicySpec, an EnvConfig, an env with ``.config``,
     or a dict of env keyword arguments (``make_env_config(**kw)``)."""
-    from coopnav_env.env import EnvConfig, make_env_config
-
     if isinstance(source, PolicySpec):
         return source
-    if isinstance(source, Mapping):
-        source = make_env_config(**source)
-    cfg = getattr(source, "config", source)
-    if not isinstance(cfg, EnvConfig):
-        cfg = getattr(getattr(source, "unwrapped", None), "config", None)
-    if not isinstance(cfg, EnvConfig):
+    cfg = _config_of(source)
+    if cfg is None:
         raise ValueError(f"a policy needs a PolicySpec, an EnvConfig, an env or a dict of env "
                          f"arguments, got {type(source).__name__}")
     sc = cfg.scenario
@@ -170,27 +158,22 @@ def spec_of(source: Any) -> PolicySpec:
                       range_var=sc.acoustic.range_var, obs_spec=cfg.obs_spec)
 
 
+def _config_of(source: Any) -> Any:
+    """The EnvConfig of an EnvConfig, an env (or a wrapper of one) or a dict of env
+    arguments; None for anything else."""
+    from coopnav_env.env import EnvConfig, make_env_config
+
+    if isinstance(source, Mapping):
+        source = make_env_config(**source)
+    cfg = getattr(source, "config", source)
+    if not isinstance(cfg, EnvConfig):
+        cfg = getattr(getattr(source, "unwrapped", None), "config", None)
+    return cfg if isinstance(cfg, EnvConfig) else None
+
+
 def task_of(env: Any) -> Any:
     """The task of ``env`` (an env, EnvConfig or dict of env arguments); None for v0."""
-    from coopnav_env.env import make_env_config
-
-    if isinstance(env, Mapping):
-        env = make_env_config(**env)
-    cfg = getattr(env, "config", env)
-    if not hasattr(cfg, "task"):
-        cfg = getattr(getattr(env, "unwrapped", None), "config", None)
-    return getattr(cfg, "task", None)
-
-
-def check_surfacing_rule(spec: PolicySpec, threshold_m: Any, dwell: Any, max_away: Any,
-                         pace_events: Any) -> None:
-    """``ValueError`` naming the argument unless the heuristics' surfacing parameters are
-    valid: ``threshold_m`` a finite number >= 0 (m), ``dwell`` a positive number of
-    slots, ``max_away`` an integer in [1, n_fauvs], ``pace_events`` a number >= 0."""
-    number("threshold_m", threshold_m, 0.0)
-    integer("dwell", dwell, 1)
-    integer("max_away", max_away, 1, spec.n_fauvs)
-    number("pace_events", pace_events, 0.0, allow_inf=True)
+    return getattr(_config_of(env), "task", None)
 
 
 class Policy:
