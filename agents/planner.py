@@ -122,36 +122,33 @@ class LookaheadPlanner(GeometricGreedy):
                  **greedy: Any) -> None:
         self.seed = integer("seed", seed, 0)
         super().__init__(env, **greedy)
-        samples, targets = integer("samples", samples, 1), integer("targets", targets, 1)
-        surface_options = integer("surface_options", surface_options, 0)
+        n = self.spec.n_fauvs
+        self.samples = integer("samples", samples, 1)
+        self.n_targets = min(integer("targets", targets, 1), n)
+        self.surface_options = min(integer("surface_options", surface_options, 0), n)
         if horizon is None:
             horizon = max(6, self.hold + int(math.ceil(self.spec.dive_time /
                                                        self.spec.observation_time)) + 4)
-        horizon = integer("horizon (slots)", horizon, 1)
-        terminal_weight = number("terminal_weight", terminal_weight, 0.0)
-        if surface_stride is None:
-            surface_stride = max(1, self.hold // 3)
-        range_horizon = integer("range_horizon (slots)", range_horizon, 1)
-        surface_stride = integer("surface_stride (slots)", surface_stride, 1)
-        cost = self.default_cost if cost is None else cost
-        if cost not in ("belief", "error"):
+        self.horizon = integer("horizon (slots)", horizon, 1)
+        self.terminal_weight = float(number("terminal_weight", terminal_weight, 0.0))
+        self.range_horizon = min(integer("range_horizon (slots)", range_horizon, 1),
+                                 self.horizon)
+        self.surface_stride = integer("surface_stride (slots)", max(1, self.hold // 3)
+                                      if surface_stride is None else surface_stride, 1)
+        self.cost = self.default_cost if cost is None else cost
+        if self.cost not in ("belief", "error"):
             raise ValueError(f"cost must be 'belief' or 'error', got {cost!r}")
         if search not in ("staged", "joint"):
             raise ValueError(f"search must be 'staged' or 'joint', got {search!r}")
         self.search = search
-        self.cost = cost
-        self.horizon = horizon
-        self.range_horizon = min(range_horizon, horizon)
-        self.surface_stride = surface_stride
-        self.samples = samples
-        self.n_targets = min(targets, self.spec.n_fauvs)
-        self.surface_options = min(surface_options, self.spec.n_fauvs)
-        self.terminal_weight = float(terminal_weight)
         self.decision_seconds = 0.0
         self.decisions = 0
         self.simulated_slots = 0
         self._plan = None
-        self._rollout = None
+        #: the greedy that continues every imagined future after its first slot
+        self._rollout = GeometricGreedy(self.spec, threshold_m=self.threshold_m,
+                                        max_away=self.max_away, pace_events=self.pace_events,
+                                        los_weight=self.los_weight)
         self._draws = KeyedDraws()
         self._last: PlannerDecision | None = None
 
@@ -170,8 +167,8 @@ class LookaheadPlanner(GeometricGreedy):
         obs = view.obs
         self._state(obs)
         B = obs.shape[0]
-        self.gains(obs)  # advance the greedy's weights by this slot
-        tg, tv = self._candidate_targets(obs)  # (B, Kt) targets, which are candidates
+        # (B, Kt) targets, which are candidates (the gains advance the weights by this slot)
+        tg, tv = self._candidate_targets(self.gains(obs))
         weigh = view.slot % self.surface_stride == 0
         sf, sv = self._candidate_starts(obs, weigh)  # (B, Ks) starts (0 first)
         left = self.spec.max_steps - view.slot
@@ -218,25 +215,16 @@ class LookaheadPlanner(GeometricGreedy):
         counts = np.bincount(cb, minlength=view.batch)
         h = np.where(counts > 1, np.minimum(horizon, left), 0)[cb]
         score = np.full(len(cb), np.nan)
-        sim = np.nonzero(h > 0)[0]
-        if len(sim):
-            score[sim] = self._scores(view, cb[sim], t[sim], s[sim], h[sim])
+        # the mean imagined cost: one batched rollout of every (candidate, sample) per slot
+        # and horizon
+        groups = np.where(h > 0, view.slot[cb] * (self.horizon + 1) + h, -1)
+        for g in np.unique(groups[h > 0]):
+            ci = np.nonzero(groups == g)[0]
+            score[ci] = self._rollouts(view, cb[ci], t[ci], s[ci], int(h[ci[0]]),
+                                       int(view.slot[cb[ci[0]]])
+                                       ).reshape(len(ci), self.samples).mean(1)
         return {"copy": cb, "target": t, "start": s, "stage": np.full(len(cb), stage),
                 "horizon": h, "score": score}
-
-    def _scores(self, view: BeliefView, cb: np.ndarray, ct: np.ndarray, cs: np.ndarray,
-                horizon: np.ndarray) -> np.ndarray:
-        """Mean imagined cost of candidates (copy ``cb``, first target ``ct``, start ``cs``,
-        ``horizon`` slots): one batched rollout of every (candidate, sample) per slot and
-        horizon."""
-        M = self.samples
-        out = np.empty(len(cb))
-        groups = view.slot[cb] * (self.horizon + 1) + horizon
-        for g in np.unique(groups):
-            ci = np.nonzero(groups == g)[0]
-            out[ci] = self._rollouts(view, cb[ci], ct[ci], cs[ci], int(horizon[ci[0]]),
-                                     int(view.slot[cb[ci[0]]])).reshape(len(ci), M).mean(1)
-        return out
 
     def _rollouts(self, view: BeliefView, cb: np.ndarray, ct: np.ndarray, cs: np.ndarray,
                   H: int, slot: int) -> np.ndarray:
@@ -252,7 +240,7 @@ class LookaheadPlanner(GeometricGreedy):
         pick = lambda a: None if a is None else a[group]  # noqa: E731
         plan.restart_from(view.state.take(rows), truth[group], pick(bias), pick(current),
                           noise=buffers)
-        rollout = self._rollout_policy()
+        rollout = self._rollout
         holds = self.holds[rows]
         rollout.w = self.w[rows]
         t_first, s_first = np.repeat(ct, M), np.repeat(cs, M)
@@ -318,16 +306,15 @@ class LookaheadPlanner(GeometricGreedy):
         cov = np.repeat(view.cov[copies], M, axis=0)
         L = np.linalg.cholesky(cov + 1e-12 * np.eye(3))
         truth = mean + (L * z["truth"][:, :, None, :]).sum(axis=-1)
-        world = self._plan.world
-        (b_mean, b_std), (c_mean, c_std) = world.priors()
+        (b_mean, b_std), (c_mean, c_std) = self._plan.world.priors()
         bias = b_mean + b_std * z["bias"] if "bias" in z else None
         current = c_mean + c_std * z["current"] if "current" in z else None
         return truth, bias, current
 
-    def _candidate_targets(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(B, Kt) the best range targets by the greedy gain and which are candidates:
-        those not in transit, or silence alone when every FAUV is (no duplicates)."""
-        g = self.gains(obs, update=False)
+    def _candidate_targets(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(B, Kt) the best range targets by the greedy gains ``g`` (B, n) and which are
+        candidates: those not in transit, or silence alone when every FAUV is (no
+        duplicates)."""
         order = np.argsort(-g, axis=1, kind="stable")[:, :self.n_targets]
         ok = np.isfinite(np.take_along_axis(g, order, axis=1))
         tg = np.where(ok, order + 1, 0)
@@ -357,14 +344,6 @@ class LookaheadPlanner(GeometricGreedy):
             self._plan = Core(config, 1, errors=self.cost == "error")
             self._plan.world = World(config.scenario, seeds=[np.random.SeedSequence(0)])
         return self._plan
-
-    def _rollout_policy(self) -> GeometricGreedy:
-        if self._rollout is None:
-            self._rollout = GeometricGreedy(self.spec, threshold_m=self.threshold_m,
-                                            max_away=self.max_away,
-                                            pace_events=self.pace_events,
-                                            los_weight=self.los_weight)
-        return self._rollout
 
     # ------------------------------------------------------------------ the results
     def last_decision(self) -> PlannerDecision | None:
