@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from coopnav_env.runner import progress_bar
+from coopnav_env import runner
 from coopnav_env.schedules import event_holds
 
 from ..base import Policy
@@ -71,8 +71,8 @@ def teacher_data(venv: TrainingVectorEnv, teacher: Policy, episodes: int, gamma:
     obs_l, act_l, rew_l = [], [], []
     obs, _ = venv.reset()
     steps = venv.config.max_steps
-    bar = progress_bar(episodes * steps * venv.num_envs, f"warm start ({teacher.name})",
-                       progress)
+    bar = runner.progress_bar(episodes * steps * venv.num_envs,
+                              f"warm start ({teacher.name})", progress)
     for _ in range(episodes):
         r_ep = []
         for _ in range(steps):
@@ -280,7 +280,7 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     steps = venv.config.max_steps
     B = venv.num_envs
     total = (first_episodes + iterations * episodes) * steps * B
-    bar = progress_bar(total, f"distill ({teacher.name})", progress)
+    bar = runner.progress_bar(total, f"distill ({teacher.name})", progress)
     # inputs, teacher actions, relevance masks, CAUV targets the mask forbids (in transit),
     # the teacher's start values and which starts it weighed
     data: dict[str, list[np.ndarray]] = {k: [] for k in "XAMTVC"}

@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from coopnav_env import runner
 from coopnav_env.io import atomic_write_json
-from coopnav_env.runner import progress_bar
 
 from .artifacts import read_json, run_metadata, save_checkpoint, save_model
 from .config import SEED_STRIDE, TrainConfig
@@ -56,8 +56,8 @@ def _callback(cfg: TrainConfig, out: Path, venv: TrainingVectorEnv, progress: bo
             self.last_ckpt = self.num_timesteps
             if self.num_timesteps == 0:  # the starting point (after any warm start)
                 self.save_checkpoint()
-            self.bar = progress_bar(cfg.timesteps, f"train {cfg.algo} {cfg.estimator}",
-                                    progress)
+            self.bar = runner.progress_bar(cfg.timesteps,
+                                           f"train {cfg.algo} {cfg.estimator}", progress)
             self.bar.update(self.num_timesteps)
 
         def _on_step(self) -> bool:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import itertools
 from typing import Any
 
-from coopnav_env.runner import progress_bar
+from coopnav_env import runner
 
 from ..base import Policy
 from ..evaluation import evaluate_policy
@@ -77,7 +77,7 @@ def search_teacher(config: Any, grid: dict[str, list], seed: int, episodes: int,
     names = sorted(grid)
     results = []
     combos = list(itertools.product(*(grid[k] for k in names)))
-    bar = progress_bar(len(combos), "teacher search", progress)
+    bar = runner.progress_bar(len(combos), "teacher search", progress)
     for values in combos:
         cand = {**(base or {}), **dict(zip(names, values))}
         r = evaluate_policy(make_policy("greedy", kw, **cand), episodes=episodes, seed=seed,
