@@ -51,7 +51,7 @@ from numba import njit
 
 from .base import Estimator
 from .centralized_fej import propagate_nullspace, team_nullspace
-from .ekf import joseph_update, range_measurement
+from .ekf import joseph_update, range_measurement, symmetrize_run
 from .events import GpsEvent, RangeEvent
 from .models import f64
 
@@ -91,11 +91,7 @@ def joint_propagate_run(P, d, S, move, out):
             for r in range(3):
                 for c in range(3):
                     out[3 * i + r, 3 * i + c] += S[i, r, c]
-    for r in range(n3):
-        for c in range(r + 1, n3):
-            v = 0.5 * (out[r, c] + out[c, r])
-            out[r, c] = v
-            out[c, r] = v
+    symmetrize_run(out)
 
 
 @njit(cache=True)

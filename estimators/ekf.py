@@ -25,8 +25,8 @@ from coopnav_kernels import batch_kernel
 
 from .models import as_batch, f64, wrap
 
-__all__ = ["symmetrize", "joseph_update", "joseph_reference", "range_measurement",
-           "chi2_threshold", "nees", "UpdateResult"]
+__all__ = ["symmetrize", "symmetrize_run", "joseph_update", "joseph_reference",
+           "range_measurement", "chi2_threshold", "nees", "UpdateResult"]
 
 #: 0.99 quantiles of the chi-square distribution (dof 1..6), for innovation gating.
 _CHI2_99 = {1: 6.634896601021214, 2: 9.210340371976182, 3: 11.344866730144373,
@@ -44,6 +44,18 @@ def chi2_threshold(dof: int, prob: float = 0.99) -> float:
 
 def symmetrize(P: np.ndarray) -> np.ndarray:
     return 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
+@njit(cache=True, inline="always")
+def symmetrize_run(P):
+    """:func:`symmetrize` of one square matrix ``P`` in place, for the kernels (the same
+    operations; inlined into its callers, so no kernel of its own)."""
+    n = P.shape[0]
+    for r in range(n):
+        for c in range(r + 1, n):
+            a = 0.5 * (P[r, c] + P[c, r])
+            P[r, c] = a
+            P[c, r] = a
 
 
 @dataclass
@@ -229,11 +241,7 @@ def _joseph_kernel(x, P, H, y, R, mask, gate, angle, all_runs, x_out, P_out, app
                 kr = KR[i, r]
                 for j in range(n):
                     P_out[b, i, j] += kr * K[j, r]
-        for i in range(n):
-            for j in range(i + 1, n):
-                s = 0.5 * (P_out[b, i, j] + P_out[b, j, i])
-                P_out[b, i, j] = s
-                P_out[b, j, i] = s
+        symmetrize_run(P_out[b])
 
 
 _ANGLE_ROWS: dict[tuple, np.ndarray] = {}

@@ -73,9 +73,10 @@ import numpy as np
 from numba import njit
 
 from .alg2_slam_ekf import Alg2SlamEKF
-from .bias_augmented import Alg2Bias, CentralizedBias
+from .bias_alg2 import Alg2Bias
+from .bias_centralized import CentralizedBias
 from .centralized_ekf import CentralizedEKF
-from .ekf import joseph_update
+from .ekf import joseph_update, symmetrize_run
 from .variants import Variant
 
 __all__ = ["invariant_update", "to_invariant", "from_invariant", "Alg2Invariant",
@@ -107,11 +108,7 @@ def _transform_kernel(x, P, stride, sign, out):
                 h = out[b, r, o + 2]
                 out[b, r, o] += tx * h
                 out[b, r, o + 1] += ty * h
-        for r in range(n):
-            for c in range(r + 1, n):
-                a = 0.5 * (out[b, r, c] + out[b, c, r])
-                out[b, r, c] = a
-                out[b, c, r] = a
+        symmetrize_run(out[b])
 
 
 def to_invariant(x: np.ndarray, P: np.ndarray, stride: int = 3) -> np.ndarray:
