@@ -64,11 +64,8 @@ class Alg1AugmentedEKF(Estimator):
     downlink = POSE_COV_REPLY
     choices = ("window", "ranges")
 
-    def on_range(self, ev: RangeEvent) -> None:
+    def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
         """Algorithm 1, steps 2a i-iii, for every run with a valid range."""
-        valid = np.asarray(ev.valid, bool)
-        if not valid.any():
-            return
         msg = ev.message
         B = self.B
         f_pose, f_cov = message_pose(msg)

@@ -503,11 +503,8 @@ class Alg2SlamEKF(Estimator):
         gated); returns ``(x, P, UpdateResult)`` as :func:`~estimators.ekf.joseph_update`."""
         return joseph_update(x_p, P_p, H, y, R, mask=valid, gate=self.gate)
 
-    def on_range(self, ev: RangeEvent) -> None:
+    def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
         """Algorithm 2, step 2a (i-vi) in every run with a valid range."""
-        valid = np.asarray(ev.valid, bool)
-        if not valid.any():
-            return
         B, N = self.B, self.N
         b = self._b
         s = ev.sender

@@ -13,6 +13,7 @@ Hooks (the CoLo-AT pattern: every algorithm implements the same few)::
     advance(k)                   predict every local filter to sub-step k
     make_message(tx)  -> dict    the FAUV's uplink payload (its own knowledge)
     on_range(ev)                 a range and the decoded message reached the CAUV
+                                 (update_range(ev, valid) in the runs where it is valid)
     on_gps(ev)                   pose fixes of surfaced vehicles
     beliefs() -> (mean, cov)     what every vehicle believes about itself
 
@@ -457,7 +458,15 @@ class Estimator:
             self.bytes_sent += tx.active * self.uplink.size
 
     def on_range(self, ev: RangeEvent) -> None:
-        """Default: ignore ranges (prediction only)."""
+        """A range reached the CAUV: :meth:`update_range` in the runs where it is valid, if
+        any."""
+        valid = np.asarray(ev.valid, bool)
+        if valid.any():
+            self.update_range(ev, valid)
+
+    def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
+        """The range update in the runs ``valid`` (B,) bool, at least one (default: ignore
+        ranges, prediction only)."""
 
     # ------------------------------------------------------------------ helpers for subclasses
     def cauv_lever(self, ev: RangeEvent) -> np.ndarray:

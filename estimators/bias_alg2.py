@@ -294,11 +294,8 @@ class Alg2Bias(BiasAugmented):
         self.table_step[ok, 0] = self._step0 + self.k
         self._sync()
 
-    def on_range(self, ev: RangeEvent) -> None:
+    def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
         """Algorithm 2, step 2a (i-vi), with bias states, in every run with a valid range."""
-        valid = np.asarray(ev.valid, bool)
-        if not valid.any():
-            return
         B, b, s = self.B, self._b, ev.sender
         tx_step = self._step0 + ev.tx_index
         lever = self.cauv_lever(ev) * self.lever_scale(0)[:, None]

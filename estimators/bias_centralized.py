@@ -60,11 +60,8 @@ class CentralizedBias(BiasAugmented):
                       traj)
         self.bytes_sent += 6 * (self.N - 1) * (ks - js)
 
-    def on_range(self, ev: RangeEvent) -> None:
+    def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
         """Joint range update, CAUV and FAUV ``s`` held at the current time (lever arms)."""
-        valid = np.asarray(ev.valid, bool)
-        if not valid.any():
-            return
         s = ev.sender
         lever0 = self.cauv_lever(ev) * self.lever_scale(0)[:, None]
         lever_s = self.odo.displacement_since(np.full(self.B, float(ev.tx_index)), self.k,

@@ -205,12 +205,9 @@ class CentralizedEKF(Estimator):
             if self.track_nullspace:
                 self.null = propagate_nullspace(self.null, d)
 
-    def on_range(self, ev: RangeEvent) -> None:
+    def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
         """Joint range update, CAUV and FAUV ``s`` both held at the current time; with
         ``fej`` the Jacobian is evaluated at the first estimates."""
-        valid = np.asarray(ev.valid, bool)
-        if not valid.any():
-            return
         g = self.range_geometry(ev)
         h, Ha, Hb = g["h"], g["Ha"], g["Hb"]
         corr, R = self.ranges.terms(ev, self.P, ev.sender, h, Ha)

@@ -184,10 +184,7 @@ class CONA(Estimator):
         super().on_tx(tx)
         self._acc_tx = self.acc_P[np.arange(self.B), tx.sender].copy()
 
-    def on_range(self, ev: RangeEvent) -> None:
-        valid = np.asarray(ev.valid, bool)
-        if not valid.any():
-            return
+    def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
         msg = ev.message
         B = self.B
         c2 = np.stack([msg["x"], msg["y"]], -1)

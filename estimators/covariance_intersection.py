@@ -151,10 +151,7 @@ class CovarianceIntersection(Estimator):
         self.omega_cauv = np.ones(self.B)
         self.omega_fauv = np.ones(self.B)
 
-    def on_range(self, ev: RangeEvent) -> None:
-        valid = np.asarray(ev.valid, bool)
-        if not valid.any():
-            return
+    def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
         msg = ev.message
         xb = np.stack([msg["x"], msg["y"], msg["theta"]], -1)
         Pb = np.asarray(msg["cov"], float)

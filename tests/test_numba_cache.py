@@ -71,7 +71,7 @@ def test_a_fresh_process_caches_in_the_per_user_folder(tmp_path):
                          text=True, cwd=tmp_path, check=True).stdout.split()
     assert float(out[0]) == 4.0 - 2 * 3.141592653589793
     assert out[1] == str(tmp_path / "coopnav" / "numba")
-    index = list((tmp_path / "coopnav" / "numba").glob("estimators_*/models.wrap1-*.nbi"))
+    index = list((tmp_path / "coopnav" / "numba").glob("estimators_*/motion.wrap1-*.nbi"))
     assert len(index) == 1 and index[0].stat().st_mtime >= start
     for top in PACKAGES:
         fresh = [p for p in (ROOT / top).rglob("*.nb[ic]") if p.stat().st_mtime >= start]
@@ -116,7 +116,7 @@ def test_install_run_uninstall_leaves_no_package_folder(tmp_path):
     assert site != ROOT and (site / "estimators" / "models.py").is_file()
     subprocess.run([py, "-c", "from estimators.models import wrap1; wrap1(1.0)"], env=env,
                    cwd=tmp_path, check=True)
-    assert list((tmp_path / "cache" / "coopnav" / "numba").rglob("models.wrap1-*.nbi"))
+    assert list((tmp_path / "cache" / "coopnav" / "numba").rglob("motion.wrap1-*.nbi"))
     assert not [p for top in PACKAGES for p in (site / top).rglob("*.nb[ic]")]
     subprocess.run(pip + ["uninstall", "-y", "coopnav"], check=True, capture_output=True)
     assert not [top for top in (*PACKAGES, "agents") if (site / top).exists()]
@@ -171,6 +171,6 @@ def test_the_warming_process_caches_the_kernels_of_its_estimators(tmp_path):
     subprocess.run([sys.executable, "-m", "coopnav_env.warm", "prediction"], env=env,
                    cwd=tmp_path, check=True)
     cache = tmp_path / "coopnav" / "numba"
-    for kernel in ("models._window_kernel", "base._track_error_kernel", "ekf._nees_kernel"):
+    for kernel in ("window_kernels.window_kernel", "base._track_error_kernel", "ekf._nees_kernel"):
         assert list(cache.glob(f"estimators_*/{kernel}-*.nbi")), kernel
     assert list(cache.glob("coopnav_env_*/world.*.nbi"))  # the world's kernels too

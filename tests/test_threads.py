@@ -164,7 +164,7 @@ def test_numba_openmp_layer_is_never_started():
 def test_cold_twins_wait_for_a_long_run(monkeypatch):
     """A twin neither compiled nor cached runs on the pool until its kernel has spent
     TWIN_AFTER_SECONDS there (short commands skip its 1-3 s compile); results agree."""
-    from estimators.models import _window_kernel as declared
+    from estimators.window_kernels import window_kernel as declared
 
     monkeypatch.setattr(threads, "_on_disk", lambda d: False)
     monkeypatch.setattr(threads, "MIN_WORK", 0)
