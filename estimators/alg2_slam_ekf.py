@@ -118,7 +118,7 @@ from coopnav_kernels import batch_kernel
 from .base import POSE_COV_REPLY, Estimator
 from .centralized_ekf import joint_propagate_run
 from .centralized_fej import propagate_nullspace, team_nullspace
-from .ekf import joseph_update, range_measurement
+from .ekf import block_diag, joseph_update, pose_fix, range_measurement
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
 from .models import f64, rot, wrap, wrap1
@@ -398,9 +398,7 @@ class Alg2SlamEKF(Estimator):
     def _reset_extra(self) -> None:
         B, N = self.B, self.N
         self.x = self.mean.reshape(B, 3 * N).copy()
-        self.P = np.zeros((B, 3 * N, 3 * N))
-        for n in range(N):
-            self.P[:, 3 * n:3 * n + 3, 3 * n:3 * n + 3] = self.cov[:, n]
+        self.P = block_diag(self.cov)
         self.rekf_P = np.zeros((B, N, 3, 3))
         self.rekf_d = np.zeros((B, N, 2))
         self.anchor = self.mean.copy()  # each vehicle's REKF reset pose
@@ -542,22 +540,16 @@ class Alg2SlamEKF(Estimator):
         entry and its first estimate at the next range). CAUV fix: SEKF i), pose update,
         vi) (the CAUV entry's first estimate <- its prediction)."""
         m0 = ev.mask[:, 0].copy()
-        if not m0.any():  # FAUV fixes only (the CAUV does not surface in the paper)
-            super().on_gps(ev)
-            self.absolute |= ev.mask
-            return
         # the CAUV's own fix goes to the SEKF below, not to its local filter
         fauv_mask = ev.mask.copy()
         fauv_mask[:, 0] = False
         if fauv_mask.any():
             super().on_gps(GpsEvent(ev.index, ev.time, fauv_mask, ev.z, ev.R))
             self.absolute |= fauv_mask
-        B, N = self.B, self.N
-        x_p, P_p, step = self._sekf_predict(np.ones(B, int), None)
-        H = np.zeros((B, 3, 3 * N))
-        H[:, :, :3] = np.eye(3)
-        y = ev.z[:, 0] - x_p[:, :3]
-        x_new, P_new, res = joseph_update(x_p, P_p, H, y, ev.R, mask=m0, angle_rows=(2,))
+        if not m0.any():  # FAUV fixes only (the CAUV does not surface in the paper)
+            return
+        x_p, P_p, step = self._sekf_predict(np.ones(self.B, int), None)
+        x_new, P_new, res = pose_fix(x_p, P_p, ev.z[:, 0], ev.R, m0, 0, 3)
         ok = res.applied
         self.x = np.where(ok[:, None], x_new, self.x)
         self.P = np.where(ok[:, None, None], P_new, self.P)

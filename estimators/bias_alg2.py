@@ -42,8 +42,9 @@ import math
 import numpy as np
 from numba import njit
 
-from .bias_filter import BiasAugmented, local_kernel, pose_fix, vehicle_window
-from .ekf import symmetrize, symmetrize_run
+from .alg2_slam_ekf import set_absolute_entry
+from .bias_filter import BiasAugmented, local_kernel, vehicle_window
+from .ekf import pose_fix, symmetrize, symmetrize_run
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
 from .models import f64, wrap, wrap1
@@ -186,17 +187,7 @@ def _sekf_predict_kernel(x, P, anchor, abias, rd, rg, rP, heading0, nT0, table, 
         # iii) P <- Phi P Phi^T + Q_SEKF (eq. 6)
         joint_phi_run(P[b], Phi, Q, move, P_out[b])
         if has_msg and m_abs[b]:
-            th = x_out[b, o + 2]
-            x_out[b, o] = m_x[b]
-            x_out[b, o + 1] = m_y[b]
-            x_out[b, o + 2] = th + wrap1(m_theta[b] - th)
-            for r in range(3):
-                for q in range(n):
-                    P_out[b, o + r, q] = 0.0
-                    P_out[b, q, o + r] = 0.0
-            for r in range(3):
-                for q in range(3):
-                    P_out[b, o + r, o + q] = m_cov[b, r, q]
+            set_absolute_entry(x_out[b], P_out[b], o, m_x[b], m_y[b], m_theta[b], m_cov[b])
 
 
 class Alg2Bias(BiasAugmented):
@@ -358,7 +349,7 @@ class Alg2Bias(BiasAugmented):
             B = self.B
             x_p, P_p = self._sekf_predict(np.ones(B, np.int64), None,
                                           np.full(B, self._step0 + self.k, np.int64))
-            x_new, P_new, res = pose_fix(x_p, P_p, ev.z[:, 0], ev.R, m0, 0)
+            x_new, P_new, res = pose_fix(x_p, P_p, ev.z[:, 0], ev.R, m0, 0, 5)
             ok = res.applied
             self.x = np.where(ok[:, None], x_new, self.x)
             self.P = np.where(ok[:, None, None], P_new, self.P)

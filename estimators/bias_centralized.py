@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .bias_filter import BiasAugmented, bias_step, pose_fix
-from .ekf import symmetrize_run
+from .bias_filter import BiasAugmented, bias_step
+from .ekf import diag_blocks, pose_fix, symmetrize_run
 from .events import GpsEvent, RangeEvent
 from .models import f64
 
@@ -47,11 +47,8 @@ class CentralizedBias(BiasAugmented):
     joint = True
 
     def _sync(self) -> None:
-        B, N = self.B, self.N
-        self.xb = self.x.reshape(B, N, 5)
-        idx = np.arange(N)
-        blocks = self.P.reshape(B, N, 5, N, 5)
-        self.Pb = np.ascontiguousarray(np.moveaxis(blocks[:, idx, :, idx, :], 0, 1))
+        self.xb = self.x.reshape(self.B, self.N, 5)
+        self.Pb = diag_blocks(self.P, 5)
         super()._sync()
 
     def _step_window(self, js: np.ndarray, ks: np.ndarray, lo: int, traj: np.ndarray) -> None:
@@ -74,6 +71,6 @@ class CentralizedBias(BiasAugmented):
         """Pose fixes update the joint state (one 3-row update per surfaced vehicle)."""
         for n in range(self.N):
             if ev.mask[:, n].any():
-                self.x, self.P, _ = pose_fix(self.x, self.P, ev.z[:, n], ev.R, ev.mask[:, n], n)
+                self.x, self.P, _ = pose_fix(self.x, self.P, ev.z[:, n], ev.R, ev.mask[:, n], n, 5)
         self._sync()
         self._fix_since_tx |= ev.mask

@@ -10,13 +10,13 @@ import numpy as np
 from numba import njit
 
 from .base import Estimator
-from .ekf import joseph_update, range_measurement, symmetrize_run
+from .ekf import block_diag, joseph_update, range_measurement, range_row, symmetrize_run
 from .events import GpsEvent, RangeEvent
 from .models import f64
 from .validation import number
 
 __all__ = ["BiasAugmented", "PredictionBias", "vehicle_window", "local_kernel", "bias_step",
-           "pose_fix", "DEFAULT_BIAS_STD", "DEFAULT_BIAS_RW"]
+           "DEFAULT_BIAS_STD", "DEFAULT_BIAS_RW"]
 
 #: prior standard deviations of (speed scale error, gyro bias [rad/s]) by default
 DEFAULT_BIAS_STD = (0.02, 0.002)
@@ -128,25 +128,6 @@ def _pair(name: str, value, lo: float, hi: float) -> tuple[float, float]:
     return a, c
 
 
-def _range_row(s: np.ndarray, Ha: np.ndarray, Hb: np.ndarray, N: int) -> np.ndarray:
-    """The joint range Jacobian (B, 1, 5N): ``Ha`` on the CAUV's pose, ``Hb`` on FAUV s's."""
-    B = Ha.shape[0]
-    H = np.zeros((B, 1, 5 * N))
-    H[:, 0, :3] = Ha
-    H[np.arange(B)[:, None], 0, 5 * s[:, None] + np.arange(3)] += Hb
-    return H
-
-
-def pose_fix(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, mask: np.ndarray,
-              v: int):
-    """A GPS pose fix ``z`` (B, 3) of vehicle v's pose rows of the joint (x, P) (5 states per
-    vehicle), in the runs ``mask``: returns the updated (x, P, UpdateResult)."""
-    B, n = x.shape
-    H = np.zeros((B, 3, n))
-    H[:, :, 5 * v:5 * v + 3] = np.eye(3)
-    return joseph_update(x, P, H, z - x[:, 5 * v:5 * v + 3], R, mask=mask, angle_rows=(2,))
-
-
 @dataclass(frozen=True)
 class _Model:
     """A bias filter's per-vehicle settings (N rows each; not per-run state)."""
@@ -243,9 +224,7 @@ class BiasAugmented(Estimator):
         self.Pb[..., 4, 4] = self.bias_std[:, 1] ** 2
         if self.joint:  # the joint 5N state (x, P), block diagonal at the start
             self.x = self.xb.reshape(B, 5 * N).copy()
-            self.P = np.zeros((B, 5 * N, 5 * N))
-            for n in range(N):
-                self.P[:, 5 * n:5 * n + 5, 5 * n:5 * n + 5] = self.Pb[:, n]
+            self.P = block_diag(self.Pb)
 
     def _sync(self) -> None:
         """The pose beliefs (``mean``, ``cov``) from the 5-state filters."""
@@ -301,7 +280,7 @@ class BiasAugmented(Estimator):
         s = ev.sender
         p0, ps = poses[:, 0], poses[self._b, s]
         h, Ha, Hb = range_measurement(p0[:, :2], p0[:, 2], lever0, ps[:, :2], ps[:, 2], lever_s)
-        x_new, P_new, res = self._update(x, P, _range_row(s, Ha, Hb, self.N),
+        x_new, P_new, res = self._update(x, P, range_row(s, Ha, Hb, 5 * self.N, 5),
                                          (ev.z - h)[:, None], np.array([[ev.r_var]]), valid)
         self.rejected += valid & ~res.applied
         self.updates += res.applied

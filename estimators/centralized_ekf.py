@@ -51,7 +51,15 @@ from numba import njit
 
 from .base import Estimator
 from .centralized_fej import propagate_nullspace, team_nullspace
-from .ekf import joseph_update, range_measurement, symmetrize_run
+from .ekf import (
+    block_diag,
+    diag_blocks,
+    joseph_update,
+    pose_fix,
+    range_measurement,
+    range_row,
+    symmetrize_run,
+)
 from .events import GpsEvent, RangeEvent
 from .models import f64
 
@@ -170,10 +178,7 @@ class CentralizedEKF(Estimator):
         return ODOMETRY_BYTES_PER_STEP * (self.N - 1) / self.dt
 
     def _reset_extra(self) -> None:
-        N = self.N
-        self.P = np.zeros((self.B, 3 * N, 3 * N))
-        for n in range(N):
-            self.P[:, 3 * n:3 * n + 3, 3 * n:3 * n + 3] = self.cov[:, n]
+        self.P = block_diag(self.cov)
         if self.fej or self.track_nullspace:
             self.first = self.mean[..., :2].copy()  # first estimates: the priors (B, N, 2)
         if self.track_nullspace:
@@ -181,10 +186,7 @@ class CentralizedEKF(Estimator):
             self.null_info = np.zeros((self.B, 3))
 
     def _sync_cov(self) -> None:
-        N = self.N
-        blocks = self.P.reshape(self.B, N, 3, N, 3)
-        idx = np.arange(N)
-        self.cov = np.ascontiguousarray(np.moveaxis(blocks[:, idx, :, idx, :], 0, 1))
+        self.cov = diag_blocks(self.P, 3)
 
     def _propagate(self, j: int, k: int, d: np.ndarray, S: np.ndarray,
                    heading: np.ndarray) -> None:
@@ -242,11 +244,7 @@ class CentralizedEKF(Estimator):
         """Joseph update of the joint state with the range row [Ha .. Hb at the sender]
         and innovation ``y`` (B, 1); returns the row H (B, 1, 3N) and the applied mask."""
         B, N = self.B, self.N
-        b = np.arange(B)
-        H = np.zeros((B, 1, 3 * N))
-        H[:, 0, :3] = Ha
-        cols = 3 * ev.sender[:, None] + np.arange(3)
-        H[b[:, None], 0, cols] += Hb
+        H = range_row(ev.sender, Ha, Hb, 3 * N, 3)
         x = self.mean.reshape(B, 3 * N)
         x_new, P_new, res = self._joint_update(x, self.P, H, y, R, valid)
         self.rejected += valid & ~res.applied
@@ -266,16 +264,10 @@ class CentralizedEKF(Estimator):
         """Pose fixes update the joint state (one 3-row update per surfaced vehicle)."""
         B, N = self.B, self.N
         for n in range(N):
-            m = ev.mask[:, n]
-            if not m.any():
-                continue
-            H = np.zeros((B, 3, 3 * N))
-            H[:, :, 3 * n:3 * n + 3] = np.eye(3)
-            y = ev.z[:, n] - self.mean[:, n]
-            x_new, P_new, _ = joseph_update(self.mean.reshape(B, 3 * N), self.P, H, y, ev.R,
-                                            mask=m, angle_rows=(2,))
-            self.mean = x_new.reshape(B, N, 3)
-            self.P = P_new
+            if ev.mask[:, n].any():
+                x_new, self.P, _ = pose_fix(self.mean.reshape(B, 3 * N), self.P, ev.z[:, n],
+                                            ev.R, ev.mask[:, n], n, 3)
+                self.mean = x_new.reshape(B, N, 3)
         self._sync_cov()
         self._fix_since_tx |= ev.mask
 

@@ -26,7 +26,8 @@ from coopnav_kernels import batch_kernel
 from .models import as_batch, f64, wrap
 
 __all__ = ["symmetrize", "symmetrize_run", "joseph_update", "joseph_reference",
-           "range_measurement", "chi2_threshold", "nees", "UpdateResult"]
+           "range_measurement", "chi2_threshold", "nees", "UpdateResult", "block_diag",
+           "diag_blocks", "range_row", "pose_fix"]
 
 #: 0.99 quantiles of the chi-square distribution (dof 1..6), for innovation gating.
 _CHI2_99 = {1: 6.634896601021214, 2: 9.210340371976182, 3: 11.344866730144373,
@@ -242,6 +243,43 @@ def _joseph_kernel(x, P, H, y, R, mask, gate, angle, all_runs, x_out, P_out, app
                 for j in range(n):
                     P_out[b, i, j] += kr * K[j, r]
         symmetrize_run(P_out[b])
+
+
+def block_diag(blocks: np.ndarray) -> np.ndarray:
+    """The joint covariance (B, kN, kN) with the per-vehicle ``blocks`` (B, N, k, k) on its
+    diagonal and zeros elsewhere."""
+    B, N, k, _ = blocks.shape
+    P = np.zeros((B, k * N, k * N))
+    for n in range(N):
+        P[:, k * n:k * n + k, k * n:k * n + k] = blocks[:, n]
+    return P
+
+
+def diag_blocks(P: np.ndarray, k: int) -> np.ndarray:
+    """The per-vehicle diagonal blocks (B, N, k, k) of a joint covariance ``P`` (B, kN, kN)."""
+    B, N = P.shape[0], P.shape[1] // k
+    idx = np.arange(N)
+    return np.ascontiguousarray(np.moveaxis(P.reshape(B, N, k, N, k)[:, idx, :, idx, :], 0, 1))
+
+
+def range_row(s: np.ndarray, Ha: np.ndarray, Hb: np.ndarray, n: int, k: int) -> np.ndarray:
+    """The joint range Jacobian (B, 1, n) of a state with ``k`` rows per vehicle, pose first:
+    ``Ha`` on the CAUV's pose, ``Hb`` on FAUV ``s``'s."""
+    B = Ha.shape[0]
+    H = np.zeros((B, 1, n))
+    H[:, 0, :3] = Ha
+    H[np.arange(B)[:, None], 0, k * s[:, None] + np.arange(3)] += Hb
+    return H
+
+
+def pose_fix(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, mask: np.ndarray,
+             v: int, k: int) -> tuple[np.ndarray, np.ndarray, UpdateResult]:
+    """A GPS pose fix ``z`` (B, 3) of vehicle v's pose rows of a joint (x, P) with ``k`` rows
+    per vehicle, pose first, in the runs ``mask``: the updated (x, P, UpdateResult)."""
+    B, n = x.shape
+    H = np.zeros((B, 3, n))
+    H[:, :, k * v:k * v + 3] = np.eye(3)
+    return joseph_update(x, P, H, z - x[:, k * v:k * v + 3], R, mask=mask, angle_rows=(2,))
 
 
 _ANGLE_ROWS: dict[tuple, np.ndarray] = {}

@@ -140,21 +140,27 @@ def _half_ceil(x, half_pos):
 
 @njit(cache=True)
 def _encode_cov_kernel(P, half_pos, out, off):
-    """cov3: 3 float16 standard deviations rounded up, 3 int8 correlations rounded toward
-    zero (|rho| <= 0.99). Returns False if a standard deviation exceeds float16."""
-    sd = np.empty(3)
+    """cov3 (P (B, 3, 3)) or cov2 (P (B, 2, 2)): the float16 standard deviations rounded up,
+    then the int8 correlations (0, 1), (0, 2), (1, 2) rounded toward zero (|rho| <= 0.99:
+    a decoded cov2 is positive definite). Returns False if a standard deviation exceeds
+    float16."""
+    d = P.shape[1]
+    sd = np.empty(d)
     for b in range(P.shape[0]):
-        for i in range(3):
+        for i in range(d):
             sd[i] = math.sqrt(max(P[b, i, i], 0.0))
             if not sd[i] <= 65504.0:  # also NaN
                 return False
             h = _half_ceil(sd[i], half_pos)
             out[b, off + 2 * i] = h & 0xFF  # little-endian float16
             out[b, off + 2 * i + 1] = h >> 8
-        for q, (i, j) in enumerate(((0, 1), (0, 2), (1, 2))):
-            rho = P[b, i, j] / max(sd[i] * sd[j], 1e-300)
-            rho = min(max(rho, -0.99), 0.99)
-            out[b, off + 6 + q] = np.int64(rho * 127) & 0xFF  # toward zero
+        q = off + 2 * d
+        for i in range(d):
+            for j in range(i + 1, d):
+                rho = P[b, i, j] / max(sd[i] * sd[j], 1e-300)
+                rho = min(max(rho, -0.99), 0.99)
+                out[b, q] = np.int64(rho * 127) & 0xFF  # toward zero
+                q += 1
     return True
 
 
@@ -221,28 +227,8 @@ def _finish_cov(out: np.ndarray, sd: np.ndarray, need: np.ndarray, pos_qvar: flo
 
 
 @njit(cache=True)
-def _encode_cov2_kernel(P, half_pos, out, off):
-    """cov2: 2 float16 standard deviations rounded up, 1 int8 correlation rounded toward
-    zero (|rho| <= 0.99: the decoded matrix is positive definite). Returns False if a
-    standard deviation exceeds float16."""
-    sd = np.empty(2)
-    for b in range(P.shape[0]):
-        for i in range(2):
-            sd[i] = math.sqrt(max(P[b, i, i], 0.0))
-            if not sd[i] <= 65504.0:  # also NaN
-                return False
-            h = _half_ceil(sd[i], half_pos)
-            out[b, off + 2 * i] = h & 0xFF
-            out[b, off + 2 * i + 1] = h >> 8
-        rho = P[b, 0, 1] / max(sd[0] * sd[1], 1e-300)
-        rho = min(max(rho, -0.99), 0.99)
-        out[b, off + 4] = np.int64(rho * 127) & 0xFF
-    return True
-
-
-@njit(cache=True)
 def _decode_cov2_kernel(data, off, half, out):
-    """Inverse of :func:`_encode_cov2_kernel`."""
+    """Inverse of :func:`_encode_cov_kernel` for cov2."""
     for b in range(data.shape[0]):
         s0 = half[np.int64(data[b, off]) | (np.int64(data[b, off + 1]) << 8)]
         s1 = half[np.int64(data[b, off + 2]) | (np.int64(data[b, off + 3]) << 8)]
@@ -336,15 +322,12 @@ class MessageLayout:
                 raise ValueError(f"message field {fname!r} must be finite and within "
                                  f"+-{_INT24_MAX * POS_RES:g} m, got {bad!r}")
         for fname, kind, off in self._others:
-            if kind == "cov3":
-                if not _encode_cov_kernel(f64(msg[fname]), _HALF_POS, out, off):
-                    raise ValueError("message field of kind 'cov3' must have standard "
-                                     "deviations below 65504 (float16), got a larger or "
-                                     "non-finite value")
-            elif kind == "cov2":
-                if not _encode_cov2_kernel(f64(msg[fname]), _HALF_POS, out, off):
-                    raise ValueError("message field of kind 'cov2' must have standard "
-                                     "deviations below 65504 (float16), got a larger or "
+            if kind in ("cov3", "cov2"):
+                P, d = f64(msg[fname]), 3 if kind == "cov3" else 2
+                if P.shape != (B, d, d) or not _encode_cov_kernel(P, _HALF_POS, out, off):
+                    raise ValueError(f"message field {fname!r} of kind {kind!r} must be "
+                                     f"(B, {d}, {d}) with standard deviations below 65504 "
+                                     f"(float16), got shape {P.shape} or a larger or "
                                      "non-finite value")
             elif kind in ("f16", "f32"):
                 v = np.asarray(msg[fname])

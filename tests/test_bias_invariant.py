@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from estimator_helpers import random_range_geometry
 
 from coopnav_env import preset
 from coopnav_env.runner import run_monte_carlo
@@ -94,9 +95,7 @@ def test_invariant_range_jacobian_annihilates_the_team_motion():
     is orthogonal to it (the filter gains no information along it)."""
     rng = np.random.default_rng(3)
     B = 50
-    pa, pb = rng.normal(0, 30, (B, 2)), rng.normal(0, 30, (B, 2))
-    tha, thb = rng.uniform(-3, 3, B), rng.uniform(-3, 3, B)
-    la, lb = rng.normal(0, 1, (B, 2)), rng.normal(0, 1, (B, 2))
+    pa, tha, la, pb, thb, lb = random_range_geometry(rng, B, 30, 1)
     _, Ha, Hb = range_measurement(pa, tha, la, pb, thb, lb)
     x = np.column_stack([pa, tha, pb, thb])
     H = np.concatenate([Ha, Hb], axis=1)[:, None, :]

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 filterpy = pytest.importorskip("filterpy")
+from estimator_helpers import random_range_geometry  # noqa: E402
 from filterpy.kalman import ExtendedKalmanFilter  # noqa: E402
 
 from estimators.centralized_ekf import joint_propagate  # noqa: E402
@@ -178,9 +179,7 @@ def _range_with_body_levers(pa, tha, ba, pb, thb, bb):
 def test_range_jacobian_with_lever_arms_matches_finite_differences():
     rng = np.random.default_rng(5)
     B = 8
-    pa, pb = rng.normal(0, 20, (B, 2)), rng.normal(0, 20, (B, 2))
-    tha, thb = rng.uniform(-3, 3, B), rng.uniform(-3, 3, B)
-    ba, bb = rng.normal(0, 2, (B, 2)), rng.normal(0, 2, (B, 2))
+    pa, tha, ba, pb, thb, bb = random_range_geometry(rng, B, 20, 2)
     h, Ha, Hb = _range_with_body_levers(pa, tha, ba, pb, thb, bb)
     q = (pa - (rot(tha) @ ba[..., None])[..., 0]) - (pb - (rot(thb) @ bb[..., None])[..., 0])
     np.testing.assert_allclose(h, np.linalg.norm(q, axis=1), atol=1e-12)
