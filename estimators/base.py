@@ -27,20 +27,19 @@ first when the events come from elsewhere).
 from __future__ import annotations
 
 import copy
-import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from numba import njit
 
-from coopnav_kernels import batch_kernel
-
 from .components import RangeUpdater, WindowPredictor
 from .ekf import chi2_threshold, joseph_update, symmetrize
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
 from .models import OdometryBlock, as_q, f64, wrap
+from .track import Track
 from .validation import check_events, integer, noise_diagonal, number
 from .variants import range_updater, variant_name, window_predictor
 
@@ -58,9 +57,6 @@ POSE_COV_REPLY = MessageLayout("pose_cov_reply", (
 
 
 _EYE3 = np.eye(3)[None]
-_NO_JK = np.zeros((1, 0, 2), np.int64)
-_NO_K = np.zeros(0, np.int64)
-_NO_OK = np.ones((1, 0), bool)
 
 
 @njit(cache=True)
@@ -95,36 +91,26 @@ class FilterRuns:
     state: dict[str, Any]
 
 
-def _frozen_copy(v: Any) -> Any:
+def _map_arrays(v: Any, leaf: Callable[[np.ndarray], np.ndarray]) -> Any:
+    """``v`` with ``leaf`` applied to every array in it, through tuples, lists, dicts and
+    state holder objects (copied)."""
     if isinstance(v, np.ndarray):
-        c = v.copy()
-        c.setflags(write=False)
-        return c
+        return leaf(v)
     if isinstance(v, (tuple, list)):
-        return type(v)(_frozen_copy(x) for x in v)
+        return type(v)(_map_arrays(x, leaf) for x in v)
     if isinstance(v, dict):
-        return {k: _frozen_copy(x) for k, x in v.items()}
+        return {k: _map_arrays(x, leaf) for k, x in v.items()}
     if hasattr(v, "__dict__") and not isinstance(v, type):  # a state holder object
         c = copy.copy(v)
-        c.__dict__.update({k: _frozen_copy(x) for k, x in vars(v).items()})
+        c.__dict__.update({k: _map_arrays(x, leaf) for k, x in vars(v).items()})
         return c
     return v
 
 
-def _pick_runs(v: Any, runs: np.ndarray, B: int) -> Any:
-    """``v`` with its per-run arrays (leading dimension ``B``) taken at ``runs``; writable
-    copies throughout."""
-    if isinstance(v, np.ndarray):
-        return v[runs] if v.ndim and v.shape[0] == B else v.copy()
-    if isinstance(v, (tuple, list)):
-        return type(v)(_pick_runs(x, runs, B) for x in v)
-    if isinstance(v, dict):
-        return {k: _pick_runs(x, runs, B) for k, x in v.items()}
-    if hasattr(v, "__dict__") and not isinstance(v, type):
-        c = copy.copy(v)
-        c.__dict__.update({k: _pick_runs(x, runs, B) for k, x in vars(v).items()})
-        return c
-    return v
+def _frozen(a: np.ndarray) -> np.ndarray:
+    c = a.copy()
+    c.setflags(write=False)
+    return c
 
 
 class Estimator:
@@ -278,7 +264,7 @@ class Estimator:
         """
         if self.mean is None:
             raise ValueError(f"{self.name}: call reset(mean0, cov0) before save_runs()")
-        state = {name: _frozen_copy(v) for name, v in vars(self).items()
+        state = {name: _map_arrays(v, _frozen) for name, v in vars(self).items()
                  if name not in self._settings and name not in _NOT_STATE}
         return FilterRuns(kind=type(self), name=self.name, N=self.N, B=self.B, state=state)
 
@@ -299,8 +285,11 @@ class Estimator:
         if runs.ndim != 1 or (runs.size and not 0 <= runs.min() <= runs.max() < src.B):
             raise ValueError(f"load_runs: runs must be indices in [0, {src.B}), got {runs!r}")
         self._record_settings()
+        def pick(a: np.ndarray) -> np.ndarray:  # per-run arrays at ``runs``; writable copies
+            return a[runs] if a.ndim and a.shape[0] == src.B else a.copy()
+
         for name, v in src.state.items():
-            setattr(self, name, _pick_runs(v, runs, src.B))
+            setattr(self, name, _map_arrays(v, pick))
         self.B = len(runs)
         self._b = np.arange(self.B)
         self.odo = None
@@ -515,10 +504,9 @@ class Estimator:
                 if "flags" in have:
                     full_msg["flags"] = np.zeros(self.B, np.int64)
                 msg = self.downlink.roundtrip({k: full_msg[k] for k in have})
-                if "x" in have:
-                    mean_tx[:, 0] = msg["x"]
-                if "y" in have:
-                    mean_tx[:, 1] = msg["y"]
+                for i, f in enumerate(("x", "y")):
+                    if f in have:
+                        mean_tx[:, i] = msg[f]
                 if "theta" in have:
                     mean_tx[:, 2] += wrap(msg["theta"] - mean_tx[:, 2])
                 if "cov" in have:
@@ -558,173 +546,6 @@ class Estimator:
         if np.any(w < -1e-9 * np.maximum(1.0, np.abs(w).max())):
             raise FloatingPointError(f"{self.name}: covariance not positive semi-definite "
                                      f"(min eigenvalue {w.min():.3g})")
-
-
-class Track:
-    """An estimator's means over one block, kept as dead-reckoning segments.
-
-    Between events every belief is its pose at the window start carried along
-    the block's raw odometry chain, so a window is stored as (j, k, start
-    poses) and posteriors at event sub-steps as marks; j and k are ints, or (B,)
-    arrays for windows of their own in each run (:meth:`Estimator.advance` with
-    ``runs``). ``array`` materializes
-    the means at sub-steps 1 .. T (B, T, N, 3) on first use.
-    :meth:`position_error` computes the eq. 7 errors against given true
-    positions in one pass over the segments, without materializing the means.
-    """
-
-    __slots__ = ("odo", "segments", "marks", "mark_ok", "_array", "_jk", "_per_run")
-
-    def __init__(self, odo: OdometryBlock):
-        self.odo = odo
-        self.segments: list[tuple] = []
-        self.marks: dict[int, np.ndarray] = {}
-        #: runs each mark applies to ((B,) bool), None: every run
-        self.mark_ok: dict[int, np.ndarray | None] = {}
-        self._array: np.ndarray | None = None
-        self._jk: list[tuple[int, int]] = []
-        self._per_run = False
-
-    def add(self, j, k, start: np.ndarray) -> None:
-        self.segments.append((j, k, start))
-        if isinstance(j, np.ndarray) or isinstance(k, np.ndarray):
-            self._per_run = True
-        self._jk.append((j, k))
-
-    def _bounds(self) -> np.ndarray:
-        """Segment bounds (1, S, 2), or (B, S, 2) when some segment has per-run bounds."""
-        if not self._per_run:
-            return np.array(self._jk, np.int64)[None]
-        B = self.odo.B
-        out = np.empty((B, len(self._jk), 2), np.int64)
-        for i, (j, k) in enumerate(self._jk):
-            out[:, i, 0] = j
-            out[:, i, 1] = k
-        return out
-
-    def mark(self, k: int, mean: np.ndarray, ok: np.ndarray | None = None) -> None:
-        """The posterior means at sub-step k, in the runs ``ok`` (B,) (default: all)."""
-        if ok is not None and ok.all():
-            ok = None
-        prev = self.marks.get(k)
-        if ok is not None and prev is not None:  # merge with an earlier mark at k
-            old_ok = self.mark_ok[k]
-            mean = np.where(ok[:, None, None], mean, prev)
-            ok = None if old_ok is None else ok | old_ok
-            if ok is not None and ok.all():
-                ok = None
-        self.marks[k] = mean.copy()
-        self.mark_ok[k] = None if ok is None else ok.copy()
-
-    @property
-    def array(self) -> np.ndarray:
-        if self._array is None:
-            odo = self.odo
-            out = np.empty((odo.B, odo.T, odo.N, 3))
-            for j, k, start in self.segments:
-                if isinstance(j, np.ndarray) or isinstance(k, np.ndarray):
-                    jb = np.broadcast_to(j, (odo.B,))
-                    kb = np.broadcast_to(k, (odo.B,))
-                    for jj, kk in set(zip(jb.tolist(), kb.tolist())):
-                        if kk > jj:
-                            sel = (jb == jj) & (kb == kk)
-                            out[sel, jj:kk] = odo.mean_traj(start, jj, kk)[sel]
-                else:
-                    out[:, j:k] = odo.mean_traj(start, j, k)
-            for k, m in self.marks.items():
-                ok = self.mark_ok[k]
-                if ok is None:
-                    out[:, k - 1] = m
-                else:
-                    out[ok, k - 1] = m[ok]
-            self._array = out
-        return self._array
-
-    def position_error(self, truth_c: np.ndarray, sum_over_time: bool = False) -> np.ndarray:
-        r"""Euclidean x-y errors (B, N, T) at sub-steps 1 .. T (time innermost).
-
-        ``truth_c`` (B, N, T) complex: true positions x + i y at sub-steps 1 .. T
-        (metrics only; the estimator never sees them). Inside a segment started
-        at sub-step j from ``start``, the estimate at t is
-        :math:`\hat p_t = \hat p_j + R(\alpha)(P_t - P_j)` (as :meth:`OdometryBlock.mean_traj`,
-        headings never materialized); marks replace the samples at their sub-steps.
-        With ``sum_over_time`` the (B, N) sums over the block instead (the eq. 7
-        numerator), without the (B, N, T) array.
-        """
-        odo = self.odo
-        B, N, T = odo.B, odo.N, odo.T
-        truth_c = np.ascontiguousarray(truth_c, dtype=np.complex128)
-        if truth_c.shape != (B, N, T):
-            raise ValueError(f"truth_c must have shape {(B, N, T)}, got {truth_c.shape}")
-        # segment starts and marks with the batch axis first: (B, S, N, 3), (B, K, N, 3)
-        if self.segments:
-            jk = self._bounds()
-            starts = np.stack([s for _, _, s in self.segments], axis=1)
-        else:
-            jk = _NO_JK
-            starts = np.zeros((B, 0, N, 3))
-        if self.marks:
-            mk = np.array(list(self.marks), np.int64)
-            mv = np.stack(list(self.marks.values()), axis=1)
-            oks = list(self.mark_ok.values())
-            if all(o is None for o in oks):
-                mok = np.ones((1, len(oks)), bool)
-            else:
-                mok = np.stack([np.ones(B, bool) if o is None else o for o in oks], axis=1)
-        else:
-            mk = _NO_K
-            mv = np.zeros((B, 0, N, 3))
-            mok = _NO_OK
-        out = np.empty((B, N, 1 if sum_over_time else T))
-        _track_error_kernel(odo.raw, jk, f64(starts), mk, f64(mv), mok, truth_c,
-                            bool(sum_over_time), out)
-        return out[:, :, 0] if sum_over_time else out
-
-
-@batch_kernel("bab-bab-b", work="8 * truth_c.size")
-@njit(cache=True, nogil=True)
-def _track_error_kernel(raw, jk, starts, mark_k, marks, mark_ok, truth_c, sum_over_time, out):
-    """|p_true - p_hat| at sub-steps 1 .. T of each (run, vehicle); see Track.position_error.
-
-    ``jk`` (1 or B, S, 2): the segments' bounds, shared by every run or per run;
-    ``mark_ok`` (1 or B, K): the runs each mark applies to."""
-    B, _, N, _ = raw.shape
-    T = truth_c.shape[2]
-    err = np.empty(T)
-    per_run = jk.shape[0] > 1
-    ok_per_run = mark_ok.shape[0] > 1
-    for b in range(B):
-        r = b if per_run else 0
-        for v in range(N):
-            for s in range(jk.shape[1]):
-                j, k = jk[r, s, 0], jk[r, s, 1]
-                mx, my = starts[b, s, v, 0], starts[b, s, v, 1]
-                a = starts[b, s, v, 2] - raw[b, j, v, 2]
-                c, sn = math.cos(a), math.sin(a)
-                pjx, pjy = raw[b, j, v, 0], raw[b, j, v, 1]
-                for i in range(j + 1, k + 1):
-                    dpx = raw[b, i, v, 0] - pjx
-                    dpy = raw[b, i, v, 1] - pjy
-                    tc = truth_c[b, v, i - 1]
-                    ex = tc.real - (mx + (c * dpx - sn * dpy))
-                    ey = tc.imag - (my + (sn * dpx + c * dpy))
-                    err[i - 1] = math.sqrt(ex * ex + ey * ey)
-            for q in range(mark_k.shape[0]):
-                if not mark_ok[b if ok_per_run else 0, q]:
-                    continue
-                i = mark_k[q]
-                tc = truth_c[b, v, i - 1]
-                ex = tc.real - marks[b, q, v, 0]
-                ey = tc.imag - marks[b, q, v, 1]
-                err[i - 1] = math.sqrt(ex * ex + ey * ey)
-            if sum_over_time:
-                acc = 0.0
-                for i in range(T):
-                    acc += err[i]
-                out[b, v, 0] = acc
-            else:
-                for i in range(T):
-                    out[b, v, i] = err[i]
 
 
 def drive_block(est: Estimator, odo: OdometryBlock, events,

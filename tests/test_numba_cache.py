@@ -171,6 +171,6 @@ def test_the_warming_process_caches_the_kernels_of_its_estimators(tmp_path):
     subprocess.run([sys.executable, "-m", "coopnav_env.warm", "prediction"], env=env,
                    cwd=tmp_path, check=True)
     cache = tmp_path / "coopnav" / "numba"
-    for kernel in ("window_kernels.window_kernel", "base._track_error_kernel", "ekf._nees_kernel"):
+    for kernel in ("window_kernels.window_kernel", "track._track_error_kernel", "ekf._nees_kernel"):
         assert list(cache.glob(f"estimators_*/{kernel}-*.nbi")), kernel
     assert list(cache.glob("coopnav_env_*/world.*.nbi"))  # the world's kernels too
