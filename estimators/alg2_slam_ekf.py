@@ -118,7 +118,7 @@ from coopnav_kernels import batch_kernel
 from .base import POSE_COV_REPLY, Estimator
 from .centralized_ekf import joint_propagate_run
 from .centralized_fej import propagate_nullspace, team_nullspace
-from .ekf import block_diag, joseph_update, pose_fix, range_measurement
+from .ekf import block_diag, pose_fix, range_measurement
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
 from .models import f64, rot, wrap, wrap1
@@ -495,12 +495,6 @@ class Alg2SlamEKF(Estimator):
         _commit_cauv_kernel(ok, self.x, self.P, self.mean, self.cov, self.anchor, self.rekf_P,
                             self.rekf_d)
 
-    def _sekf_update(self, x_p: np.ndarray, P_p: np.ndarray, H: np.ndarray, y: np.ndarray,
-                     R: np.ndarray, valid: np.ndarray):
-        """Hook: the SEKF range update of step iv) (default: the Joseph-form EKF update,
-        gated); returns ``(x, P, UpdateResult)`` as :func:`~estimators.ekf.joseph_update`."""
-        return joseph_update(x_p, P_p, H, y, R, mask=valid, gate=self.gate)
-
     def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
         """Algorithm 2, step 2a (i-vi) in every run with a valid range."""
         B, N = self.B, self.N
@@ -516,7 +510,7 @@ class Alg2SlamEKF(Estimator):
         _range_row_kernel(Ha, Hb, s, H)
         corr, R = self.ranges.terms(ev, P_p, s, h, Ha)
         y = (ev.z - h if corr is None else ev.z - h - corr)[:, None]
-        x_new, P_new, res = self._sekf_update(x_p, P_p, H, y, R, valid)
+        x_new, P_new, res = self._joint_update(x_p, P_p, H, y, R, valid)
         ok = res.applied
         self.rejected += valid & ~ok
         self.updates += ok

@@ -310,7 +310,7 @@ class Estimator:
     # ------------------------------------------------------------------ prediction
     def begin_block(self, odo: OdometryBlock) -> None:
         """Start a block of odometry (B, T, N): sub-steps 0 .. T, from sub-step 0."""
-        self._check_block(odo)
+        self.check_block(odo)
         self.odo = odo
         self.k = 0
         self._lag = None
@@ -318,10 +318,10 @@ class Estimator:
         if self.record_cov:
             self.cov_traj = np.empty((self.B, odo.T, self.N, 3, 3))
 
-    def _check_block(self, odo: OdometryBlock) -> None:
+    def check_block(self, odo: OdometryBlock) -> None:
         """``ValueError`` unless ``odo`` is a finite block of this estimator's (B, N, dt)."""
         if self.mean is None:
-            raise ValueError(f"{self.name}: call reset(mean0, cov0) before begin_block")
+            raise ValueError(f"{self.name}: call reset(mean0, cov0) before a block of odometry")
         if not isinstance(odo, OdometryBlock):
             raise ValueError(f"odometry must be an OdometryBlock, got {type(odo).__name__}")
         if odo.N != self.N or odo.B != self.B:
@@ -457,6 +457,12 @@ class Estimator:
         """The range update in the runs ``valid`` (B,) bool, at least one (default: ignore
         ranges, prediction only)."""
 
+    def _joint_update(self, x, P, H, y, R, valid):
+        """Hook of the joint filters' range update of (x, P) in the runs ``valid`` (default:
+        the Joseph-form EKF update, gated; the invariant variants replace it); returns
+        ``(x, P, UpdateResult)`` as :func:`~estimators.ekf.joseph_update`."""
+        return joseph_update(x, P, H, y, R, mask=valid, gate=self.gate)
+
     # ------------------------------------------------------------------ helpers for subclasses
     def cauv_lever(self, ev: RangeEvent) -> np.ndarray:
         """World-frame lever arm (B, 2) from the CAUV's reception instant to now."""
@@ -565,15 +571,12 @@ def drive_block(est: Estimator, odo: OdometryBlock, events,
     pass the events of :meth:`coopnav_env.world.World.step_slot`, valid by
     construction); the block itself is still checked.
     """
-    if est.mean is None:
-        raise ValueError(f"{est.name}: call reset(mean0, cov0) before drive_block")
-    if not isinstance(odo, OdometryBlock):
-        raise ValueError(f"odometry must be an OdometryBlock, got {type(odo).__name__}")
+    est.check_block(odo)  # before the events, and again when the block begins
     if not isinstance(events, (list, tuple)):
         events = list(events)
     if not trusted:
         check_events(events, est.B, est.N, odo.T, est.dt)
-    est.begin_block(odo)  # checks the block itself before it changes anything
+    est.begin_block(odo)
     pending: dict[str, np.ndarray] | None = None
     for ev in events:
         if isinstance(ev, TxEvent) and not est.uses_tx_state:

@@ -269,10 +269,6 @@ class BiasAugmented(Estimator):
         correction of a lever arm from the raw odometry chain."""
         return 1.0 / (1.0 + self.xb[self._b, v, 3])
 
-    def _update(self, x, P, H, y, R, mask):
-        """The joint update (a hook: the invariant variants replace it)."""
-        return joseph_update(x, P, H, y, R, mask=mask, gate=self.gate)
-
     def _joint_range(self, x, P, poses, ev: RangeEvent, lever0, lever_s, valid):
         """The range update of the joint (x, P) (B, 5N), ranged at ``poses`` (B, N, >= 3) with
         lever arms ``lever0`` (CAUV) and ``lever_s`` (FAUV ``ev.sender``, or None), counted in
@@ -280,8 +276,9 @@ class BiasAugmented(Estimator):
         s = ev.sender
         p0, ps = poses[:, 0], poses[self._b, s]
         h, Ha, Hb = range_measurement(p0[:, :2], p0[:, 2], lever0, ps[:, :2], ps[:, 2], lever_s)
-        x_new, P_new, res = self._update(x, P, range_row(s, Ha, Hb, 5 * self.N, 5),
-                                         (ev.z - h)[:, None], np.array([[ev.r_var]]), valid)
+        x_new, P_new, res = self._joint_update(x, P, range_row(s, Ha, Hb, 5 * self.N, 5),
+                                               (ev.z - h)[:, None], np.array([[ev.r_var]]),
+                                               valid)
         self.rejected += valid & ~res.applied
         self.updates += res.applied
         return x_new, P_new, res.applied

@@ -54,7 +54,6 @@ from .centralized_fej import propagate_nullspace, team_nullspace
 from .ekf import (
     block_diag,
     diag_blocks,
-    joseph_update,
     pose_fix,
     range_measurement,
     range_row,
@@ -253,12 +252,6 @@ class CentralizedEKF(Estimator):
         self.P = P_new
         self._sync_cov()
         return H, res.applied
-
-    def _joint_update(self, x: np.ndarray, P: np.ndarray, H: np.ndarray, y: np.ndarray,
-                      R: np.ndarray, valid: np.ndarray):
-        """Hook: the joint range update (default: the Joseph-form EKF update, gated); returns
-        ``(x, P, UpdateResult)`` as :func:`~estimators.ekf.joseph_update`."""
-        return joseph_update(x, P, H, y, R, mask=valid, gate=self.gate)
 
     def on_gps(self, ev: GpsEvent) -> None:
         """Pose fixes update the joint state (one 3-row update per surfaced vehicle)."""

@@ -167,11 +167,7 @@ def _joseph_kernel(x, P, H, y, R, mask, gate, angle, all_runs, x_out, P_out, app
                 for j in range(n):
                     acc += Hb[r, j] * PHt[j, c]
                 S[r, c] = acc + Rb[r, c]
-        for r in range(m):
-            for c in range(r + 1, m):
-                s = 0.5 * (S[r, c] + S[c, r])
-                S[r, c] = s
-                S[c, r] = s
+        symmetrize_run(S)
         _invert_small(S, Sinv, work)
         q = 0.0
         for r in range(m):

@@ -197,8 +197,8 @@ class Alg2Invariant(Alg2SlamEKF):
     name = "alg2_inv"
     choices = ("window", "ranges")
 
-    def _sekf_update(self, x_p, P_p, H, y, R, valid):
-        return invariant_update(x_p, P_p, H, y, R, valid, self.gate, 3)
+    def _joint_update(self, x, P, H, y, R, valid):
+        return invariant_update(x, P, H, y, R, valid, self.gate, 3)
 
 
 class CentralizedBiasInvariant(CentralizedBias):
@@ -206,8 +206,8 @@ class CentralizedBiasInvariant(CentralizedBias):
 
     name = "cekf_bias_inv"
 
-    def _update(self, x, P, H, y, R, mask):
-        return invariant_update(x, P, H, y, R, mask, self.gate, 5)
+    def _joint_update(self, x, P, H, y, R, valid):
+        return invariant_update(x, P, H, y, R, valid, self.gate, 5)
 
 
 class Alg2BiasInvariant(Alg2Bias):
@@ -215,8 +215,8 @@ class Alg2BiasInvariant(Alg2Bias):
 
     name = "alg2_bias_inv"
 
-    def _update(self, x, P, H, y, R, mask):
-        return invariant_update(x, P, H, y, R, mask, self.gate, 5)
+    def _joint_update(self, x, P, H, y, R, valid):
+        return invariant_update(x, P, H, y, R, valid, self.gate, 5)
 
 
 ESTIMATORS = {"cekf_inv": CentralizedInvariant, "alg2_inv": Alg2Invariant,
