@@ -144,10 +144,6 @@ class OdometryBlock:
             raise ValueError(f"window must satisfy 0 <= j <= k <= T={self.T}, got j={j}, k={k}")
 
     # ------------------------------------------------------------------
-    def alpha(self, heading: np.ndarray, j: int) -> np.ndarray:
-        """Rotation between a filter's frame and the raw chain at sub-step j."""
-        return heading - self.theta[:, j]
-
     def advance_mean(self, mean: np.ndarray, j: int, k: int) -> tuple[np.ndarray, np.ndarray]:
         r"""Carry poses ``mean`` (B, N, 3) at sub-step j to sub-step k.
 
