@@ -37,18 +37,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import POSE_COV_REPLY, POSE_COV_UPLINK, Estimator
+from .base import POSE_COV_REPLY, POSE_COV_UPLINK, Estimator, message_pose
 from .ekf import joseph_update, range_measurement, symmetrize
 from .events import RangeEvent
 from .models import wrap
 
 __all__ = ["Alg1AugmentedEKF", "message_pose"]
-
-
-def message_pose(msg: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """The decoded uplink pose (B, 3) and covariance (B, 3, 3) of a pose/cov message."""
-    pose = np.stack([msg["x"], msg["y"], msg["theta"]], -1)
-    return pose, np.asarray(msg["cov"], float)
 
 
 class Alg1AugmentedEKF(Estimator):

@@ -43,7 +43,8 @@ from .track import Track
 from .validation import check_events, integer, noise_diagonal, number
 from .variants import range_updater, variant_name, window_predictor
 
-__all__ = ["Estimator", "FilterRuns", "Track", "drive_block", "POSE_COV_UPLINK", "POSE_COV_REPLY"]
+__all__ = ["Estimator", "FilterRuns", "Track", "drive_block", "POSE_COV_UPLINK", "POSE_COV_REPLY",
+           "message_pose"]
 
 #: A FAUV's pose and its covariance: what Alg1 and CI send (20 bytes).
 POSE_COV_UPLINK = MessageLayout("pose_cov", (
@@ -54,6 +55,12 @@ POSE_COV_UPLINK = MessageLayout("pose_cov", (
 POSE_COV_REPLY = MessageLayout("pose_cov_reply", (
     ("id", "id"), ("x", "pos"), ("y", "pos"), ("theta", "angle"), ("cov", "cov3"),
 ))
+
+
+def message_pose(msg: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The decoded uplink pose (B, 3) and covariance (B, 3, 3) of a pose/cov message."""
+    pose = np.stack([msg["x"], msg["y"], msg["theta"]], -1)
+    return pose, np.asarray(msg["cov"], float)
 
 
 _EYE3 = np.eye(3)[None]

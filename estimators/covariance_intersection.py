@@ -56,7 +56,7 @@ from typing import Any
 
 import numpy as np
 
-from .base import POSE_COV_REPLY, POSE_COV_UPLINK, Estimator
+from .base import POSE_COV_REPLY, POSE_COV_UPLINK, Estimator, message_pose
 from .ekf import joseph_update, range_measurement
 from .events import RangeEvent
 from .models import wrap
@@ -152,9 +152,7 @@ class CovarianceIntersection(Estimator):
         self.omega_fauv = np.ones(self.B)
 
     def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
-        msg = ev.message
-        xb = np.stack([msg["x"], msg["y"], msg["theta"]], -1)
-        Pb = np.asarray(msg["cov"], float)
+        xb, Pb = message_pose(ev.message)
         xa = self.mean[:, 0].copy()
         Pa = self.cov[:, 0].copy()
         lever = self.cauv_lever(ev)

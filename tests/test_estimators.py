@@ -501,3 +501,32 @@ def test_cekf_reports_the_bandwidth_it_would_need():
     est.reset(mean, cov)
     drive_block(est, still(1, 4, 50), [])
     assert est.bytes_sent[0] == 50 * 3 * 6  # 5 s at 180 bytes/s
+
+
+def test_the_old_estimator_import_paths_lead_to_the_new_homes():
+    """Scripts, docs and saved configs name these paths: each is the object of its one home
+    (a re-export, not a copy)."""
+    import importlib
+
+    homes = {
+        "estimators.models": {"OdometryBlock": "odometry", "as_q": "odometry",
+                              "ALL_VEHICLES": "odometry", "wrap": "motion", "wrap1": "motion",
+                              "rot": "motion", "integrate": "motion", "apply_phi": "motion",
+                              "integrate_vehicle": "motion", "first_outside": "motion",
+                              "f64": "motion", "as_batch": "motion"},
+        "estimators.bias_augmented": {"BiasAugmented": "bias_filter",
+                                      "PredictionBias": "bias_filter",
+                                      "DEFAULT_BIAS_STD": "bias_filter",
+                                      "DEFAULT_BIAS_RW": "bias_filter",
+                                      "CentralizedBias": "bias_centralized",
+                                      "Alg2Bias": "bias_alg2", "ALG2_BIAS_UPLINK": "bias_alg2",
+                                      "ALG2_BIAS_REPLY": "bias_alg2"},
+        "estimators.base": {"Track": "track"},
+        "estimators.alg1_augmented_ekf": {"message_pose": "base"},
+    }
+    for old, names in homes.items():
+        mod = importlib.import_module(old)
+        assert set(names) <= set(mod.__all__), old
+        for name, home in names.items():
+            assert getattr(mod, name) is getattr(importlib.import_module(f"estimators.{home}"),
+                                                 name), (old, name)
