@@ -66,7 +66,6 @@ ALG2_BIAS_REPLY = MessageLayout("alg2_bias_reply", (
 ))
 
 
-
 @njit(cache=True)
 def joint_phi_run(P, Phi, Q, move, out):
     """out = Phi P Phi^T + blkdiag(Q) for one run: ``Phi`` (N, 5, 5) and ``Q`` (N, 5, 5) the
