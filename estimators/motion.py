@@ -25,6 +25,8 @@ import math
 import numpy as np
 from numba import njit
 
+import coopnav_kernels  # noqa: F401 - sets numba's cache folder before any kernel here
+
 __all__ = ["rot", "wrap", "wrap1", "integrate", "integrate_vehicle", "apply_phi", "phi_entry",
            "f64", "as_batch", "first_outside"]
 
