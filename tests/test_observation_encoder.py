@@ -45,6 +45,36 @@ def test_observations_and_masks_are_bit_identical_to_the_recorded_ones(task):
     assert _rollout_hash(task) == RECORDED[task]
 
 
+#: the v0 env and every v1 task, with truth infos: observations, rewards and every info key,
+#: recorded on the tree before the single env's step was made faster
+RECORDED_STEPS = {
+    None: "2c6ab043ac4002a34e90",
+    "coopnav/DeepSurfacing-v1": "ad7a08f5c9cf5ebfc116",
+    "coopnav/Heterogeneous-v1": "4798d653eabba6eb46be",
+    "coopnav/LargeTeam-v1": "8d5f4d89d762ec44525e",
+    "coopnav/LongCycle-v1": "885f2c323a7fc7939e78",
+    "coopnav/Paper-v1": "2e0761a97ef4cfda9300",
+    "coopnav/Spread-v1": "94dacb4d35561a3a7455",
+}
+
+
+@pytest.mark.parametrize("task", list(RECORDED_STEPS), ids=lambda t: str(t))
+def test_observations_rewards_and_infos_are_bit_identical_to_the_recorded_ones(task):
+    env = parallel_env(task=task, truth_infos=True) if task else parallel_env()
+    env.reset(seed=3)
+    rng = np.random.default_rng(8)
+    h = hashlib.sha256(env.state().tobytes())
+    for _ in range(30):
+        a = {"cauv": int(rng.integers(0, env.n_fauvs + 1))}
+        a.update({f"fauv_{i}": int(rng.integers(0, 2)) for i in range(1, env.n_fauvs + 1)})
+        _, rewards, _, _, infos = env.step(a)
+        h.update(env.state().tobytes())
+        h.update(np.array([rewards[ag] for ag in env.possible_agents]).tobytes())
+        for ag in env.possible_agents:
+            h.update(repr(sorted((k, v.tobytes() if isinstance(v, np.ndarray) else v)
+                                 for k, v in infos[ag].items())).encode())
+    assert h.hexdigest()[:20] == RECORDED_STEPS[task]
+
 def _state(spec: ObservationSpec, B: int, rng: np.random.Generator) -> ObservationState:
     N, n = spec.n + 1, spec.n
     return ObservationState(
@@ -83,6 +113,63 @@ def test_encode_is_pure_and_fills_every_column(version):
     np.testing.assert_array_equal(st.obs, first)
     cov[2, 1, 2, 2] = np.inf
     assert not spec.encode(st, cov, mean, lambda d: np.exp(-d / 800.0))
+
+
+def _encode_v1_reference(spec: ObservationSpec, st: ObservationState, cov, mean, delivery):
+    """The v1 features written with numpy, one feature at a time (the encoder's reference)."""
+    B, N = st.t_fix.shape
+    pxx, pyy = np.maximum(cov[..., 0, 0], 0.0), np.maximum(cov[..., 1, 1], 0.0)
+    pth = np.maximum(cov[..., 2, 2], 0.0)
+    sx, sy = np.sqrt(pxx), np.sqrt(pyy)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho = np.where(sx * sy > 0, cov[..., 0, 1] / np.maximum(sx * sy, 1e-300), 0.0)
+    t = st.t
+    own = {"position_std": np.sqrt(pxx + pyy), "cov_sx": sx, "cov_sy": sy, "cov_rho": rho,
+           "heading_std": np.sqrt(pth), "time_since_fix": t - st.t_fix,
+           "time_since_range": t - st.t_range, "surfaced": st.surfaced.astype(float),
+           "in_transit": st.transit.astype(float)}
+    rel = st.report_pos - mean[:, None, 0, :2]
+    table = {"position_std": st.table_std, "report_sx": st.report_shape[..., 0],
+             "report_sy": st.report_shape[..., 1], "report_rho": st.report_shape[..., 2],
+             "time_since_contact": t - st.t_range[:, 1:], "last_range": st.last_range,
+             "rel_x": rel[..., 0], "rel_y": rel[..., 1],
+             "p_deliver": delivery(np.hypot(rel[..., 0], rel[..., 1]))}
+    out = np.empty((B, spec.dim), np.float32)
+    for cols, val, physical in [(spec.own_cols(k, "all"), v, True) for k, v in own.items()] + [
+            (spec.own_cols("time_remaining", "all"), np.full((B, N), st.time_left), False),
+            (spec.own_cols("budget_remaining", "all"),
+             np.broadcast_to(st.budget_left[:, None], (B, N)), False)] + [
+            (spec.table_cols(k), v, True) for k, v in table.items()]:
+        if physical:
+            val = (val - spec._offset[cols]) / spec._scale[cols]
+        out[:, cols] = np.clip(val, spec.low[cols], spec.high[cols])
+    return out
+
+
+@pytest.mark.parametrize("B", [1, 3, 40])
+def test_the_v1_encoder_equals_its_numpy_reference_bit_for_bit(B):
+    """Random states with the edge values (zeros, negative zeros, variances below zero,
+    values beyond the clipping bounds, rho at a zero std): the same float32 bits."""
+    rng = np.random.default_rng(B)
+    spec = make_spec("v1", 3, 120, 600.0, 125.0, pos_scale=5.0, time_scale=50.0,
+                     range_scale=300.0)
+    N = 4
+    st = _state(spec, B, rng)
+    mean, cov = _beliefs(B, N, rng)
+    edges = [lambda b: cov[b].__imul__(1e4),  # beyond the clipping bound
+             lambda b: cov[b, :, 0, 0].fill(-0.0), lambda b: cov[b, :, 1, 1].fill(-1e-12),
+             lambda b: cov[b, :, :2, :2].fill(0.0), lambda b: cov[b, :, 0, 1].fill(-0.0),
+             lambda b: st.t_fix[b].fill(st.t), lambda b: st.report_shape[b].fill(-0.0),
+             lambda b: st.table_std[b].fill(-0.0), lambda b: st.last_range[b].fill(0.0),
+             lambda b: st.report_pos[b].__setitem__(slice(None), mean[b, 0, :2])]
+    for j, edge in enumerate(edges):
+        for b in range(B):
+            if rng.random() < 0.3 or B == 1 and j % 3 == 0:
+                edge(b)
+    delivery = lambda d: 0.9 / (1.0 + np.exp((d - 800.0) / 120.0))  # noqa: E731
+    assert spec.encode(st, cov, mean, delivery)
+    want = _encode_v1_reference(spec, st, cov, mean, delivery)
+    np.testing.assert_array_equal(st.obs.view(np.int32), want.view(np.int32))
 
 
 def test_the_v0_encoder_takes_its_scales_and_columns_from_the_spec():
