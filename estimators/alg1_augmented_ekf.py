@@ -37,18 +37,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import POSE_COV_REPLY, POSE_COV_UPLINK, Estimator
+from .base import POSE_COV_REPLY, POSE_COV_UPLINK, Estimator, message_pose
 from .ekf import joseph_update, range_measurement, symmetrize
 from .events import RangeEvent
 from .models import wrap
 
 __all__ = ["Alg1AugmentedEKF", "message_pose"]
-
-
-def message_pose(msg: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """The decoded uplink pose (B, 3) and covariance (B, 3, 3) of a pose/cov message."""
-    pose = np.stack([msg["x"], msg["y"], msg["theta"]], -1)
-    return pose, np.asarray(msg["cov"], float)
 
 
 class Alg1AugmentedEKF(Estimator):
@@ -64,11 +58,8 @@ class Alg1AugmentedEKF(Estimator):
     downlink = POSE_COV_REPLY
     choices = ("window", "ranges")
 
-    def on_range(self, ev: RangeEvent) -> None:
+    def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
         """Algorithm 1, steps 2a i-iii, for every run with a valid range."""
-        valid = np.asarray(ev.valid, bool)
-        if not valid.any():
-            return
         msg = ev.message
         B = self.B
         f_pose, f_cov = message_pose(msg)

@@ -51,7 +51,14 @@ from numba import njit
 
 from .base import Estimator
 from .centralized_fej import propagate_nullspace, team_nullspace
-from .ekf import joseph_update, range_measurement
+from .ekf import (
+    block_diag,
+    diag_blocks,
+    pose_fix,
+    range_measurement,
+    range_row,
+    symmetrize_run,
+)
 from .events import GpsEvent, RangeEvent
 from .models import f64
 
@@ -91,11 +98,7 @@ def joint_propagate_run(P, d, S, move, out):
             for r in range(3):
                 for c in range(3):
                     out[3 * i + r, 3 * i + c] += S[i, r, c]
-    for r in range(n3):
-        for c in range(r + 1, n3):
-            v = 0.5 * (out[r, c] + out[c, r])
-            out[r, c] = v
-            out[c, r] = v
+    symmetrize_run(out)
 
 
 @njit(cache=True)
@@ -174,10 +177,7 @@ class CentralizedEKF(Estimator):
         return ODOMETRY_BYTES_PER_STEP * (self.N - 1) / self.dt
 
     def _reset_extra(self) -> None:
-        N = self.N
-        self.P = np.zeros((self.B, 3 * N, 3 * N))
-        for n in range(N):
-            self.P[:, 3 * n:3 * n + 3, 3 * n:3 * n + 3] = self.cov[:, n]
+        self.P = block_diag(self.cov)
         if self.fej or self.track_nullspace:
             self.first = self.mean[..., :2].copy()  # first estimates: the priors (B, N, 2)
         if self.track_nullspace:
@@ -185,10 +185,7 @@ class CentralizedEKF(Estimator):
             self.null_info = np.zeros((self.B, 3))
 
     def _sync_cov(self) -> None:
-        N = self.N
-        blocks = self.P.reshape(self.B, N, 3, N, 3)
-        idx = np.arange(N)
-        self.cov = np.ascontiguousarray(np.moveaxis(blocks[:, idx, :, idx, :], 0, 1))
+        self.cov = diag_blocks(self.P, 3)
 
     def _propagate(self, j: int, k: int, d: np.ndarray, S: np.ndarray,
                    heading: np.ndarray) -> None:
@@ -209,12 +206,9 @@ class CentralizedEKF(Estimator):
             if self.track_nullspace:
                 self.null = propagate_nullspace(self.null, d)
 
-    def on_range(self, ev: RangeEvent) -> None:
+    def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
         """Joint range update, CAUV and FAUV ``s`` both held at the current time; with
         ``fej`` the Jacobian is evaluated at the first estimates."""
-        valid = np.asarray(ev.valid, bool)
-        if not valid.any():
-            return
         g = self.range_geometry(ev)
         h, Ha, Hb = g["h"], g["Ha"], g["Hb"]
         corr, R = self.ranges.terms(ev, self.P, ev.sender, h, Ha)
@@ -249,11 +243,7 @@ class CentralizedEKF(Estimator):
         """Joseph update of the joint state with the range row [Ha .. Hb at the sender]
         and innovation ``y`` (B, 1); returns the row H (B, 1, 3N) and the applied mask."""
         B, N = self.B, self.N
-        b = np.arange(B)
-        H = np.zeros((B, 1, 3 * N))
-        H[:, 0, :3] = Ha
-        cols = 3 * ev.sender[:, None] + np.arange(3)
-        H[b[:, None], 0, cols] += Hb
+        H = range_row(ev.sender, Ha, Hb, 3 * N, 3)
         x = self.mean.reshape(B, 3 * N)
         x_new, P_new, res = self._joint_update(x, self.P, H, y, R, valid)
         self.rejected += valid & ~res.applied
@@ -263,26 +253,14 @@ class CentralizedEKF(Estimator):
         self._sync_cov()
         return H, res.applied
 
-    def _joint_update(self, x: np.ndarray, P: np.ndarray, H: np.ndarray, y: np.ndarray,
-                      R: np.ndarray, valid: np.ndarray):
-        """Hook: the joint range update (default: the Joseph-form EKF update, gated); returns
-        ``(x, P, UpdateResult)`` as :func:`~estimators.ekf.joseph_update`."""
-        return joseph_update(x, P, H, y, R, mask=valid, gate=self.gate)
-
     def on_gps(self, ev: GpsEvent) -> None:
         """Pose fixes update the joint state (one 3-row update per surfaced vehicle)."""
         B, N = self.B, self.N
         for n in range(N):
-            m = ev.mask[:, n]
-            if not m.any():
-                continue
-            H = np.zeros((B, 3, 3 * N))
-            H[:, :, 3 * n:3 * n + 3] = np.eye(3)
-            y = ev.z[:, n] - self.mean[:, n]
-            x_new, P_new, _ = joseph_update(self.mean.reshape(B, 3 * N), self.P, H, y, ev.R,
-                                            mask=m, angle_rows=(2,))
-            self.mean = x_new.reshape(B, N, 3)
-            self.P = P_new
+            if ev.mask[:, n].any():
+                x_new, self.P, _ = pose_fix(self.mean.reshape(B, 3 * N), self.P, ev.z[:, n],
+                                            ev.R, ev.mask[:, n], n, 3)
+                self.mean = x_new.reshape(B, N, 3)
         self._sync_cov()
         self._fix_since_tx |= ev.mask
 

@@ -56,7 +56,7 @@ from typing import Any
 
 import numpy as np
 
-from .base import POSE_COV_REPLY, POSE_COV_UPLINK, Estimator
+from .base import POSE_COV_REPLY, POSE_COV_UPLINK, Estimator, message_pose
 from .ekf import joseph_update, range_measurement
 from .events import RangeEvent
 from .models import wrap
@@ -151,13 +151,8 @@ class CovarianceIntersection(Estimator):
         self.omega_cauv = np.ones(self.B)
         self.omega_fauv = np.ones(self.B)
 
-    def on_range(self, ev: RangeEvent) -> None:
-        valid = np.asarray(ev.valid, bool)
-        if not valid.any():
-            return
-        msg = ev.message
-        xb = np.stack([msg["x"], msg["y"], msg["theta"]], -1)
-        Pb = np.asarray(msg["cov"], float)
+    def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
+        xb, Pb = message_pose(ev.message)
         xa = self.mean[:, 0].copy()
         Pa = self.cov[:, 0].copy()
         lever = self.cauv_lever(ev)

@@ -73,9 +73,10 @@ import numpy as np
 from numba import njit
 
 from .alg2_slam_ekf import Alg2SlamEKF
-from .bias_augmented import Alg2Bias, CentralizedBias
+from .bias_alg2 import Alg2Bias
+from .bias_centralized import CentralizedBias
 from .centralized_ekf import CentralizedEKF
-from .ekf import joseph_update
+from .ekf import joseph_update, symmetrize_run
 from .variants import Variant
 
 __all__ = ["invariant_update", "to_invariant", "from_invariant", "Alg2Invariant",
@@ -107,11 +108,7 @@ def _transform_kernel(x, P, stride, sign, out):
                 h = out[b, r, o + 2]
                 out[b, r, o] += tx * h
                 out[b, r, o + 1] += ty * h
-        for r in range(n):
-            for c in range(r + 1, n):
-                a = 0.5 * (out[b, r, c] + out[b, c, r])
-                out[b, r, c] = a
-                out[b, c, r] = a
+        symmetrize_run(out[b])
 
 
 def to_invariant(x: np.ndarray, P: np.ndarray, stride: int = 3) -> np.ndarray:
@@ -200,8 +197,8 @@ class Alg2Invariant(Alg2SlamEKF):
     name = "alg2_inv"
     choices = ("window", "ranges")
 
-    def _sekf_update(self, x_p, P_p, H, y, R, valid):
-        return invariant_update(x_p, P_p, H, y, R, valid, self.gate, 3)
+    def _joint_update(self, x, P, H, y, R, valid):
+        return invariant_update(x, P, H, y, R, valid, self.gate, 3)
 
 
 class CentralizedBiasInvariant(CentralizedBias):
@@ -209,8 +206,8 @@ class CentralizedBiasInvariant(CentralizedBias):
 
     name = "cekf_bias_inv"
 
-    def _update(self, x, P, H, y, R, mask):
-        return invariant_update(x, P, H, y, R, mask, self.gate, 5)
+    def _joint_update(self, x, P, H, y, R, valid):
+        return invariant_update(x, P, H, y, R, valid, self.gate, 5)
 
 
 class Alg2BiasInvariant(Alg2Bias):
@@ -218,8 +215,8 @@ class Alg2BiasInvariant(Alg2Bias):
 
     name = "alg2_bias_inv"
 
-    def _update(self, x, P, H, y, R, mask):
-        return invariant_update(x, P, H, y, R, mask, self.gate, 5)
+    def _joint_update(self, x, P, H, y, R, valid):
+        return invariant_update(x, P, H, y, R, valid, self.gate, 5)
 
 
 ESTIMATORS = {"cekf_inv": CentralizedInvariant, "alg2_inv": Alg2Invariant,
