@@ -23,7 +23,7 @@ from .io import OutputDir
 from .metrics import ci95, summarize
 from .runner import run_monte_carlo
 
-__all__ = ["PAPER_TABLE1", "table1_estimators", "table1",
+__all__ = ["PAPER_TABLE1", "REAL_DATA_MODULES", "table1_estimators", "table1",
            "obs_time_sweep", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig2", "EXPERIMENTS"]
 
 #: Table I of the paper: mean Euclidean CAUV error (m) and variance over 400 runs.
@@ -36,14 +36,24 @@ PAPER_TABLE1: dict[str, tuple[float | None, float | None]] = {
 }
 
 
-def table1_estimators(variants: bool = False) -> list[str]:
+#: the modules of the filters built for real data (odometry-bias states, the invariant EKF).
+#: Table I's simulation has no odometry bias: they are its rows on request (``real_data``).
+REAL_DATA_MODULES = ("estimators.bias_augmented", "estimators.invariant_ekf")
+
+
+def table1_estimators(variants: bool = False, real_data: bool = True) -> list[str]:
     """Table I's rows: the paper's, then every other registered estimator that is not a
     variant of another (the references: the centralized EKF, covariance intersection);
     with ``variants``, then the other registered estimators (the consistency variants:
-    extra rows of Table I and curves of Fig. 3), each family after its row."""
-    from estimators import available, family
+    extra rows of Table I and curves of Fig. 3), each family after its row. Without
+    ``real_data``, leave out the filters of :data:`REAL_DATA_MODULES` (and their
+    subclasses): ``coopnav reproduce table1``'s default rows."""
+    from estimators import available, estimator_class, family
 
     names = available(aliases=False)  # the variants under their grammar names only
+    if not real_data:
+        names = [n for n in names if not any(
+            c.__module__ in REAL_DATA_MODULES for c in estimator_class(n).__mro__)]
     rows = [*PAPER_TABLE1, *(n for n in names if family(n) == n and n not in PAPER_TABLE1)]
     extra = sorted((n for n in names if n not in rows), key=lambda n: rows.index(family(n)))
     return rows + extra if variants else rows
@@ -101,12 +111,14 @@ def table1(runs: int = 400, seed: int = 0, out: str | Path | None = None,
 
     4 AUVs sharing one control sequence, random initial poses, 300 s,
     observation time 5 s, no GPS (preset ``paper_table1``). By default every registered
-    estimator, in the order of :func:`table1_estimators` (the paper's rows first).
+    estimator but the real-data filters, in the order of :func:`table1_estimators` (the
+    paper's rows first; ``table1_estimators(variants=True)`` for every row).
     Estimators never change the simulated world, so adding rows leaves the others'
     numbers bit-identical.
     """
     cfg = config or preset("paper_table1")
-    names = _available(table1_estimators(variants=True) if estimators is None else estimators)
+    names = _available(table1_estimators(True, real_data=False) if estimators is None
+                       else estimators)
     t0 = time.perf_counter()
     res = run_monte_carlo(cfg, names, runs=runs, seed=seed, progress=progress)
     secs = time.perf_counter() - t0

@@ -13,7 +13,9 @@ DESCRIPTION = """Reproduce an experiment of the paper and write JSON, CSV and PN
 (atomically) into --out (default: results/<experiment>). Defaults follow the
 paper: Table I uses 400 runs; the observation-time sweeps (fig3, fig4) 200 runs
 per point; figures 5-8 one run (and 20 more to measure how often the error
-stays inside the 3-sigma bound)."""
+stays inside the 3-sigma bound). Table I's rows are the paper's, the references and the
+simulation's consistency variants; --estimators all adds the filters built for real data
+(odometry-bias states, invariant EKF), --estimators a,b runs those rows."""
 
 CHOICES = ("table1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "all")
 
@@ -26,6 +28,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="experiment seed (default 0)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder (default results/<experiment>)")
+    p.add_argument("--estimators", nargs="+", default=None, metavar="NAME",
+                   help="table1's rows: 'all' (every registered estimator, the real-data "
+                        "filters included) or names, comma- or space-separated (default: "
+                        "the paper's, the references and the consistency variants)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -88,10 +94,42 @@ def _outputs(args: argparse.Namespace) -> dict[str, str]:
         f"{args.out}/{name}" if args.out else f"results/{name}") for name in names}
 
 
+def table1_rows(args: argparse.Namespace) -> list[str] | None:
+    """``--estimators`` as Table I's rows (None: the default rows); a ``ValueError`` naming
+    the flag and the allowed names for an unknown or repeated name, or another experiment."""
+    if args.estimators is None:
+        return None
+    from estimators import available
+
+    from ..config import preset
+    from ..reproduce import table1_estimators
+    from ..runner import estimator_from_config
+
+    if args.experiment not in ("table1", "all"):
+        raise ValueError(f"--estimators chooses Table I's rows: use it with table1 or all, "
+                         f"not {args.experiment}")
+    names = [n for item in args.estimators for n in item.split(",") if n]
+    if names == ["all"]:
+        return table1_estimators(variants=True)
+    if not names:
+        raise ValueError(f"--estimators needs 'all' or names among "
+                         f"{', '.join(available(aliases=False))}")
+    cfg = preset("paper_table1")
+    for n in names:
+        try:
+            estimator_from_config(n, cfg)  # a name the registry knows, options it accepts
+        except ValueError as e:
+            raise ValueError(f"--estimators ('all' or names): {e}") from None
+    if len(set(names)) < len(names):
+        raise ValueError(f"--estimators names a row twice: {', '.join(names)}")
+    return names
+
+
 def check(args: argparse.Namespace) -> None:
-    """Every output folder, before the first experiment runs."""
+    """Table I's rows and every output folder, before the first experiment runs."""
     from ..io import check_output_dir
 
+    table1_rows(args)
     for out in _outputs(args).values():
         check_output_dir(out, "--out" if args.out else "output folder")
 
@@ -111,6 +149,8 @@ def run(args: argparse.Namespace) -> int:
             kw["runs" if name in ("table1", "fig3", "fig4") else "bound_runs"] = args.runs
         if name in ("fig2",):
             kw.pop("bound_runs", None)
+        if name == "table1":
+            kw["estimators"] = table1_rows(args)
         r = fn(**kw)
         results[name] = r
         if not args.json:
