@@ -23,8 +23,8 @@ from .io import OutputDir
 from .metrics import ci95, summarize
 from .runner import run_monte_carlo
 
-__all__ = ["PAPER_TABLE1", "REAL_DATA_MODULES", "table1_estimators", "table1",
-           "obs_time_sweep", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig2", "EXPERIMENTS"]
+__all__ = ["PAPER_TABLE1", "REAL_DATA_MODULES", "FIGURE_ESTIMATORS", "table1_estimators",
+           "table1", "obs_time_sweep", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig2", "EXPERIMENTS"]
 
 #: Table I of the paper: mean Euclidean CAUV error (m) and variance over 400 runs.
 PAPER_TABLE1: dict[str, tuple[float | None, float | None]] = {
@@ -77,6 +77,15 @@ LABELS = {"prediction": "Prediction", "cona": "CONA", "cona_modified": "CONA, mo
 
 #: Observation times of the Fig. 3/4 sweep (s).
 OBS_TIMES = (1.0, 2.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0)
+
+#: the estimators each figure runs by default, in its order (Table I's:
+#: :func:`table1_estimators`)
+FIGURE_ESTIMATORS: dict[str, tuple[str, ...]] = {
+    "fig2": ("prediction", "alg2"),
+    "fig3": ("prediction", "alg1", "alg2", "cekf", "ci", "alg2_fej", "alg2_fej_smw",
+             "alg2_fej_smw_sor", "cekf_fej_smw_sor", "alg2_inv_smw_sor"),
+    "fig4": ("alg1", "alg2"), "fig5": ("prediction",),
+    **dict.fromkeys(("fig6", "fig7", "fig8"), ("alg2", "prediction"))}
 
 
 def _available(names: Sequence[str]) -> list[str]:
@@ -229,9 +238,7 @@ def shift_factor(sweep: dict, name: str = "alg2") -> dict[str, float]:
 
 
 def fig3(runs: int = 200, seed: int = 0, out=None, progress: bool = True,
-         names: Sequence[str] = ("prediction", "alg1", "alg2", "cekf", "ci", "alg2_fej",
-                                 "alg2_fej_smw", "alg2_fej_smw_sor", "cekf_fej_smw_sor",
-                                 "alg2_inv_smw_sor"),
+         names: Sequence[str] = FIGURE_ESTIMATORS["fig3"],
          obs_times: Sequence[float] = OBS_TIMES) -> dict:
     """Fig. 3: mean CAUV error against observation time, 4 AUVs, no GPS."""
     t0 = time.perf_counter()
@@ -250,7 +257,7 @@ def fig3(runs: int = 200, seed: int = 0, out=None, progress: bool = True,
 
 
 def fig4(runs: int = 200, seed: int = 0, out=None, progress: bool = True,
-         names: Sequence[str] = ("alg1", "alg2"),
+         names: Sequence[str] = FIGURE_ESTIMATORS["fig4"],
          obs_times: Sequence[float] = OBS_TIMES) -> dict:
     """Fig. 4: FAUV and CAUV error against observation time; the n-fold shift of the FAUV curve."""
     t0 = time.perf_counter()

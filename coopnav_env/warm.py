@@ -1,17 +1,21 @@
 """Compile the Monte Carlo kernels in a second process while a first command runs.
 
-On a cold numba cache, a command that runs every estimator (``coopnav reproduce``,
+On a cold numba cache, a command that runs many estimators (``coopnav reproduce``,
 ``coopnav consistency``) spends most of its first run compiling kernels, and numba
 compiles in one thread per process. When the machine has a second core, the CLI starts
-this module beside such a command (:func:`start`): it runs a tiny Monte Carlo of the same
-estimators in the reverse order, and every kernel it compiles goes to the shared on-disk
-cache, where the command finds it when it gets there instead of compiling it (numba looks
-in its cache before it compiles a new signature). The command stops it when it ends.
+this module beside such a command (:func:`start`): it runs a tiny Monte Carlo of the
+estimators the command will run (its check phase names them: :func:`plan`), in the
+reverse order. The command compiles from its first row on, this process from its last;
+every kernel either one compiles goes to the shared on-disk cache, where the other finds
+it when it gets there instead of compiling it (numba looks in its cache before it
+compiles a new signature), so the two meet somewhere in the middle, whatever each row
+costs. The command stops it when it ends.
 
 Results never depend on it: a kernel loaded from the cache is the code the command would
 have compiled. ``COOPNAV_WARM=0`` turns it off.
 
-    python -m coopnav_env.warm [ESTIMATOR ...]    (default: Table I's rows, last first)
+    python -m coopnav_env.warm [ESTIMATOR ...]    (in the order to compile; default:
+                                                   Table I's rows, last first)
 """
 
 from __future__ import annotations
@@ -19,11 +23,21 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from collections.abc import Sequence
 
-__all__ = ["start", "WARM_COMMANDS", "main"]
+__all__ = ["start", "plan", "WARM_COMMANDS", "main"]
 
-#: commands whose first run compiles every estimator's kernels
+#: commands whose first run compiles many estimators' kernels
 WARM_COMMANDS = ("reproduce", "consistency")
+
+_planned: dict[str, list[str]] = {}
+
+
+def plan(command: str, names: Sequence[str]) -> None:
+    """Name the estimators ``command`` will run, in its order (its check phase calls
+    this); :func:`start` then has them compiled last first. Without a plan, every row
+    of Table I."""
+    _planned[command] = list(dict.fromkeys(names))
 
 
 def start(command: str) -> subprocess.Popen | None:
@@ -37,9 +51,11 @@ def start(command: str) -> subprocess.Popen | None:
         cpus = os.cpu_count() or 1
     if cpus < 2:
         return None
+    names = _planned.pop(command, [])[::-1]
     try:
-        return subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.DEVNULL,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return subprocess.Popen([sys.executable, "-m", __name__, *names],
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
     except OSError:  # no process to spare: the command compiles alone
         return None
 

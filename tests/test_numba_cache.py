@@ -152,7 +152,12 @@ def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch,
     args = ["reproduce", "table1", "--runs", "2", "--quiet", "--out"]
     assert main(args + [str(tmp_path / "a")]) == 0
     (p,) = _FakeProcess.started
-    assert p.cmd[1:] == ["-m", "coopnav_env.warm"] and p.stopped
+    # the command's rows (the real-data filters only on request), last first
+    from coopnav_env.reproduce import table1_estimators
+
+    rows = table1_estimators(variants=True, real_data=False)
+    assert p.cmd[1:] == ["-m", "coopnav_env.warm", *rows[::-1]] and p.stopped
+    assert "alg2_bias" not in rows and "alg2_fej_smw_sor" in rows
     monkeypatch.setattr(coopnav_kernels, "kernels_cached", lambda: True)
     assert main(args + [str(tmp_path / "b")]) == 0
     assert len(_FakeProcess.started) == 1  # a warm cache: nothing to compile
