@@ -24,7 +24,8 @@ from .metrics import ci95, summarize
 from .runner import run_monte_carlo
 
 __all__ = ["PAPER_TABLE1", "REAL_DATA_MODULES", "FIGURE_ESTIMATORS", "table1_estimators",
-           "table1", "obs_time_sweep", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig2", "EXPERIMENTS"]
+           "table1", "obs_time_sweep", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig2",
+           "EXPERIMENTS"]
 
 #: Table I of the paper: mean Euclidean CAUV error (m) and variance over 400 runs.
 PAPER_TABLE1: dict[str, tuple[float | None, float | None]] = {

@@ -24,6 +24,7 @@ import os
 import subprocess
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 __all__ = ["start", "plan", "WARM_COMMANDS", "main"]
 
@@ -52,8 +53,12 @@ def start(command: str) -> subprocess.Popen | None:
     if cpus < 2:
         return None
     names = _planned.pop(command, [])[::-1]
+    # ``-m`` puts the working folder first on sys.path: run from this package's parent
+    # folder, so that it imports this copy of the package (a checkout in the working
+    # folder would be another one, with a cache folder of its own)
     try:
         return subprocess.Popen([sys.executable, "-m", __name__, *names],
+                                cwd=Path(__file__).resolve().parents[1],
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
     except OSError:  # no process to spare: the command compiles alone

@@ -170,12 +170,28 @@ def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch,
     assert len(_FakeProcess.started) == 1
 
 
-def test_the_warming_process_caches_the_kernels_of_its_estimators(tmp_path):
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    env.update(XDG_CACHE_HOME=str(tmp_path), PYTHONPATH=str(ROOT))
-    subprocess.run([sys.executable, "-m", "coopnav_env.warm", "prediction"], env=env,
-                   cwd=tmp_path, check=True)
+def test_the_warming_process_caches_the_kernels_the_command_loads(tmp_path, monkeypatch):
+    """Started (as by the CLI) from a folder that holds another copy of the packages (a
+    clone's root, beside an installed package), it imports the command's copy: it runs,
+    and its kernels land in the cache folder the command reads."""
+    from coopnav_env import warm
+    from estimators.models import wrap1
+
+    clone = tmp_path / "clone"
+    for pkg in ("coopnav_env", "estimators"):
+        (clone / pkg).mkdir(parents=True)
+        (clone / pkg / "__init__.py").write_text("raise SystemExit(3)\n")
+    monkeypatch.chdir(clone)
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.delenv("COOPNAV_WARM", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", str(ROOT))
+    monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
+    warm.plan("reproduce", ["prediction"])
+    p = warm.start("reproduce")
+    assert p.args[3:] == ["prediction"] and p.wait(timeout=900) == 0
     cache = tmp_path / "coopnav" / "numba"
+    assert (cache / Path(wrap1.stats.cache_path).name).is_dir()  # the command's folder
     for kernel in ("models._window_kernel", "base._track_error_kernel", "ekf._nees_kernel"):
         assert list(cache.glob(f"estimators_*/{kernel}-*.nbi")), kernel
     assert list(cache.glob("coopnav_env_*/world.*.nbi"))  # the world's kernels too
