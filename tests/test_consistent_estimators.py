@@ -421,8 +421,7 @@ def test_table1_extra_rows_leave_the_papers_rows_bit_identical():
 
     rows = table1_estimators()
     alone = table1(runs=16, seed=0, estimators=rows, progress=False)
-    both = table1(runs=16, seed=0, progress=False)
-    assert list(both["algorithms"]) == table1_estimators(variants=True)
+    both = table1(runs=16, seed=0, progress=False, estimators=table1_estimators(variants=True))
     extra = both["algorithms"].keys() - rows
     assert extra >= {v.name for v, _ in PRESETS} and not extra & set(ALIASES)  # no alias
     for n in rows:

@@ -42,9 +42,14 @@ def test_table1_command_writes_the_documented_json(tmp_path, capsys):
                                                "run.json", MARKER}
     data = json.loads((out / "table1.json").read_text())
     assert data["runs"] == 12
-    # every registered estimator: the paper's rows, the references, then the variants
-    assert list(data["algorithms"]) == table1_estimators(variants=True)
-    assert sorted(data["algorithms"]) == sorted(available(aliases=False))
+    # the paper's rows, the references, then the simulation's variants: every registered
+    # estimator but the filters built for real data (odometry-bias states, invariant EKF)
+    rows = table1_estimators(variants=True, real_data=False)
+    assert list(data["algorithms"]) == rows and len(rows) == 14
+    real = {"prediction_bias", "alg2_bias", "cekf_bias", "alg2_inv", "cekf_inv",
+            "alg2_bias_inv", "cekf_bias_inv", "alg2_inv_smw_sor", "cekf_inv_smw_sor"}
+    assert sorted(rows) == sorted(set(available(aliases=False)) - real)
+    assert set(table1_estimators(variants=True)) == set(available(aliases=False))
     assert table1_estimators()[:5] == list(PAPER_TABLE1)
     assert table1_estimators() == ["prediction", "cona", "cona_modified", "alg1", "alg2", "cekf",
                                    "ci"]
@@ -74,7 +79,30 @@ def test_table1_claims_at_100_runs(t1):
     assert abs(a["alg2"] - a["cekf"]) < 0.03
     assert a["alg2"] < a["ci"] < a["prediction"]
     assert t1["algorithms"]["alg1"]["nees_cauv"] > 2 * t1["algorithms"]["alg2"]["nees_cauv"]
-    assert list(t1["algorithms"]) == table1_estimators(variants=True)
+    assert list(t1["algorithms"]) == table1_estimators(variants=True, real_data=False)
+
+
+def test_table1_estimators_flag_chooses_the_rows(tmp_path, capsys):
+    """--estimators all gives every registered estimator (the command's default rows
+    bit-identical), a,b those rows; a bad value is one clear error, exit 2, nothing made."""
+    out = tmp_path / "t1"
+    assert main(["reproduce", "table1", "--runs", "6", "--out", str(out / "all"), "--quiet",
+                 "--estimators", "all", "--json"]) == 0
+    every = json.loads(capsys.readouterr().out)["algorithms"]
+    assert list(every) == table1_estimators(variants=True) and len(every) == 23
+    assert main(["reproduce", "table1", "--runs", "6", "--out", str(out / "two"), "--quiet",
+                 "--estimators", "alg2,cekf_inv", "--json"]) == 0
+    two = json.loads(capsys.readouterr().out)["algorithms"]
+    assert list(two) == ["alg2", "cekf_inv"]
+    assert two["alg2"] == every["alg2"] and two["cekf_inv"] == every["cekf_inv"]
+    for bad, says in ((["nope"], "estimator must be one of"), (["alg1_fej"], "no fej choice"),
+                      (["alg2,alg2"], "names a row twice"), ([","], "needs 'all' or names")):
+        assert main(["reproduce", "table1", "--out", str(out / "bad"), "--estimators", *bad]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("coopnav: error: --estimators") and says in err, err
+        assert len(err.strip().splitlines()) == 1 and not (out / "bad").exists()
+    assert main(["reproduce", "fig5", "--out", str(out / "bad"), "--estimators", "all"]) == 2
+    assert "use it with table1 or all" in capsys.readouterr().err
 
 
 def test_observation_time_sweep_and_claims():
