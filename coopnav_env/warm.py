@@ -3,7 +3,8 @@
 On a cold numba cache, a command that runs many estimators (``coopnav reproduce``,
 ``coopnav consistency``) spends most of its first run compiling kernels, and numba
 compiles in one thread per process. When the machine has a second core, the CLI starts
-this module beside such a command (:func:`start`): it runs a tiny Monte Carlo of the
+this module beside such a command (:func:`start`; not when the load average says that no
+core is idle): it runs a tiny Monte Carlo of the
 estimators the command will run (its check phase names them: :func:`plan`), in the
 reverse order. The command compiles from its first row on, this process from its last;
 every kernel either one compiles goes to the shared on-disk cache, where the other finds
@@ -43,15 +44,16 @@ def plan(command: str, names: Sequence[str]) -> None:
 
 def start(command: str) -> subprocess.Popen | None:
     """Start the warming process for ``command`` (None: not such a command, one CPU only,
-    or ``COOPNAV_WARM=0``). The caller checks first that numba's cache is cold."""
+    no idle core (a 1-minute load average above the CPUs less one) or ``COOPNAV_WARM=0``).
+    The caller checks first that numba's cache is cold."""
     if command not in WARM_COMMANDS or os.environ.get("COOPNAV_WARM", "1") == "0":
         return None
     try:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         cpus = os.cpu_count() or 1
-    if cpus < 2:
-        return None
+    if cpus < 2 or os.getloadavg()[0] > cpus - 1:  # no core to spare: it would only
+        return None  # compile beside the command what the command compiles too
     names = _planned.pop(command, [])[::-1]
     # ``-m`` puts the working folder first on sys.path: run from this package's parent
     # folder, so that it imports this copy of the package (a checkout in the working

@@ -141,13 +141,15 @@ class _FakeProcess:
 
 def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch, tmp_path):
     """The warming process starts beside the command on a cold cache and is stopped (and
-    reaped) when the command ends; never on a warm cache, for other commands, on one CPU
-    or with COOPNAV_WARM=0."""
+    reaped) when the command ends; never on a warm cache, for other commands, on one CPU,
+    with no idle core (the load average) or with COOPNAV_WARM=0."""
     from coopnav_env import warm
     from coopnav_env.cli import main
 
     monkeypatch.setattr(warm.subprocess, "Popen", _FakeProcess)
     monkeypatch.setattr(coopnav_kernels, "kernels_cached", lambda: False)
+    monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.setattr(warm.os, "getloadavg", lambda: (0.9, 0.5, 0.5))
     _FakeProcess.started.clear()
     args = ["reproduce", "table1", "--runs", "2", "--quiet", "--out"]
     assert main(args + [str(tmp_path / "a")]) == 0
@@ -165,6 +167,9 @@ def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch,
     monkeypatch.setenv("COOPNAV_WARM", "0")
     assert warm.start("reproduce") is None
     monkeypatch.delenv("COOPNAV_WARM")
+    monkeypatch.setattr(warm.os, "getloadavg", lambda: (1.1, 0.5, 0.5))  # no idle core
+    assert warm.start("reproduce") is None
+    monkeypatch.setattr(warm.os, "getloadavg", lambda: (0.9, 0.5, 0.5))
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0})
     assert warm.start("reproduce") is None
     assert len(_FakeProcess.started) == 1
@@ -187,6 +192,7 @@ def test_the_warming_process_caches_the_kernels_the_command_loads(tmp_path, monk
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.setenv("PYTHONPATH", str(ROOT))
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.setattr(warm.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
     warm.plan("reproduce", ["prediction"])
     p = warm.start("reproduce")
     assert p.args[3:] == ["prediction"] and p.wait(timeout=900) == 0
