@@ -45,14 +45,12 @@ ENV_FLAGS = {"mission_time": ("SECONDS", "episode length in s (default: the env'
 def _defaults() -> dict[str, str]:
     from ..learned.config import TrainConfig
 
-    out = {}
-    for f in dataclasses.fields(TrainConfig):
-        if f.default is dataclasses.MISSING:
-            continue
-        v = f.default
-        out[f.name] = "none" if v is None else ("on" if v else "off") if isinstance(v, bool) \
+    def text(v: Any) -> str:
+        return "none" if v is None else ("on" if v else "off") if isinstance(v, bool) \
             else " ".join(map(str, v)) if isinstance(v, tuple) else str(v)
-    return out
+
+    return {f.name: text(f.default) for f in dataclasses.fields(TrainConfig)
+            if f.default is not dataclasses.MISSING}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -166,19 +164,14 @@ def config_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, str]]:
     return cfg, origins
 
 
-def prepare_from_args(args: argparse.Namespace) -> Any:
-    """Every check of ``coopnav train`` (flags, files, env, teacher, output folder,
-    resume), before any output exists: the :class:`agents.learned.plan.Plan` to run."""
+def check(args: argparse.Namespace) -> None:
+    """The CLI's check phase: every check of ``coopnav train`` (flags, files, env, teacher,
+    output folder, resume; nothing written yet) and the ``rl`` extra; the
+    :class:`agents.learned.plan.Plan` to run is kept on ``args`` for :func:`run`."""
     from ..learned.plan import prepare
 
     cfg, origins = config_from_args(args)
-    return prepare(cfg, args.resume, origins)
-
-
-def check(args: argparse.Namespace) -> None:
-    """The CLI's check phase: :func:`prepare_from_args` (every check, nothing written yet)
-    and the ``rl`` extra; the plan is kept on ``args`` for :func:`run`."""
-    args.plan = prepare_from_args(args)
+    args.plan = prepare(cfg, args.resume, origins)
     require_extra("rl", "torch", "stable_baselines3", what="coopnav train")
 
 
