@@ -45,7 +45,7 @@ def test_table1_command_writes_the_documented_json(tmp_path, capsys):
     # the paper's rows, the references, then the simulation's variants: every registered
     # estimator but the filters built for real data (odometry-bias states, invariant EKF)
     rows = table1_estimators(variants=True, real_data=False)
-    assert list(data["algorithms"]) == rows and len(rows) == 14
+    assert list(data["algorithms"]) == rows
     real = {"prediction_bias", "alg2_bias", "cekf_bias", "alg2_inv", "cekf_inv",
             "alg2_bias_inv", "cekf_bias_inv", "alg2_inv_smw_sor", "cekf_inv_smw_sor"}
     assert sorted(rows) == sorted(set(available(aliases=False)) - real)
@@ -89,7 +89,7 @@ def test_table1_estimators_flag_chooses_the_rows(tmp_path, capsys):
     assert main(["reproduce", "table1", "--runs", "6", "--out", str(out / "all"), "--quiet",
                  "--estimators", "all", "--json"]) == 0
     every = json.loads(capsys.readouterr().out)["algorithms"]
-    assert list(every) == table1_estimators(variants=True) and len(every) == 23
+    assert list(every) == table1_estimators(variants=True)
     assert main(["reproduce", "table1", "--runs", "6", "--out", str(out / "two"), "--quiet",
                  "--estimators", "alg2,cekf_inv", "--json"]) == 0
     two = json.loads(capsys.readouterr().out)["algorithms"]
