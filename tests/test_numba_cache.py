@@ -141,18 +141,25 @@ class _FakeProcess:
 
 def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch, tmp_path):
     """The warming process starts beside the command on a cold cache and is stopped (and
-    reaped) when the command ends; never on a warm cache, for other commands, on one CPU
-    or with COOPNAV_WARM=0."""
+    reaped) when the command ends; never on a warm cache, for other commands, on one CPU,
+    with no idle core (the load average) or with COOPNAV_WARM=0."""
     from coopnav_env import warm
     from coopnav_env.cli import main
 
     monkeypatch.setattr(warm.subprocess, "Popen", _FakeProcess)
     monkeypatch.setattr(coopnav_kernels, "kernels_cached", lambda: False)
+    monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.setattr(warm.os, "getloadavg", lambda: (0.9, 0.5, 0.5))
     _FakeProcess.started.clear()
     args = ["reproduce", "table1", "--runs", "2", "--quiet", "--out"]
     assert main(args + [str(tmp_path / "a")]) == 0
     (p,) = _FakeProcess.started
-    assert p.cmd[1:] == ["-m", "coopnav_env.warm"] and p.stopped
+    # the command's rows (the real-data filters only on request), last first
+    from coopnav_env.reproduce import table1_estimators
+
+    rows = table1_estimators(variants=True, real_data=False)
+    assert p.cmd[1:] == ["-m", "coopnav_env.warm", *rows[::-1]] and p.stopped
+    assert "alg2_bias" not in rows and "alg2_fej_smw_sor" in rows
     monkeypatch.setattr(coopnav_kernels, "kernels_cached", lambda: True)
     assert main(args + [str(tmp_path / "b")]) == 0
     assert len(_FakeProcess.started) == 1  # a warm cache: nothing to compile
@@ -160,17 +167,37 @@ def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch,
     monkeypatch.setenv("COOPNAV_WARM", "0")
     assert warm.start("reproduce") is None
     monkeypatch.delenv("COOPNAV_WARM")
+    monkeypatch.setattr(warm.os, "getloadavg", lambda: (1.1, 0.5, 0.5))  # no idle core
+    assert warm.start("reproduce") is None
+    monkeypatch.setattr(warm.os, "getloadavg", lambda: (0.9, 0.5, 0.5))
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0})
     assert warm.start("reproduce") is None
     assert len(_FakeProcess.started) == 1
 
 
-def test_the_warming_process_caches_the_kernels_of_its_estimators(tmp_path):
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    env.update(XDG_CACHE_HOME=str(tmp_path), PYTHONPATH=str(ROOT))
-    subprocess.run([sys.executable, "-m", "coopnav_env.warm", "prediction"], env=env,
-                   cwd=tmp_path, check=True)
+def test_the_warming_process_caches_the_kernels_the_command_loads(tmp_path, monkeypatch):
+    """Started (as by the CLI) from a folder that holds another copy of the packages (a
+    clone's root, beside an installed package), it imports the command's copy: it runs,
+    and its kernels land in the cache folder the command reads."""
+    from coopnav_env import warm
+    from estimators.models import wrap1
+
+    clone = tmp_path / "clone"
+    for pkg in ("coopnav_env", "estimators"):
+        (clone / pkg).mkdir(parents=True)
+        (clone / pkg / "__init__.py").write_text("raise SystemExit(3)\n")
+    monkeypatch.chdir(clone)
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.delenv("COOPNAV_WARM", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", str(ROOT))
+    monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.setattr(warm.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    warm.plan("reproduce", ["prediction"])
+    p = warm.start("reproduce")
+    assert p.args[3:] == ["prediction"] and p.wait(timeout=900) == 0
     cache = tmp_path / "coopnav" / "numba"
+    assert (cache / Path(wrap1.stats.cache_path).name).is_dir()  # the command's folder
     for kernel in ("window_kernels.window_kernel", "track._track_error_kernel", "ekf._nees_kernel"):
         assert list(cache.glob(f"estimators_*/{kernel}-*.nbi")), kernel
     assert list(cache.glob("coopnav_env_*/world.*.nbi"))  # the world's kernels too
