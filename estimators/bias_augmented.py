@@ -24,8 +24,9 @@ with Jacobian :math:`A = I_5 + E`, :math:`E_{p\theta} = J\Delta p`,
 process noise :math:`dt^2 R(\theta)\,\mathrm{diag}(q_x, q_y) R(\theta)^T` on the position,
 :math:`dt^2 q_\theta` on the heading (Q of eq. 2, per step, as in the other filters)
 and :math:`\sigma_s^2 dt`, :math:`\sigma_b^2 dt` on the biases (``bias_rw``: densities).
-Predictions run one step at a time (:func:`vehicle_window`), so a window split by
-events gives the same numbers as an unsplit one (results never depend on the batch).
+Predictions run one step at a time (:func:`~estimators.bias_filter.vehicle_window`), so
+a window split by events gives the same numbers as an unsplit one (results never depend
+on the batch).
 
 Three architectures, as for the pose-only filters:
 

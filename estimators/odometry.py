@@ -170,8 +170,8 @@ class OdometryBlock:
         Returns ``(mean_k, d, S, covs_k)``: :meth:`advance_mean`, :meth:`noise`
         (for the headings of ``mean`` at j) and, for each covariance
         P (B, N, 3, 3) in ``covs``, :math:`\Phi(k,j) P \Phi(k,j)^T + S(j,k)`
-        (:func:`apply_phi`), computed in one pass. With ``vehicle`` (B,) only that
-        vehicle of each run: ``mean`` (B, 3), ``covs`` (B, 3, 3) and results
+        (:func:`~estimators.motion.apply_phi`), computed in one pass. With ``vehicle`` (B,)
+        only that vehicle of each run: ``mean`` (B, 3), ``covs`` (B, 3, 3) and results
         without the vehicle axis.
         """
         if not 0 <= j <= k <= self.T:
