@@ -105,9 +105,11 @@ def test_install_run_uninstall_leaves_no_package_folder(tmp_path):
                     str(venv)], check=True)
     py = str(venv / ("Scripts" if sys.platform == "win32" else "bin") / "python")
     pip = [sys.executable, "-m", "pip", "--python", py, "-q", "--disable-pip-version-check"]
-    subprocess.run(pip + ["install", "--no-deps", "--no-build-isolation", str(src)],
-                   check=True, capture_output=True)
+    # without PYTHONPATH: a checkout on it (with the egg-info of an editable install) would
+    # be the "coopnav" that pip finds and uninstalls
     env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "PYTHONPATH")}
+    subprocess.run(pip + ["install", "--no-deps", "--no-build-isolation", str(src)],
+                   check=True, capture_output=True, env=env, cwd=tmp_path)
     env["XDG_CACHE_HOME"] = str(tmp_path / "cache")
     site = Path(subprocess.run([py, "-c", "import estimators, os; print(os.path.dirname("
                                 "os.path.dirname(estimators.__file__)))"], cwd=tmp_path,
@@ -118,7 +120,8 @@ def test_install_run_uninstall_leaves_no_package_folder(tmp_path):
                    cwd=tmp_path, check=True)
     assert list((tmp_path / "cache" / "coopnav" / "numba").rglob("motion.wrap1-*.nbi"))
     assert not [p for top in PACKAGES for p in (site / top).rglob("*.nb[ic]")]
-    subprocess.run(pip + ["uninstall", "-y", "coopnav"], check=True, capture_output=True)
+    subprocess.run(pip + ["uninstall", "-y", "coopnav"], check=True, capture_output=True,
+                   env=env, cwd=tmp_path)
     assert not [top for top in (*PACKAGES, "agents") if (site / top).exists()]
 
 
