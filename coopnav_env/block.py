@@ -127,14 +127,15 @@ def measured_controls(u_src: np.ndarray, noise: np.ndarray, sq: np.ndarray, bias
     """Measured controls (B, T, N, 3) from true ones ``u_src`` (B or 1, T, N, 3), standard
     normal ``noise`` (B, T, N, 3) scaled by ``sq`` (N, 3) (each vehicle's standard
     deviations; a (3,) row is used for every vehicle), the gyro ``bias`` (B, N) and the
-    speed ``scale`` errors (B, N) (None: no scale error, nothing scaled); and their raw
+    speed ``scale`` errors (B, N) (None or all zero: nothing scaled); and their raw
     chain from the origin (B, T + 1, N, 3): the odometry every estimator reads."""
     B, T, N, _ = noise.shape
     if sq.shape != (N, 3):
         sq = np.ascontiguousarray(np.broadcast_to(sq, (N, 3)), dtype=np.float64)
     u_meas = np.empty((B, T, N, 3))
     raw = np.empty((B, T + 1, N, 3))
-    _measure_kernel(u_src, noise, sq, bias, _NO_SCALE if scale is None else
-                    np.ascontiguousarray(scale, dtype=np.float64), scale is not None, dt,
-                    u_meas, raw)
+    scaled = scale is not None and bool(np.any(scale))  # all zero: nothing to scale
+    _measure_kernel(u_src, noise, sq, bias,
+                    np.ascontiguousarray(scale, dtype=np.float64) if scaled else _NO_SCALE,
+                    scaled, dt, u_meas, raw)
     return u_meas, raw

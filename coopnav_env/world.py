@@ -340,7 +340,6 @@ class World:
         if np.any(scale_std > 0):  # drawn after the gyro biases: they are unchanged
             scale += scale_std * self.streams.normal("bias", (N,))
         self.speed_scale = scale
-        self._scaled = bool(np.any(scale != 0))  # else the odometry skips the scaling
         #: the Q of each block's odometry: the scenario's tuple, or (N, 3) per vehicle
         self._block_q = cfg.q_per_vehicle if cfg.vehicle_odometry else od.q
         #: (B, 2) ocean current of each run (m/s, east/north), None without one: the
@@ -528,13 +527,11 @@ class World:
         if self._groups is not None and not self.mission.closed_loop:
             u_meas, raw = measured_controls(u_src, self._odo_bank.take(T, expand=False),
                                             self._odo_sq, self.bias[self._lead], dt,
-                                            self.speed_scale[self._lead] if self._scaled
-                                            else None)
+                                            self.speed_scale[self._lead])
             truth, u_meas, raw = truth[self._groups], u_meas[self._groups], raw[self._groups]
         else:
             u_meas, raw = measured_controls(u_src, self._odo_bank.take(T), self._odo_sq,
-                                            self.bias, dt,
-                                            self.speed_scale if self._scaled else None)
+                                            self.bias, dt, self.speed_scale)
         events: list = []
 
         # ---- surfacing and GPS: fixes of surfaced vehicles every gps.period
@@ -636,7 +633,6 @@ class World:
             self._chan_bank, self._gps_bank = noise["channel"], noise["gps"]
             self.bias = np.tile(bias_mean, (B, 1))
             self.speed_scale = self._speed_scale_mean(B)
-            self._scaled = bool(np.any(self.speed_scale != 0))
             self.current = np.tile(cur_mean, (B, 1)) if cfg.has_current else None
             self.total_bytes = np.zeros(B, np.int64)
             self._mission_state = {}

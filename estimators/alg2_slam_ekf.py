@@ -535,11 +535,10 @@ class Alg2SlamEKF(Estimator):
         vi) (the CAUV entry's first estimate <- its prediction)."""
         m0 = ev.mask[:, 0].copy()
         # the CAUV's own fix goes to the SEKF below, not to its local filter
-        fauv_mask = ev.mask.copy()
-        fauv_mask[:, 0] = False
-        if fauv_mask.any():
-            super().on_gps(GpsEvent(ev.index, ev.time, fauv_mask, ev.z, ev.R))
-            self.absolute |= fauv_mask
+        fauv = ev.fauv_fixes()
+        if fauv is not None:
+            super().on_gps(fauv)
+            self.absolute |= fauv.mask
         if not m0.any():  # FAUV fixes only (the CAUV does not surface in the paper)
             return
         x_p, P_p, step = self._sekf_predict(np.ones(self.B, int), None)

@@ -339,11 +339,10 @@ class Alg2Bias(BiasAugmented):
     def on_gps(self, ev: GpsEvent) -> None:
         """FAUV fixes: local update + absolute flag. CAUV fix: SEKF step i), pose update, vi)."""
         m0 = ev.mask[:, 0].copy()
-        fauv = ev.mask.copy()
-        fauv[:, 0] = False
-        if fauv.any():
-            super().on_gps(GpsEvent(ev.index, ev.time, fauv, ev.z, ev.R))
-            self.absolute |= fauv
+        fauv = ev.fauv_fixes()
+        if fauv is not None:
+            super().on_gps(fauv)
+            self.absolute |= fauv.mask
         if m0.any():
             B = self.B
             x_p, P_p = self._sekf_predict(np.ones(B, np.int64), None,

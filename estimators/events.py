@@ -68,5 +68,12 @@ class GpsEvent:
     z: np.ndarray
     R: np.ndarray
 
+    def fauv_fixes(self) -> GpsEvent | None:
+        """This event without the CAUV's fixes (vehicle 0), or None when no FAUV has one:
+        the part a joint filter hands to its FAUVs' local filters."""
+        mask = self.mask.copy()
+        mask[:, 0] = False
+        return GpsEvent(self.index, self.time, mask, self.z, self.R) if mask.any() else None
+
 
 Event = TxEvent | RangeEvent | GpsEvent
