@@ -23,7 +23,7 @@ from .io import OutputDir
 from .metrics import ci95, summarize
 from .runner import run_monte_carlo
 
-__all__ = ["PAPER_TABLE1", "REAL_DATA_MODULES", "FIGURE_ESTIMATORS", "table1_estimators",
+__all__ = ["PAPER_TABLE1", "FIGURE_ESTIMATORS", "table1_estimators",
            "table1", "obs_time_sweep", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig2",
            "EXPERIMENTS"]
 
@@ -37,24 +37,18 @@ PAPER_TABLE1: dict[str, tuple[float | None, float | None]] = {
 }
 
 
-#: the modules of the filters built for real data (the odometry-bias base, the invariant EKF).
-#: Table I's simulation has no odometry bias: they are its rows on request (``real_data``).
-REAL_DATA_MODULES = ("estimators.bias_filter", "estimators.invariant_ekf")
-
-
 def table1_estimators(variants: bool = False, real_data: bool = True) -> list[str]:
     """Table I's rows: the paper's, then every other registered estimator that is not a
     variant of another (the references: the centralized EKF, covariance intersection);
     with ``variants``, then the other registered estimators (the consistency variants:
     extra rows of Table I and curves of Fig. 3), each family after its row. Without
-    ``real_data``, leave out the filters of :data:`REAL_DATA_MODULES` (and their
-    subclasses): ``coopnav reproduce table1``'s default rows."""
+    ``real_data``, leave out the filters built for recorded data (their class's
+    ``real_data``): ``coopnav reproduce table1``'s default rows."""
     from estimators import available, estimator_class, family
 
     names = available(aliases=False)  # the variants under their grammar names only
     if not real_data:
-        names = [n for n in names if not any(
-            c.__module__ in REAL_DATA_MODULES for c in estimator_class(n).__mro__)]
+        names = [n for n in names if not estimator_class(n).real_data]
     rows = [*PAPER_TABLE1, *(n for n in names if family(n) == n and n not in PAPER_TABLE1)]
     extra = sorted((n for n in names if n not in rows), key=lambda n: rows.index(family(n)))
     return rows + extra if variants else rows

@@ -172,6 +172,9 @@ class Estimator:
     name = "base"
     uplink: MessageLayout | None = None
     downlink: MessageLayout | None = None
+    #: a filter built for recorded data (odometry-bias states, the invariant EKF): Table I's
+    #: simulation has no odometry bias, so ``coopnav reproduce table1`` shows it on request
+    real_data: bool = False
     #: whether the filter needs its state at the transmit sub-step (messages, replies);
     #: filters without (prediction, the centralized EKF) skip that window split
     uses_tx_state: bool = True

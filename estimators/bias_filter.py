@@ -162,6 +162,8 @@ class BiasAugmented(Estimator):
         A bias parameter of the wrong shape or outside its range, naming it.
     """
 
+    real_data = True
+
     uplink = None
     downlink = None
     uses_tx_state = False

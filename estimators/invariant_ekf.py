@@ -182,6 +182,7 @@ class CentralizedInvariant(CentralizedEKF):
     """The centralized EKF with right-invariant range updates (module docstring)."""
 
     name = "cekf_inv"
+    real_data = True
     #: the window predictor and the range updater compose (FEJ is what the invariant
     #: update replaces)
     choices = ("window", "ranges")
@@ -195,6 +196,7 @@ class Alg2Invariant(Alg2SlamEKF):
     as in Alg2."""
 
     name = "alg2_inv"
+    real_data = True
     choices = ("window", "ranges")
 
     def _joint_update(self, x, P, H, y, R, valid):
