@@ -29,6 +29,13 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", default=None, help="also write the figures here")
     p.add_argument("--top", type=int, default=25, help="kernels to list (default 25)")
+    p.add_argument("--order", default=None, metavar="FILE",
+                   help="also write every compile, in the order they started: kernel, "
+                        "signature, exclusive and inclusive CPU seconds, nesting depth")
+    p.add_argument("--plan", default=None, metavar="KEY",
+                   help="record the command's top-level compiles, in order, as KEY in "
+                        "coopnav_env/warm_kernels.json (what the warming process compiles, "
+                        "last first)")
     p.add_argument("command", nargs=argparse.REMAINDER, help="-- then the coopnav command")
     args = p.parse_args()
     argv = args.command[1:] if args.command[:1] == ["--"] else args.command
@@ -43,16 +50,21 @@ def main() -> None:
     local = threading.local()
     rows: dict[str, list[float]] = collections.defaultdict(lambda: [0, 0.0, 0.0])
     top_level = [0.0]
+    order: list[list] = []
 
     class Compiles(event.Listener):
         def on_start(self, ev):
             if not hasattr(local, "stack"):
                 local.stack = []
-            local.stack.append([ev.data["dispatcher"], time.thread_time(), 0.0])
+            d = ev.data["dispatcher"]
+            order.append([f"{d.py_func.__module__}.{d.py_func.__qualname__}",
+                          repr(tuple(ev.data["args"])), 0.0, 0.0, len(local.stack)])
+            local.stack.append([d, time.thread_time(), 0.0, order[-1]])
 
         def on_end(self, ev):
-            d, t0, inner = local.stack.pop()
+            d, t0, inner, entry = local.stack.pop()
             dt = time.thread_time() - t0
+            entry[2:4] = [round(dt - inner, 4), round(dt, 4)]
             r = rows[f"{d.py_func.__module__}.{d.py_func.__qualname__}"]
             r[0] += 1
             r[1] += dt
@@ -85,6 +97,17 @@ def main() -> None:
     print(f"\n{'exclusive s':>11}  module")
     for mod, s in modules.most_common():
         print(f"{s:11.2f}  {mod}")
+    if args.order:
+        with open(args.order, "w") as f:
+            json.dump(order, f, indent=0)
+    if args.plan:
+        from coopnav_env.warm import PLANS
+
+        plans = json.loads(PLANS.read_text()) if PLANS.exists() else {}
+        plans[args.plan] = [[k, sig] for k, sig, _, _, depth in order if depth == 0]
+        PLANS.write_text("{\n" + ",\n".join(  # one kernel a line
+            f"{json.dumps(k)}: [\n" + ",\n".join(json.dumps(e) for e in v) + "\n]"
+            for k, v in plans.items()) + "\n}\n")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"argv": argv, "exit": code, "cpu_seconds": cpu,

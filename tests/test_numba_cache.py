@@ -116,6 +116,7 @@ def test_install_run_uninstall_leaves_no_package_folder(tmp_path):
                                env=env, check=True, capture_output=True, text=True
                                ).stdout.strip())
     assert site != ROOT and (site / "estimators" / "models.py").is_file()
+    assert (site / "coopnav_env" / "warm_kernels.json").is_file()  # the warming's plan
     subprocess.run([py, "-c", "from estimators.models import wrap1; wrap1(1.0)"], env=env,
                    cwd=tmp_path, check=True)
     assert list((tmp_path / "cache" / "coopnav" / "numba").rglob("motion.wrap1-*.nbi"))
@@ -143,9 +144,10 @@ class _FakeProcess:
 
 
 def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch, tmp_path):
-    """The warming process starts beside the command on a cold cache and is stopped (and
-    reaped) when the command ends; never on a warm cache, for other commands, on one CPU,
-    with no idle core (the load average) or with COOPNAV_WARM=0."""
+    """The warming process starts beside Table I's default run on a cold cache and is
+    stopped (and reaped) when the command ends; never on a warm cache, for a run whose
+    kernels are not recorded (other rows, other commands), on one CPU, with no idle core
+    (the load average) unless COOPNAV_WARM=1, or with COOPNAV_WARM=0."""
     from coopnav_env import warm
     from coopnav_env.cli import main
 
@@ -153,35 +155,56 @@ def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch,
     monkeypatch.setattr(coopnav_kernels, "kernels_cached", lambda: False)
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
     monkeypatch.setattr(warm.os, "getloadavg", lambda: (0.9, 0.5, 0.5))
+    monkeypatch.delenv("COOPNAV_WARM", raising=False)
     _FakeProcess.started.clear()
     args = ["reproduce", "table1", "--runs", "2", "--quiet", "--out"]
     assert main(args + [str(tmp_path / "a")]) == 0
     (p,) = _FakeProcess.started
-    # the command's rows (the real-data filters only on request), last first
-    from coopnav_env.reproduce import table1_estimators
-
-    rows = table1_estimators(variants=True, real_data=False)
-    assert p.cmd[1:] == ["-m", "coopnav_env.warm", *rows[::-1]] and p.stopped
-    assert "alg2_bias" not in rows and "alg2_fej_smw_sor" in rows
+    assert p.cmd[1:] == ["-m", "coopnav_env.warm", "reproduce table1"] and p.stopped
+    assert main([*args[:4], "--estimators", "alg1", "--out", str(tmp_path / "c")]) == 0
     monkeypatch.setattr(coopnav_kernels, "kernels_cached", lambda: True)
     assert main(args + [str(tmp_path / "b")]) == 0
-    assert len(_FakeProcess.started) == 1  # a warm cache: nothing to compile
-    assert warm.start("evaluate") is None and warm.start("train") is None
+    assert len(_FakeProcess.started) == 1  # other rows; a warm cache: nothing to compile
+    assert warm.start("evaluate") is None and warm.start("consistency") is None
+
+    def table1():
+        warm.plan("reproduce", "reproduce table1")
+        return warm.start("reproduce")
+
     monkeypatch.setenv("COOPNAV_WARM", "0")
-    assert warm.start("reproduce") is None
-    monkeypatch.delenv("COOPNAV_WARM")
+    assert table1() is None
     monkeypatch.setattr(warm.os, "getloadavg", lambda: (1.1, 0.5, 0.5))  # no idle core
-    assert warm.start("reproduce") is None
-    monkeypatch.setattr(warm.os, "getloadavg", lambda: (0.9, 0.5, 0.5))
+    monkeypatch.delenv("COOPNAV_WARM")
+    assert table1() is None
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0})
-    assert warm.start("reproduce") is None
-    assert len(_FakeProcess.started) == 1
+    monkeypatch.setenv("COOPNAV_WARM", "1")
+    assert table1() is None and len(_FakeProcess.started) == 1  # one CPU
+    monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
+    assert table1() is not None and len(_FakeProcess.started) == 2  # forced despite the load
+
+
+_COMPILES = """
+import sys
+from numba.core import event
+from coopnav_env.cli import main
+seen = []
+class L(event.Listener):
+    def on_start(self, ev):
+        seen.append(ev.data["dispatcher"].py_func.__qualname__)
+    def on_end(self, ev):
+        pass
+event.register("numba:compile", L())
+assert main(sys.argv[1:]) == 0
+print(",".join(seen))
+"""
 
 
 def test_the_warming_process_caches_the_kernels_the_command_loads(tmp_path, monkeypatch):
     """Started (as by the CLI) from a folder that holds another copy of the packages (a
-    clone's root, beside an installed package), it imports the command's copy: it runs,
-    and its kernels land in the cache folder the command reads."""
+    clone's root, beside an installed package), it imports the command's copy and
+    compiles the recorded kernels into the cache folder the command reads: after it, Table
+    I's default run compiles nothing. (A kernel change that alters what the command
+    compiles fails here: re-record with ``benchmarks/first_run_profile.py --plan``.)"""
     from coopnav_env import warm
     from estimators.models import wrap1
 
@@ -191,16 +214,20 @@ def test_the_warming_process_caches_the_kernels_the_command_loads(tmp_path, monk
         (clone / pkg / "__init__.py").write_text("raise SystemExit(3)\n")
     monkeypatch.chdir(clone)
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
-    monkeypatch.delenv("COOPNAV_WARM", raising=False)
+    monkeypatch.setenv("COOPNAV_WARM", "1")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.setenv("PYTHONPATH", str(ROOT))
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
-    monkeypatch.setattr(warm.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
-    warm.plan("reproduce", ["prediction"])
+    warm.plan("reproduce", "reproduce table1")
     p = warm.start("reproduce")
-    assert p.args[3:] == ["prediction"] and p.wait(timeout=900) == 0
+    assert p.args[3:] == ["reproduce table1"] and p.wait(timeout=900) == 0
     cache = tmp_path / "coopnav" / "numba"
     assert (cache / Path(wrap1.stats.cache_path).name).is_dir()  # the command's folder
-    for kernel in ("window_kernels.window_kernel", "track._track_error_kernel", "ekf._nees_kernel"):
-        assert list(cache.glob(f"estimators_*/{kernel}-*.nbi")), kernel
+    assert list(cache.glob("estimators_*/ekf._joseph_kernel-*.nbi"))
     assert list(cache.glob("coopnav_env_*/world.*.nbi"))  # the world's kernels too
+    run = subprocess.run([sys.executable, "-c", _COMPILES, "reproduce", "table1", "--runs",
+                          "2", "--quiet", "--out", str(tmp_path / "t1")], cwd=ROOT,
+                         capture_output=True, text=True, timeout=900,
+                         env={**os.environ, "COOPNAV_WARM": "0"})
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.splitlines()[-1] == ""  # no kernel compiled

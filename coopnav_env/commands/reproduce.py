@@ -126,15 +126,15 @@ def table1_rows(args: argparse.Namespace) -> list[str] | None:
 
 
 def check(args: argparse.Namespace) -> None:
-    """Table I's rows and every output folder, before the first experiment runs; the
-    estimators it runs, in order, for the warming process (:func:`coopnav_env.warm.plan`)."""
+    """Table I's rows and every output folder, before the first experiment runs; for the
+    warming process (:func:`coopnav_env.warm.plan`), whether this is the run whose kernels
+    it knows (Table I's default rows)."""
     from .. import warm
     from ..io import check_output_dir
-    from ..reproduce import FIGURE_ESTIMATORS, table1_estimators
 
-    rows = table1_rows(args) or table1_estimators(variants=True, real_data=False)
-    warm.plan(NAME, [n for e in _outputs(args)
-                     for n in (rows if e == "table1" else FIGURE_ESTIMATORS[e])])
+    table1_rows(args)
+    default = args.experiment == "table1" and args.estimators is None
+    warm.plan(NAME, "reproduce table1" if default else None)
     for out in _outputs(args).values():
         check_output_dir(out, "--out" if args.out else "output folder")
 
