@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import subprocess
 import sys
 from pathlib import Path
 
@@ -150,7 +149,7 @@ def _check_out(args: argparse.Namespace) -> None:
 
 def _compile_notice(command: str):
     """One line on stderr when numba's cache is cold (the first run after installing), and
-    for the commands that run every estimator a second process compiling beside this one
+    for a run whose kernels are recorded, a second process compiling them with this one
     (:mod:`coopnav_env.warm`): returned, to be stopped when the command ends."""
     from coopnav_kernels import cache_dir, kernels_cached
 
@@ -199,12 +198,9 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         if warming is not None:
-            if warming.poll() is None:
-                warming.terminate()  # what it compiled is cached; the rest is not needed
-            try:
-                warming.wait(timeout=5)
-            except subprocess.TimeoutExpired:  # pragma: no cover
-                warming.kill()
+            from .warm import stop
+
+            stop(warming)
         if not ok:
             _remove_if_empty(created)
 

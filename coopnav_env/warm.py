@@ -1,32 +1,35 @@
-"""Compile a first run's numba kernels in a second process, from the other end.
+"""Compile a first run's numba kernels in two processes, from both ends.
 
 On a cold numba cache, ``coopnav reproduce table1`` spends most of its first run
 compiling kernels, and numba compiles in one thread per process. When the machine has an
-idle core, the CLI starts this module beside the command (:func:`start`). The command
-compiles its kernels in a fixed order (its first use of each); ``warm_kernels.json``
-lists them (kernel, argument types), as recorded from a cold run by
-``benchmarks/first_run_profile.py --plan``. This process compiles them **last first**, each
-into the shared on-disk cache. numba looks in that cache whenever it meets a new
-signature, so each kernel is compiled once, by whichever process gets there first, and
-the two meet in the middle. (Warming by estimator instead raced the command through the
-kernels all rows share.) The command stops it when it ends.
+idle core, the CLI starts this module beside the command (:func:`start`).
+``warm_kernels.json`` lists the kernels (and argument types) that the command's cold run
+compiles, in its order, as recorded by ``benchmarks/first_run_profile.py --plan``. The
+command compiles them from the first on, this process from the last on, into the shared
+on-disk cache; each claims a kernel (a file in a folder of claims) before it compiles it,
+and stops at the first one the other has claimed, so each kernel is compiled once. The
+command then waits for this process to finish and loads its kernels from the cache.
+(Warming by estimator instead raced the command through the kernels that all rows share.)
 
 Results never depend on it: a kernel loaded from the cache is the code the command would
 have compiled. ``COOPNAV_WARM=0`` turns it off, ``COOPNAV_WARM=1`` starts it even without
 an idle core.
 
-    python -m coopnav_env.warm KEY    (a key of warm_kernels.json: "reproduce table1")
+    python -m coopnav_env.warm KEY CLAIMS   (a key of warm_kernels.json, a folder)
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 
-__all__ = ["PLANS", "plan", "start", "kernels", "main"]
+__all__ = ["PLANS", "plan", "start", "meet", "stop", "kernels", "main"]
 
 #: run -> the top-level kernels its cold first run compiles, in order: [kernel, argument types]
 PLANS = Path(__file__).with_name("warm_kernels.json")
@@ -49,7 +52,9 @@ def kernels(key: str) -> list[tuple[str, str]]:
 def start(command: str) -> subprocess.Popen | None:
     """Start the warming process for ``command`` (None: no recorded kernels for its run,
     one CPU only, no idle core (a 1-minute load average above the CPUs less one) unless
-    ``COOPNAV_WARM=1``, or ``COOPNAV_WARM=0``). The caller checks that the cache is cold."""
+    ``COOPNAV_WARM=1``, or ``COOPNAV_WARM=0``), then compile the kernels from the front in
+    this process until they meet (:func:`meet`). The caller checks that the cache is cold
+    and stops it (:func:`stop`)."""
     key = _planned.pop(command, command)
     mode = os.environ.get("COOPNAV_WARM", "")
     if key is None or mode == "0" or not kernels(key):
@@ -60,38 +65,78 @@ def start(command: str) -> subprocess.Popen | None:
         cpus = os.cpu_count() or 1
     if cpus < 2 or (mode != "1" and os.getloadavg()[0] > cpus - 1):
         return None  # no core to spare: it would only slow the command down
+    claims = tempfile.mkdtemp(prefix="coopnav-warm-")
     # ``-m`` puts the working folder first on sys.path: run from this package's parent
     # folder, so that it imports this copy of the package (a checkout in the working
     # folder would be another one, with a cache folder of its own)
     try:
-        return subprocess.Popen([sys.executable, "-m", __name__, key],
-                                cwd=Path(__file__).resolve().parents[1],
-                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
+        process = subprocess.Popen([sys.executable, "-m", __name__, key, claims],
+                                   cwd=Path(__file__).resolve().parents[1],
+                                   stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.DEVNULL)
     except OSError:  # no process to spare: the command compiles alone
+        shutil.rmtree(claims, ignore_errors=True)
         return None
+    process.claims = claims
+    meet(process, key)
+    return process
 
 
-def _dispatcher(kernel: str):
+def _compile(key: str, claims: str, order: Iterable[int]) -> None:
+    """Compile the kernels ``order`` of ``key``, each once claimed in the folder ``claims``
+    (the other process compiles those it claimed), up to the first one claimed already
+    (an entry the code no longer has is skipped: the command compiles what is missing)."""
     import importlib
 
-    module, name = kernel.rsplit(".", 1)
-    obj = getattr(importlib.import_module(module), name)
-    return getattr(obj, "kernel", obj)  # a batch kernel's serial kernel
+    from numba.core import types
+
+    plan = kernels(key)
+    names = {**vars(types), "bool": types.boolean, "omitted": types.Omitted}
+    for i in order:
+        try:
+            os.close(os.open(os.path.join(claims, str(i)), os.O_CREAT | os.O_EXCL))
+        except FileExistsError:  # the other process has it, and all beyond it
+            return
+        kernel, signature = plan[i]
+        module, name = kernel.rsplit(".", 1)
+        try:
+            obj = getattr(importlib.import_module(module), name)
+            getattr(obj, "kernel", obj).compile(  # a batch kernel's serial kernel
+                eval(signature, {"__builtins__": {}}, names))
+        except Exception:  # noqa: BLE001 - stale entry: not needed for correct results
+            continue
+
+
+def meet(process: subprocess.Popen, key: str, timeout: float = 300.0) -> None:
+    """Compile ``key``'s kernels from the first on in this process until the warming
+    process (from the last on) has claimed the next one, then wait for it to finish those:
+    each kernel is compiled once. Past ``timeout`` the command goes on (and compiles
+    whatever it finds missing)."""
+    _compile(key, process.claims, range(len(kernels(key))))
+    try:
+        process.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:  # pragma: no cover - a stuck warming process
+        pass
+
+
+def stop(process: subprocess.Popen | None) -> None:
+    """Stop the warming process (what it compiled is cached) and remove its claims."""
+    if process is None:
+        return
+    if process.poll() is None:
+        process.terminate()
+    try:
+        process.wait(timeout=5)
+    except subprocess.TimeoutExpired:  # pragma: no cover
+        process.kill()
+    shutil.rmtree(process.claims, ignore_errors=True)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Compile the kernels of a recorded run, last first (an entry the code no longer has
-    is skipped: the command compiles what is missing)."""
-    from numba.core import types
-
-    (key,) = sys.argv[1:] if argv is None else argv
-    names = {**vars(types), "bool": types.boolean, "omitted": types.Omitted}
-    for kernel, signature in reversed(kernels(key)):
-        try:
-            _dispatcher(kernel).compile(eval(signature, {"__builtins__": {}}, names))
-        except Exception:  # noqa: BLE001 - stale entry: not needed for correct results
-            continue
+    """Compile the kernels of a recorded run from the last on, claiming each in the folder
+    given (``python -m coopnav_env.warm KEY CLAIMS``)."""
+    key, claims = sys.argv[1:] if argv is None else argv
+    _compile(key, claims, reversed(range(len(kernels(key)))))
     return 0
 
 

@@ -152,6 +152,8 @@ def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch,
     from coopnav_env.cli import main
 
     monkeypatch.setattr(warm.subprocess, "Popen", _FakeProcess)
+    met = []
+    monkeypatch.setattr(warm, "meet", lambda process, key: met.append((process, key)))
     monkeypatch.setattr(coopnav_kernels, "kernels_cached", lambda: False)
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
     monkeypatch.setattr(warm.os, "getloadavg", lambda: (0.9, 0.5, 0.5))
@@ -160,7 +162,8 @@ def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch,
     args = ["reproduce", "table1", "--runs", "2", "--quiet", "--out"]
     assert main(args + [str(tmp_path / "a")]) == 0
     (p,) = _FakeProcess.started
-    assert p.cmd[1:] == ["-m", "coopnav_env.warm", "reproduce table1"] and p.stopped
+    assert p.cmd[1:] == ["-m", "coopnav_env.warm", "reproduce table1", p.claims] and p.stopped
+    assert met == [(p, "reproduce table1")] and not Path(p.claims).exists()  # removed
     assert main([*args[:4], "--estimators", "alg1", "--out", str(tmp_path / "c")]) == 0
     monkeypatch.setattr(coopnav_kernels, "kernels_cached", lambda: True)
     assert main(args + [str(tmp_path / "b")]) == 0
@@ -218,9 +221,12 @@ def test_the_warming_process_caches_the_kernels_the_command_loads(tmp_path, monk
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.setenv("PYTHONPATH", str(ROOT))
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.setattr(warm, "meet", lambda process, key: None)  # all in the second process
     warm.plan("reproduce", "reproduce table1")
     p = warm.start("reproduce")
-    assert p.args[3:] == ["reproduce table1"] and p.wait(timeout=900) == 0
+    assert p.args[3:] == ["reproduce table1", p.claims] and p.wait(timeout=900) == 0
+    assert sorted(map(int, os.listdir(p.claims))) == list(range(len(warm.kernels(p.args[3]))))
+    warm.stop(p)
     cache = tmp_path / "coopnav" / "numba"
     assert (cache / Path(wrap1.stats.cache_path).name).is_dir()  # the command's folder
     assert list(cache.glob("estimators_*/ekf._joseph_kernel-*.nbi"))
@@ -231,3 +237,30 @@ def test_the_warming_process_caches_the_kernels_the_command_loads(tmp_path, monk
                          env={**os.environ, "COOPNAV_WARM": "0"})
     assert run.returncode == 0, run.stderr
     assert run.stdout.splitlines()[-1] == ""  # no kernel compiled
+
+
+def test_the_two_processes_compile_each_kernel_once(tmp_path, monkeypatch):
+    """Each side claims a kernel before it compiles it and stops at the first one the other
+    has claimed; an entry the code no longer has is skipped."""
+    from coopnav_env import warm
+    from estimators.motion import wrap1
+
+    plans = tmp_path / "plans.json"
+    plans.write_text('{"run": [["estimators.motion.wrap1", "(float64,)"], '
+                     '["estimators.motion.gone", "(float64,)"], '
+                     '["estimators.motion.wrap1", "(int64,)"]]}')
+    monkeypatch.setattr(warm, "PLANS", plans)
+    claims = tmp_path / "claims"
+    claims.mkdir()
+    (claims / "2").touch()  # the other process has the last one
+    warm._compile("run", str(claims), range(3))
+    assert sorted(os.listdir(claims)) == ["0", "1", "2"]
+    from numba.core import types
+
+    assert (types.float64,) in wrap1.overloads
+    for f in claims.iterdir():
+        f.unlink()
+    (claims / "0").touch()  # the command has the first one
+    assert warm.main(["run", str(claims)]) == 0
+    assert sorted(os.listdir(claims)) == ["0", "1", "2"] and (types.int64,) in wrap1.overloads
+    assert warm.kernels("no such run") == []
