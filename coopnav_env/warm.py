@@ -1,8 +1,8 @@
 """Compile a first run's numba kernels in two processes, from both ends.
 
 On a cold numba cache, ``coopnav reproduce table1`` spends most of its first run
-compiling kernels, and numba compiles in one thread per process. When the machine has an
-idle core, the CLI starts this module beside the command (:func:`start`).
+compiling kernels, and numba compiles in one thread per process. When the machine has a
+second core (busy or not), the CLI starts this module beside the command (:func:`start`).
 ``warm_kernels.json`` lists the kernels (and argument types) that the command's cold run
 compiles, in its order, as recorded by ``benchmarks/first_run_profile.py --plan``. The
 command compiles them from the first on, this process from the last on, into the shared
@@ -12,8 +12,7 @@ command then waits for this process to finish and loads its kernels from the cac
 (Warming by estimator instead raced the command through the kernels that all rows share.)
 
 Results never depend on it: a kernel loaded from the cache is the code the command would
-have compiled. ``COOPNAV_WARM=0`` turns it off, ``COOPNAV_WARM=1`` starts it even without
-an idle core.
+have compiled. ``COOPNAV_WARM=0`` turns it off.
 
     python -m coopnav_env.warm KEY CLAIMS   (a key of warm_kernels.json, a folder)
 """
@@ -51,20 +50,18 @@ def kernels(key: str) -> list[tuple[str, str]]:
 
 def start(command: str) -> subprocess.Popen | None:
     """Start the warming process for ``command`` (None: no recorded kernels for its run,
-    one CPU only, no idle core (a 1-minute load average above the CPUs less one) unless
-    ``COOPNAV_WARM=1``, or ``COOPNAV_WARM=0``), then compile the kernels from the front in
+    one CPU only or ``COOPNAV_WARM=0``), then compile the kernels from the front in
     this process until they meet (:func:`meet`). The caller checks that the cache is cold
     and stops it (:func:`stop`)."""
     key = _planned.pop(command, command)
-    mode = os.environ.get("COOPNAV_WARM", "")
-    if key is None or mode == "0" or not kernels(key):
+    if key is None or os.environ.get("COOPNAV_WARM") == "0" or not kernels(key):
         return None
     try:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         cpus = os.cpu_count() or 1
-    if cpus < 2 or (mode != "1" and os.getloadavg()[0] > cpus - 1):
-        return None  # no core to spare: it would only slow the command down
+    if cpus < 2:  # on a busy machine too: no kernel is compiled twice
+        return None
     claims = tempfile.mkdtemp(prefix="coopnav-warm-")
     # ``-m`` puts the working folder first on sys.path: run from this package's parent
     # folder, so that it imports this copy of the package (a checkout in the working

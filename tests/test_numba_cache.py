@@ -146,8 +146,8 @@ class _FakeProcess:
 def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch, tmp_path):
     """The warming process starts beside Table I's default run on a cold cache and is
     stopped (and reaped) when the command ends; never on a warm cache, for a run whose
-    kernels are not recorded (other rows, other commands), on one CPU, with no idle core
-    (the load average) unless COOPNAV_WARM=1, or with COOPNAV_WARM=0."""
+    kernels are not recorded (other rows, other commands), on one CPU
+    or with COOPNAV_WARM=0; on a busy machine too (no kernel is compiled twice)."""
     from coopnav_env import warm
     from coopnav_env.cli import main
 
@@ -156,7 +156,6 @@ def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch,
     monkeypatch.setattr(warm, "meet", lambda process, key: met.append((process, key)))
     monkeypatch.setattr(coopnav_kernels, "kernels_cached", lambda: False)
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
-    monkeypatch.setattr(warm.os, "getloadavg", lambda: (0.9, 0.5, 0.5))
     monkeypatch.delenv("COOPNAV_WARM", raising=False)
     _FakeProcess.started.clear()
     args = ["reproduce", "table1", "--runs", "2", "--quiet", "--out"]
@@ -176,14 +175,12 @@ def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch,
 
     monkeypatch.setenv("COOPNAV_WARM", "0")
     assert table1() is None
-    monkeypatch.setattr(warm.os, "getloadavg", lambda: (1.1, 0.5, 0.5))  # no idle core
     monkeypatch.delenv("COOPNAV_WARM")
-    assert table1() is None
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0})
-    monkeypatch.setenv("COOPNAV_WARM", "1")
     assert table1() is None and len(_FakeProcess.started) == 1  # one CPU
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
-    assert table1() is not None and len(_FakeProcess.started) == 2  # forced despite the load
+    monkeypatch.setattr(warm.os, "getloadavg", lambda: (9.0, 9.0, 9.0))
+    assert table1() is not None and len(_FakeProcess.started) == 2  # a busy machine too
 
 
 _COMPILES = """
@@ -217,7 +214,7 @@ def test_the_warming_process_caches_the_kernels_the_command_loads(tmp_path, monk
         (clone / pkg / "__init__.py").write_text("raise SystemExit(3)\n")
     monkeypatch.chdir(clone)
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
-    monkeypatch.setenv("COOPNAV_WARM", "1")
+    monkeypatch.delenv("COOPNAV_WARM", raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.setenv("PYTHONPATH", str(ROOT))
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
