@@ -155,8 +155,8 @@ def _compile_notice(command: str):
 
     if kernels_cached():
         return None
-    print(f"coopnav: compiling the numba kernels once into {cache_dir()} (up to about 35 s "
-          f"of CPU time; later runs load them from there)", file=sys.stderr, flush=True)
+    print(f"coopnav: compiling the numba kernels once into {cache_dir()} (20-30 s of CPU "
+          f"time; later runs load them from there)", file=sys.stderr, flush=True)
     from .warm import start
 
     return start(command)

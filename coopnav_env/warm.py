@@ -19,6 +19,7 @@ have compiled. ``COOPNAV_WARM=0`` turns it off.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -37,9 +38,8 @@ _planned: dict[str, str | None] = {}
 
 
 def plan(command: str, key: str | None) -> None:
-    """Say which recorded run ``command`` is about to make (a key of :data:`PLANS`; None:
-    none recorded, no warming); its check phase calls this. Without a plan, the key is the
-    command's name."""
+    """Name the recorded run (a key of :data:`PLANS`, default: the command's name; None:
+    none) that ``command`` makes: its check phase calls this."""
     _planned[command] = key
 
 
@@ -49,10 +49,9 @@ def kernels(key: str) -> list[tuple[str, str]]:
 
 
 def start(command: str) -> subprocess.Popen | None:
-    """Start the warming process for ``command`` (None: no recorded kernels for its run,
-    one CPU only or ``COOPNAV_WARM=0``), then compile the kernels from the front in
-    this process until they meet (:func:`meet`). The caller checks that the cache is cold
-    and stops it (:func:`stop`)."""
+    """Start the warming process for ``command`` and compile with it (:func:`meet`); None:
+    no recorded kernels for its run, one CPU only or ``COOPNAV_WARM=0``. The caller checks
+    that the cache is cold, and stops it (:func:`stop`)."""
     key = _planned.pop(command, command)
     if key is None or os.environ.get("COOPNAV_WARM") == "0" or not kernels(key):
         return None
@@ -80,9 +79,9 @@ def start(command: str) -> subprocess.Popen | None:
 
 
 def _compile(key: str, claims: str, order: Iterable[int]) -> None:
-    """Compile the kernels ``order`` of ``key``, each once claimed in the folder ``claims``
-    (the other process compiles those it claimed), up to the first one claimed already
-    (an entry the code no longer has is skipped: the command compiles what is missing)."""
+    """Compile the kernels ``order`` of ``key``, each after claiming it in the folder
+    ``claims``, up to the first the other process has claimed (an entry the code no longer
+    has is skipped: the command compiles what is missing)."""
     import importlib
 
     from numba.core import types
@@ -92,7 +91,7 @@ def _compile(key: str, claims: str, order: Iterable[int]) -> None:
     for i in order:
         try:
             os.close(os.open(os.path.join(claims, str(i)), os.O_CREAT | os.O_EXCL))
-        except FileExistsError:  # the other process has it, and all beyond it
+        except OSError:  # the other process has it, and all beyond it
             return
         kernel, signature = plan[i]
         module, name = kernel.rsplit(".", 1)
@@ -104,22 +103,17 @@ def _compile(key: str, claims: str, order: Iterable[int]) -> None:
             continue
 
 
-def meet(process: subprocess.Popen, key: str, timeout: float = 300.0) -> None:
-    """Compile ``key``'s kernels from the first on in this process until the warming
-    process (from the last on) has claimed the next one, then wait for it to finish those:
-    each kernel is compiled once. Past ``timeout`` the command goes on (and compiles
-    whatever it finds missing)."""
+def meet(process: subprocess.Popen, key: str) -> None:
+    """Compile ``key``'s kernels from the first on until the warming process (from the last
+    on) has claimed the next one, then wait for it (at most 5 min; the command compiles
+    what is missing)."""
     _compile(key, process.claims, range(len(kernels(key))))
-    try:
-        process.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:  # pragma: no cover - a stuck warming process
-        pass
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        process.wait(timeout=300)
 
 
-def stop(process: subprocess.Popen | None) -> None:
+def stop(process: subprocess.Popen) -> None:
     """Stop the warming process (what it compiled is cached) and remove its claims."""
-    if process is None:
-        return
     if process.poll() is None:
         process.terminate()
     try:
