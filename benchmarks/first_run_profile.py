@@ -33,9 +33,9 @@ def main() -> None:
                    help="also write every compile, in the order they started: kernel, "
                         "signature, exclusive and inclusive CPU seconds, nesting depth")
     p.add_argument("--plan", default=None, metavar="KEY",
-                   help="record the command's top-level compiles, in order, as KEY in "
-                        "coopnav_env/warm_kernels.json (what the warming process compiles, "
-                        "last first)")
+                   help="record the command's top-level compiles, costliest first, as KEY "
+                        "in coopnav_env/warm_kernels.json (what the warming process and the "
+                        "command compile together)")
     p.add_argument("command", nargs=argparse.REMAINDER, help="-- then the coopnav command")
     args = p.parse_args()
     argv = args.command[1:] if args.command[:1] == ["--"] else args.command
@@ -104,7 +104,8 @@ def main() -> None:
         from coopnav_env.warm import PLANS
 
         plans = json.loads(PLANS.read_text()) if PLANS.exists() else {}
-        plans[args.plan] = [[k, sig] for k, sig, _, _, depth in order if depth == 0]
+        plans[args.plan] = [[k, sig] for k, sig, _, _, depth in  # costliest first
+                            sorted(order, key=lambda e: -e[3]) if depth == 0]
         PLANS.write_text("{\n" + ",\n".join(  # one kernel a line
             f"{json.dumps(k)}: [\n" + ",\n".join(json.dumps(e) for e in v) + "\n]"
             for k, v in plans.items()) + "\n}\n")

@@ -1,15 +1,15 @@
-"""Compile a first run's numba kernels in two processes, from both ends.
+"""Compile a first run's numba kernels in two processes.
 
 On a cold numba cache, ``coopnav reproduce table1`` spends most of its first run
 compiling kernels, and numba compiles in one thread per process. When the machine has a
 second core (busy or not), the CLI starts this module beside the command (:func:`start`).
 ``warm_kernels.json`` lists the kernels (and argument types) that the command's cold run
-compiles, in its order, as recorded by ``benchmarks/first_run_profile.py --plan``. The
-command compiles them from the first on, this process from the last on, into the shared
-on-disk cache; each claims a kernel (a file in a folder of claims) before it compiles it,
-and stops at the first one the other has claimed, so each kernel is compiled once. The
-command then waits for this process to finish and loads its kernels from the cache.
-(Warming by estimator instead raced the command through the kernels that all rows share.)
+compiles, costliest first, as recorded by ``benchmarks/first_run_profile.py --plan``.
+Both processes go down that list into the shared on-disk cache, each claiming a kernel
+(a file in a folder of claims) before it compiles it and skipping those the other has
+claimed, so each kernel is compiled once and the last to finish is a small one. The
+command then waits for this process and loads its kernels from the cache. (Warming by
+estimator instead raced the command through the kernels that all rows share.)
 
 Results never depend on it: a kernel loaded from the cache is the code the command would
 have compiled. ``COOPNAV_WARM=0`` turns it off.
@@ -26,12 +26,12 @@ import shutil
 import subprocess
 import sys
 import tempfile
-from collections.abc import Iterable
 from pathlib import Path
 
 __all__ = ["PLANS", "plan", "start", "meet", "stop", "kernels", "main"]
 
-#: run -> the top-level kernels its cold first run compiles, in order: [kernel, argument types]
+#: run -> the top-level kernels its cold first run compiles, costliest first:
+#: [kernel, argument types]
 PLANS = Path(__file__).with_name("warm_kernels.json")
 
 _planned: dict[str, str | None] = {}
@@ -78,22 +78,20 @@ def start(command: str) -> subprocess.Popen | None:
     return process
 
 
-def _compile(key: str, claims: str, order: Iterable[int]) -> None:
-    """Compile the kernels ``order`` of ``key``, each after claiming it in the folder
-    ``claims``, up to the first the other process has claimed (an entry the code no longer
+def _compile(key: str, claims: str) -> None:
+    """Compile the kernels of ``key`` (costliest first) that the other process has not
+    claimed in the folder ``claims``, each after claiming it (an entry the code no longer
     has is skipped: the command compiles what is missing)."""
     import importlib
 
     from numba.core import types
 
-    plan = kernels(key)
     names = {**vars(types), "bool": types.boolean, "omitted": types.Omitted}
-    for i in order:
+    for i, (kernel, signature) in enumerate(kernels(key)):
         try:
             os.close(os.open(os.path.join(claims, str(i)), os.O_CREAT | os.O_EXCL))
-        except OSError:  # the other process has it, and all beyond it
-            return
-        kernel, signature = plan[i]
+        except OSError:  # the other process has it
+            continue
         module, name = kernel.rsplit(".", 1)
         try:
             obj = getattr(importlib.import_module(module), name)
@@ -104,10 +102,9 @@ def _compile(key: str, claims: str, order: Iterable[int]) -> None:
 
 
 def meet(process: subprocess.Popen, key: str) -> None:
-    """Compile ``key``'s kernels from the first on until the warming process (from the last
-    on) has claimed the next one, then wait for it (at most 5 min; the command compiles
-    what is missing)."""
-    _compile(key, process.claims, range(len(kernels(key))))
+    """Compile ``key``'s kernels with the warming process, then wait for it (at most
+    5 min; the command compiles what is missing)."""
+    _compile(key, process.claims)
     with contextlib.suppress(subprocess.TimeoutExpired):
         process.wait(timeout=300)
 
@@ -124,10 +121,10 @@ def stop(process: subprocess.Popen) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Compile the kernels of a recorded run from the last on, claiming each in the folder
+    """Compile the kernels of a recorded run with the command, claiming each in the folder
     given (``python -m coopnav_env.warm KEY CLAIMS``)."""
     key, claims = sys.argv[1:] if argv is None else argv
-    _compile(key, claims, reversed(range(len(kernels(key)))))
+    _compile(key, claims)
     return 0
 
 

@@ -237,27 +237,27 @@ def test_the_warming_process_caches_the_kernels_the_command_loads(tmp_path, monk
 
 
 def test_the_two_processes_compile_each_kernel_once(tmp_path, monkeypatch):
-    """Each side claims a kernel before it compiles it and stops at the first one the other
-    has claimed; an entry the code no longer has is skipped."""
+    """Each side claims a kernel before it compiles it and skips those the other has
+    claimed; an entry the code no longer has is skipped."""
+    from numba.core import types
+
     from coopnav_env import warm
     from estimators.motion import wrap1
 
     plans = tmp_path / "plans.json"
     plans.write_text('{"run": [["estimators.motion.wrap1", "(float64,)"], '
-                     '["estimators.motion.gone", "(float64,)"], '
-                     '["estimators.motion.wrap1", "(int64,)"]]}')
+                     '["estimators.motion.wrap1", "(int32,)"], '
+                     '["estimators.motion.gone", "(float64,)"]]}')
     monkeypatch.setattr(warm, "PLANS", plans)
     claims = tmp_path / "claims"
     claims.mkdir()
-    (claims / "2").touch()  # the other process has the last one
-    warm._compile("run", str(claims), range(3))
+    (claims / "1").touch()  # the other process has the second one
+    warm._compile("run", str(claims))
     assert sorted(os.listdir(claims)) == ["0", "1", "2"]
-    from numba.core import types
-
-    assert (types.float64,) in wrap1.overloads
+    assert (types.float64,) in wrap1.overloads and (types.int32,) not in wrap1.overloads
     for f in claims.iterdir():
         f.unlink()
-    (claims / "0").touch()  # the command has the first one
+    (claims / "0").touch()
     assert warm.main(["run", str(claims)]) == 0
-    assert sorted(os.listdir(claims)) == ["0", "1", "2"] and (types.int64,) in wrap1.overloads
+    assert sorted(os.listdir(claims)) == ["0", "1", "2"] and (types.int32,) in wrap1.overloads
     assert warm.kernels("no such run") == []
