@@ -2,7 +2,7 @@
 
 On a cold numba cache, ``coopnav reproduce table1`` spends most of its first run
 compiling kernels, and numba compiles in one thread per process. When the machine has a
-second core (busy or not), the CLI starts this module beside the command (:func:`start`).
+second core, the CLI starts this module beside the command (:func:`start`).
 ``warm_kernels.json`` lists the kernels (and argument types) that the command's cold run
 compiles, costliest first, as recorded by ``benchmarks/first_run_profile.py --plan``.
 Both processes go down that list into the shared on-disk cache, each claiming a kernel
@@ -59,17 +59,19 @@ def start(command: str) -> subprocess.Popen | None:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         cpus = os.cpu_count() or 1
-    if cpus < 2:  # on a busy machine too: no kernel is compiled twice
+    if cpus < 2:
         return None
     claims = tempfile.mkdtemp(prefix="coopnav-warm-")
     # ``-m`` puts the working folder first on sys.path: run from this package's parent
     # folder, so that it imports this copy of the package (a checkout in the working
-    # folder would be another one, with a cache folder of its own)
+    # folder would be another one, with a cache folder of its own). A session of its own:
+    # Linux shares one session's CPU (its autogroup) among its processes, so on a busy
+    # machine a second process in the command's session would gain nothing.
     try:
         process = subprocess.Popen([sys.executable, "-m", __name__, key, claims],
                                    cwd=Path(__file__).resolve().parents[1],
                                    stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                   stderr=subprocess.DEVNULL)
+                                   stderr=subprocess.DEVNULL, start_new_session=True)
     except OSError:  # no process to spare: the command compiles alone
         shutil.rmtree(claims, ignore_errors=True)
         return None

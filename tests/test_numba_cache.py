@@ -130,7 +130,7 @@ class _FakeProcess:
     started: list = []
 
     def __init__(self, cmd, **kw):
-        self.cmd, self.stopped = cmd, False
+        self.cmd, self.kw, self.stopped = cmd, kw, False
         _FakeProcess.started.append(self)
 
     def poll(self):
@@ -146,8 +146,8 @@ class _FakeProcess:
 def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch, tmp_path):
     """The warming process starts beside Table I's default run on a cold cache and is
     stopped (and reaped) when the command ends; never on a warm cache, for a run whose
-    kernels are not recorded (other rows, other commands), on one CPU
-    or with COOPNAV_WARM=0; on a busy machine too (no kernel is compiled twice)."""
+    kernels are not recorded (other rows, other commands), on one CPU or with
+    COOPNAV_WARM=0; on a busy machine too, in a session of its own (its own CPU share)."""
     from coopnav_env import warm
     from coopnav_env.cli import main
 
@@ -179,8 +179,8 @@ def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch,
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0})
     assert table1() is None and len(_FakeProcess.started) == 1  # one CPU
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
-    monkeypatch.setattr(warm.os, "getloadavg", lambda: (9.0, 9.0, 9.0))
-    assert table1() is not None and len(_FakeProcess.started) == 2  # a busy machine too
+    q = table1()
+    assert q is not None and len(_FakeProcess.started) == 2 and q.kw["start_new_session"]
 
 
 _COMPILES = """
