@@ -62,7 +62,7 @@ DELIVERY_MODELS = ("none", "logistic")
 
 
 # --------------------------------------------------------------------------
-# validation helpers
+# validation helpers: a field declares its check once, __post_init__ runs them
 # --------------------------------------------------------------------------
 def _check(path: str, value: Any, lo: float, hi: float, lo_open=False, hi_open=False,
            allow_inf=False) -> None:
@@ -80,6 +80,36 @@ def _check(path: str, value: Any, lo: float, hi: float, lo_open=False, hi_open=F
 def _choice(path: str, value: Any, allowed: tuple[str, ...]) -> None:
     if value not in allowed:
         raise ValueError(f"{path} must be one of {', '.join(map(repr, allowed))}, got {value!r}")
+
+
+def _num(default: float, lo: float, hi: float, **bounds: bool) -> Any:
+    """A number field in [lo, hi] (``lo_open``, ``hi_open``, ``allow_inf`` as :func:`_check`)."""
+    return field(default=default, metadata={"check": lambda p, v: _check(p, v, lo, hi, **bounds)})
+
+
+def _int(default: int, lo: int, hi: int) -> Any:
+    """An integer field in [lo, hi]."""
+    return field(default=default, metadata={"check": lambda p, v: integer(p, v, lo, hi)})
+
+
+def _one_of(default: str, allowed: tuple[str, ...]) -> Any:
+    """A string field with one of ``allowed``."""
+    return field(default=default, metadata={"check": lambda p, v: _choice(p, v, allowed)})
+
+
+def _flag(default: bool) -> Any:
+    """A boolean field (``true`` or ``false`` in TOML; 0 and 1 are refused)."""
+    def check(path: str, value: Any) -> None:
+        if not isinstance(value, bool):
+            raise ValueError(f"{path} must be true or false, got {value!r}")
+    return field(default=default, metadata={"check": check})
+
+
+def _check_fields(obj: Any, section: str) -> None:
+    """Run the check every field of ``obj`` declares, naming it ``section.field``."""
+    for f in fields(obj):
+        if "check" in f.metadata:
+            f.metadata["check"](f"{section}{f.name}", getattr(obj, f.name))
 
 
 # --------------------------------------------------------------------------
@@ -110,21 +140,16 @@ class OdometryNoise:
     estimate the speed scale and the gyro bias as states.
     """
 
-    var_vx: float = 0.02
-    var_vy: float = 0.02
-    var_turn: float = 0.35 * DEG**2
-    gyro_bias: float = 0.0
-    gyro_bias_std: float = 0.0
-    speed_scale: float = 0.0
-    speed_scale_std: float = 0.0
+    var_vx: float = _num(0.02, 0.0, 100.0)
+    var_vy: float = _num(0.02, 0.0, 100.0)
+    var_turn: float = _num(0.35 * DEG**2, 0.0, 100.0)
+    gyro_bias: float = _num(0.0, -1.0, 1.0)
+    gyro_bias_std: float = _num(0.0, 0.0, 1.0)
+    speed_scale: float = _num(0.0, -0.5, 0.5)
+    speed_scale_std: float = _num(0.0, 0.0, 0.2)
 
     def __post_init__(self) -> None:
-        for name in ("var_vx", "var_vy", "var_turn"):
-            _check(f"odometry.{name}", getattr(self, name), 0.0, 100.0)
-        _check("odometry.gyro_bias", self.gyro_bias, -1.0, 1.0)
-        _check("odometry.gyro_bias_std", self.gyro_bias_std, 0.0, 1.0)
-        _check("odometry.speed_scale", self.speed_scale, -0.5, 0.5)
-        _check("odometry.speed_scale_std", self.speed_scale_std, 0.0, 0.2)
+        _check_fields(self, "odometry.")
 
     @property
     def q(self) -> tuple[float, float, float]:
@@ -184,46 +209,30 @@ class AcousticConfig:
     ``packet_loss`` alone.
     """
 
-    range_var: float = 0.5
-    sound_speed: float = 1500.0
-    guard_time: float = 1.0
-    schedule: str = "round_robin"
-    packet_loss: float = 0.0
-    max_range: float = math.inf
-    outlier_prob: float = 0.0
-    outlier_max: float = 0.0
-    frame_bytes: int = 32
-    oversize: str = "error"
-    quantize: bool = True
-    delivery: str = "none"
-    range50: float = math.inf
-    range_width: float = 100.0
+    range_var: float = _num(0.5, 0.0, 1e4, lo_open=True)
+    sound_speed: float = _num(1500.0, 0.0, math.inf, lo_open=True, allow_inf=True)
+    guard_time: float = _num(1.0, 0.0, 600.0)
+    schedule: str = _one_of("round_robin", ("round_robin", "external"))
+    packet_loss: float = _num(0.0, 0.0, 1.0, hi_open=True)
+    max_range: float = _num(math.inf, 0.0, math.inf, lo_open=True, allow_inf=True)
+    outlier_prob: float = _num(0.0, 0.0, 1.0)
+    outlier_max: float = _num(0.0, 0.0, 1e5)
+    frame_bytes: int = _int(32, 8, 4096)
+    oversize: str = _one_of("error", ("error", "drop"))
+    quantize: bool = _flag(True)
+    delivery: str = _one_of("none", DELIVERY_MODELS)
+    range50: float = _num(math.inf, 0.0, math.inf, lo_open=True, allow_inf=True)
+    range_width: float = _num(100.0, 0.0, 1e6, lo_open=True)
 
     def __post_init__(self) -> None:
-        _check("acoustic.range_var", self.range_var, 0.0, 1e4, lo_open=True)
-        _check("acoustic.sound_speed", self.sound_speed, 0.0, math.inf, lo_open=True,
-               allow_inf=True)
-        _check("acoustic.guard_time", self.guard_time, 0.0, 600.0)
-        _choice("acoustic.schedule", self.schedule, ("round_robin", "external"))
-        _check("acoustic.packet_loss", self.packet_loss, 0.0, 1.0, hi_open=True)
-        _check("acoustic.max_range", self.max_range, 0.0, math.inf, lo_open=True,
-               allow_inf=True)
-        _check("acoustic.outlier_prob", self.outlier_prob, 0.0, 1.0)
-        _check("acoustic.outlier_max", self.outlier_max, 0.0, 1e5)
+        _check_fields(self, "acoustic.")
         if self.outlier_prob > 0 and self.outlier_max == 0:
             raise ValueError(f"acoustic.outlier_prob={self.outlier_prob:g} needs "
                              "acoustic.outlier_max > 0 (outliers are too long by U(0, "
                              "outlier_max) m; with outlier_max = 0 there would be none)")
-        integer("acoustic.frame_bytes", self.frame_bytes, 8, 4096)
-        _choice("acoustic.oversize", self.oversize, ("error", "drop"))
-        if not isinstance(self.quantize, bool):
-            raise ValueError(f"acoustic.quantize must be true or false, got {self.quantize!r}")
         if not math.isinf(self.sound_speed) and self.guard_time == 0.0:
             raise ValueError("acoustic.guard_time must be in (0, observation_time) when "
                              "acoustic.sound_speed is finite (every reply would be late), got 0")
-        _choice("acoustic.delivery", self.delivery, DELIVERY_MODELS)
-        _check("acoustic.range50", self.range50, 0.0, math.inf, lo_open=True, allow_inf=True)
-        _check("acoustic.range_width", self.range_width, 0.0, 1e6, lo_open=True)
 
     def delivery_probability(self, distance: Any) -> np.ndarray:
         """Probability that an exchange over ``distance`` (m, any shape) is delivered.
@@ -277,35 +286,26 @@ class GpsConfig:
     ``external``      a policy decides (the PettingZoo env).
     """
 
-    period: float = 1.0
-    pos_std: float = 1.0
-    heading_std: float = 2.0 * DEG
-    surface_time: float = 0.0
-    dive_time: float = 0.0
-    schedule: str = "none"
+    period: float = _num(1.0, 0.0, 3600.0, lo_open=True)
+    pos_std: float = _num(1.0, 0.0, 1e3, lo_open=True)
+    heading_std: float = _num(2.0 * DEG, 0.0, math.pi, lo_open=True)
+    surface_time: float = _num(0.0, 0.0, 3600.0)
+    dive_time: float = _num(0.0, 0.0, 3600.0)
+    schedule: str = _one_of("none", ("none", "always", "random_every", "external"))
     vehicles: tuple[int, ...] = (1,)
-    interval: float = 100.0
-    depth: float = 0.0
-    vertical_speed: float = 0.0
-    acquisition_time: float = 0.0
+    interval: float = _num(100.0, 0.0, 1e6, lo_open=True)
+    depth: float = _num(0.0, 0.0, 1.2e4)
+    vertical_speed: float = _num(0.0, 0.0, 10.0)
+    acquisition_time: float = _num(0.0, 0.0, 3600.0)
 
     def __post_init__(self) -> None:
-        _check("gps.period", self.period, 0.0, 3600.0, lo_open=True)
-        _check("gps.pos_std", self.pos_std, 0.0, 1e3, lo_open=True)
-        _check("gps.heading_std", self.heading_std, 0.0, math.pi, lo_open=True)
-        _check("gps.surface_time", self.surface_time, 0.0, 3600.0)
-        _check("gps.dive_time", self.dive_time, 0.0, 3600.0)
-        _choice("gps.schedule", self.schedule, ("none", "always", "random_every", "external"))
+        _check_fields(self, "gps.")
         if isinstance(self.vehicles, list):
             object.__setattr__(self, "vehicles", tuple(self.vehicles))
         if not isinstance(self.vehicles, tuple) or not all(
                 isinstance(v, int) and not isinstance(v, bool) for v in self.vehicles):
             raise ValueError(f"gps.vehicles must be a tuple of vehicle indices, got "
                              f"{self.vehicles!r}")
-        _check("gps.interval", self.interval, 0.0, 1e6, lo_open=True)
-        _check("gps.depth", self.depth, 0.0, 1.2e4)
-        _check("gps.vertical_speed", self.vertical_speed, 0.0, 10.0)
-        _check("gps.acquisition_time", self.acquisition_time, 0.0, 3600.0)
         if self.vertical_speed > 0:
             if self.surface_time != 0 or self.dive_time != 0:
                 raise ValueError(
@@ -343,18 +343,13 @@ class InitialConfig:
     surface fix); zero means a known start, as in the paper.
     """
 
-    area: float = 50.0
-    random_heading: bool = True
-    belief_pos_std: float = 0.0
-    belief_heading_std: float = 0.0
+    area: float = _num(50.0, 0.0, 1e5)
+    random_heading: bool = _flag(True)
+    belief_pos_std: float = _num(0.0, 0.0, 1e3)
+    belief_heading_std: float = _num(0.0, 0.0, math.pi)
 
     def __post_init__(self) -> None:
-        _check("initial.area", self.area, 0.0, 1e5)
-        if not isinstance(self.random_heading, bool):
-            raise ValueError("initial.random_heading must be true or false, got "
-                             f"{self.random_heading!r}")
-        _check("initial.belief_pos_std", self.belief_pos_std, 0.0, 1e3)
-        _check("initial.belief_heading_std", self.belief_heading_std, 0.0, math.pi)
+        _check_fields(self, "initial.")
 
 
 MISSION_KINDS = ("shared_survey", "fig2", "survey", "circles", "waypoints", "lanes",
@@ -390,26 +385,19 @@ class MissionConfig:
     ``spacing`` (a random initial heading rotates each vehicle's pattern).
     """
 
-    kind: str = "fig2"
-    speed: float = 1.0
-    leg_length: float = 80.0
-    turn_rate: float = 0.1
-    circle_speed: float = 0.2
-    circle_radius: float = 10.0
+    kind: str = _one_of("fig2", MISSION_KINDS)
+    speed: float = _num(1.0, 0.0, 20.0, lo_open=True)
+    leg_length: float = _num(80.0, 0.0, 1e5, lo_open=True)
+    turn_rate: float = _num(0.1, 0.0, 10.0, lo_open=True)
+    circle_speed: float = _num(0.2, 0.0, 20.0, lo_open=True)
+    circle_radius: float = _num(10.0, 0.0, 1e5, lo_open=True)
     waypoints: tuple[tuple[float, float], ...] = ((50.0, 0.0), (50.0, 50.0), (0.0, 50.0),
                                                   (0.0, 0.0))
-    spacing: float = 100.0
-    fauv_speed: float = 1.0
+    spacing: float = _num(100.0, 0.0, 1e5, lo_open=True)
+    fauv_speed: float = _num(1.0, 0.0, 20.0, lo_open=True)
 
     def __post_init__(self) -> None:
-        _choice("mission.kind", self.kind, MISSION_KINDS)
-        _check("mission.speed", self.speed, 0.0, 20.0, lo_open=True)
-        _check("mission.leg_length", self.leg_length, 0.0, 1e5, lo_open=True)
-        _check("mission.turn_rate", self.turn_rate, 0.0, 10.0, lo_open=True)
-        _check("mission.circle_speed", self.circle_speed, 0.0, 20.0, lo_open=True)
-        _check("mission.circle_radius", self.circle_radius, 0.0, 1e5, lo_open=True)
-        _check("mission.spacing", self.spacing, 0.0, 1e5, lo_open=True)
-        _check("mission.fauv_speed", self.fauv_speed, 0.0, 20.0, lo_open=True)
+        _check_fields(self, "mission.")
         wps = self.waypoints
         if isinstance(wps, list):
             wps = tuple(tuple(w) for w in wps)
@@ -459,10 +447,10 @@ class ScenarioConfig:
     of 1 s or less needs a shorter guard time (> 0 with a finite sound speed).
     """
 
-    n_auvs: int = 4
-    dt: float = 0.1
-    duration: float = 300.0
-    observation_time: float = 5.0
+    n_auvs: int = _int(4, 2, 64)
+    dt: float = _num(0.1, 0.0, 10.0, lo_open=True)
+    duration: float = _num(300.0, 0.0, 1e6, lo_open=True)
+    observation_time: float = _num(5.0, 0.0, 3600.0, lo_open=True)
     mission: MissionConfig = field(default_factory=MissionConfig)
     initial: InitialConfig = field(default_factory=InitialConfig)
     odometry: OdometryNoise = field(default_factory=OdometryNoise)
@@ -471,15 +459,12 @@ class ScenarioConfig:
     name: str = "custom"
     vehicle_odometry: tuple[OdometryNoise, ...] = ()
     current: tuple[float, float] = (0.0, 0.0)
-    current_std: float = 0.0
+    current_std: float = _num(0.0, 0.0, 10.0)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str):
             raise ValueError(f"name must be a string, got {self.name!r}")
-        integer("n_auvs", self.n_auvs, 2, 64)
-        _check("dt", self.dt, 0.0, 10.0, lo_open=True)
-        _check("duration", self.duration, 0.0, 1e6, lo_open=True)
-        _check("observation_time", self.observation_time, 0.0, 3600.0, lo_open=True)
+        _check_fields(self, "")
         if not _is_multiple(self.duration, self.dt):
             raise ValueError(f"duration must be a positive multiple of dt={self.dt:g}, "
                              f"got {self.duration!r}")
@@ -531,7 +516,6 @@ class ScenarioConfig:
             raise ValueError(f"current must be an (east, north) pair in m/s, got {cur!r}")
         for i, c in enumerate(cur):
             _check(f"current[{i}]", c, -10.0, 10.0)
-        _check("current_std", self.current_std, 0.0, 10.0)
 
     # derived quantities ---------------------------------------------------
     @property
