@@ -70,6 +70,7 @@ from typing import Any
 import numpy as np
 
 from estimators.models import wrap
+from estimators.validation import number
 
 __all__ = ["Calibration", "fit_calibration", "load_calibration", "calibration_settings",
            "replay_input_from_world", "CALIBRATION_KEYS"]
@@ -527,17 +528,19 @@ def _range_noise(inp, t_lo: float, t_hi: float, lags: tuple[float, ...] = (1.0, 
 
 
 # --------------------------------------------------------------------------- reading
-def _number(path: str, v: Any, lo: float = -math.inf, hi: float = math.inf) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)) \
-            or not lo <= float(v) <= hi:
-        raise ValueError(f"{path} must be a finite number in [{lo:g}, {hi:g}], got {v!r}")
-    return float(v)
+def _numbers(path: str, v: Any, n: int, lo: float, hi: float) -> tuple[float, ...]:
+    """A TOML list of ``n`` finite numbers in [lo, hi] (``path[i]`` names a bad entry)."""
+    if not isinstance(v, list) or len(v) != n:
+        raise ValueError(f"{path} must be a list of {n} numbers, got {v!r}")
+    return tuple(number(f"{path}[{i}]", x, lo, hi) for i, x in enumerate(v))
 
 
-def _pair(path: str, v: Any, lo: float, hi: float) -> tuple[float, float]:
-    if not isinstance(v, list) or len(v) != 2:
-        raise ValueError(f"{path} must be a list of 2 numbers, got {v!r}")
-    return (_number(f"{path}[0]", v[0], lo, hi), _number(f"{path}[1]", v[1], lo, hi))
+#: bounds of the numbers a calibration TOML holds: [replay] keys, then a robot's model
+_REPLAY_BOUNDS = {"range_std": (1e-9, 100.0), "range_rel": (0.0, 1.0),
+                  "range_corr_time": (0.0, 3600.0), "start": (0.0, 1e6),
+                  "duration": (1e-9, 1e6), "dt": (1e-9, 1.0), "gate_prob": (1e-9, 1 - 1e-9)}
+_ROBOT_BOUNDS = {"speed_scale": (-0.5, 0.5), "turn_scale": (-0.5, 0.5),
+                 "gyro_bias": (-1.0, 1.0), "crab_angle": (-0.5, 0.5)}
 
 
 def load_calibration(path: str | Path) -> dict:
@@ -576,28 +579,18 @@ def _check(data: dict) -> dict:
     rep = dict(data.get("replay", {}))
     out_rep: dict[str, Any] = {}
     if "q_density" in rep:
-        q = rep["q_density"]
-        if not isinstance(q, list) or len(q) != 3:
-            raise ValueError(f"[replay] q_density must be a list of 3 numbers, got {q!r}")
-        out_rep["q_density"] = tuple(_number(f"[replay] q_density[{i}]", x, 0.0, 100.0)
-                                     for i, x in enumerate(q))
-    for key, lo, hi in (("range_std", 1e-9, 100.0), ("range_rel", 0.0, 1.0),
-                        ("range_corr_time", 0.0, 3600.0), ("start", 0.0, 1e6),
-                        ("duration", 1e-9, 1e6), ("dt", 1e-9, 1.0)):
+        out_rep["q_density"] = _numbers("[replay] q_density", rep["q_density"], 3, 0.0, 100.0)
+    for key, (lo, hi) in _REPLAY_BOUNDS.items():
         if key in rep:
-            out_rep[key] = _number(f"[replay] {key}", rep[key], lo, hi)
-    if "gate_prob" in rep:
-        g = rep["gate_prob"]
-        if g == "none":
-            out_rep["gate_prob"] = None
-        else:
-            out_rep["gate_prob"] = _number("[replay] gate_prob", g, 1e-9, 1 - 1e-9)
+            none = key == "gate_prob" and rep[key] == "none"
+            out_rep[key] = None if none else number(f"[replay] {key}", rep[key], lo, hi)
     bias = None
     if "bias" in data:
         b = data["bias"]
-        bias = {"bias_std": _pair("[bias] prior_std", b.get("prior_std", [0.0, 0.0]), 0.0, 0.5),
-                "bias_rw": _pair("[bias] random_walk", b.get("random_walk", [0.0, 0.0]), 0.0,
-                                 1.0)}
+        bias = {"bias_std": _numbers("[bias] prior_std", b.get("prior_std", [0.0, 0.0]), 2,
+                                     0.0, 0.5),
+                "bias_rw": _numbers("[bias] random_walk", b.get("random_walk", [0.0, 0.0]), 2,
+                                    0.0, 1.0)}
     odo = None
     if "odometry" in data:
         o = data["odometry"]
@@ -620,14 +613,8 @@ def _check(data: dict) -> dict:
                 if k not in _ROBOT_KEYS:
                     raise ValueError(f"unknown key {k!r} in [odometry.robots.{key}]; allowed: "
                                      f"{', '.join(_ROBOT_KEYS)}")
-            parsed[subj] = (_number(f"[odometry.robots.{key}] speed_scale",
-                                    r.get("speed_scale", 0.0), -0.5, 0.5),
-                            _number(f"[odometry.robots.{key}] turn_scale",
-                                    r.get("turn_scale", 0.0), -0.5, 0.5),
-                            _number(f"[odometry.robots.{key}] gyro_bias",
-                                    r.get("gyro_bias", 0.0), -1.0, 1.0),
-                            _number(f"[odometry.robots.{key}] crab_angle",
-                                    r.get("crab_angle", 0.0), -0.5, 0.5))
+            parsed[subj] = tuple(number(f"[odometry.robots.{key}] {k}", r.get(k, 0.0), lo, hi)
+                                 for k, (lo, hi) in _ROBOT_BOUNDS.items())
         odo = parsed if apply else None
     return {"replay": out_rep, "bias": bias, "odometry": odo,
             "calibration": dict(data.get("calibration", {}))}

@@ -121,8 +121,12 @@ def result_key(name: str) -> str:
     return _KEYS.get(name, name)
 
 
-def _positive(name: str, v, hi: float = math.inf, allow_zero: bool = False) -> float:
-    return number(name, v, 0.0, hi, lo_open=not allow_zero)
+#: the numbers of :class:`ReplaySettings` in [0, hi]: (field, hi, whether 0 is allowed);
+#: ``slot`` and ``duration`` may also be None
+_BOUNDS = (("dt", 1.0, False), ("range_std", 100.0, False), ("range_rel", 1.0, True),
+           ("range_corr_time", 3600.0, True), ("slot", 3600.0, False), ("start", 1e6, True),
+           ("duration", 1e6, False), ("init_pos_std", 100.0, True),
+           ("init_heading_std", math.pi, True), ("max_truth_gap", 60.0, False))
 
 
 @dataclass(frozen=True)
@@ -200,37 +204,28 @@ class ReplaySettings:
     bias_rw: tuple[float, float] = DEFAULT_BIAS_RW
 
     def __post_init__(self) -> None:
-        _positive("dt", self.dt, 1.0)
-        bs = self.block_steps
-        integer("block_steps", bs, 1)
+        for name, hi, zero_ok in _BOUNDS:
+            v = getattr(self, name)
+            if v is not None or name not in ("slot", "duration"):
+                number(name, v, 0.0, hi, lo_open=not zero_ok)
+        integer("block_steps", self.block_steps, 1)
         q = tuple(self.q_density)
         if len(q) != 3:
             raise ValueError(f"q_density must be 3 numbers (vx, vy, turn), got {self.q_density!r}")
         for name, v in zip(("vx", "vy", "turn"), q, strict=True):
-            _positive(f"q_density[{name}]", v, 100.0, allow_zero=True)
+            number(f"q_density[{name}]", v, 0.0, 100.0)
         object.__setattr__(self, "q_density", tuple(float(v) for v in q))
-        _positive("range_std", self.range_std, 100.0)
-        _positive("range_rel", self.range_rel, 1.0, allow_zero=True)
-        _positive("range_corr_time", self.range_corr_time, 3600.0, allow_zero=True)
         if self.gate_prob is not None and not (
                 isinstance(self.gate_prob, (int, float)) and 0.0 < self.gate_prob < 1.0):
             raise ValueError(f"gate_prob must be in (0, 1) or None, got {self.gate_prob!r}")
-        if self.slot is not None:
-            _positive("slot", self.slot, 3600.0)
-            if self.slot < self.dt:
-                raise ValueError(f"slot must be >= dt={self.dt:g} s, got {self.slot!r}")
+        if self.slot is not None and self.slot < self.dt:
+            raise ValueError(f"slot must be >= dt={self.dt:g} s, got {self.slot!r}")
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, "
                              f"got {self.schedule!r}")
         if self.direction not in DIRECTIONS:
             raise ValueError(f"direction must be one of {', '.join(DIRECTIONS)}, "
                              f"got {self.direction!r}")
-        _positive("start", self.start, 1e6, allow_zero=True)
-        if self.duration is not None:
-            _positive("duration", self.duration, 1e6)
-        _positive("init_pos_std", self.init_pos_std, 100.0, allow_zero=True)
-        _positive("init_heading_std", self.init_heading_std, math.pi, allow_zero=True)
-        _positive("max_truth_gap", self.max_truth_gap, 60.0)
         rows = []
         for i, row in enumerate(self.odometry_correction):
             if len(row) != 5:
