@@ -53,6 +53,7 @@ __all__ = [
     "preset",
     "load_toml",
     "read_toml",
+    "nest",
 ]
 
 DEG = math.pi / 180.0
@@ -555,7 +556,7 @@ class ScenarioConfig:
 
     def with_(self, **changes: Any) -> ScenarioConfig:
         """A copy with fields replaced; nested fields as ``acoustic__packet_loss=0.1``."""
-        return _replace_nested(self, changes)
+        return _apply(self, nest(changes, "__"), "")
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -628,15 +629,18 @@ def _odometry_entry(value: Any, path: str) -> Any:
                          if msg.startswith("odometry.") else msg) from None
 
 
-def _replace_nested(cfg: ScenarioConfig, changes: dict[str, Any]) -> ScenarioConfig:
-    nested: dict[str, Any] = {}
-    for key, value in changes.items():
-        parts = key.split("__")
-        d = nested
-        for p in parts[:-1]:
+def nest(flat: dict[str, Any], sep: str = ".") -> dict[str, Any]:
+    """Nested tables from keys that join their path with ``sep``: ``{"acoustic.packet_loss":
+    0.1}`` -> ``{"acoustic": {"packet_loss": 0.1}}`` (sweep files use ``.``, keyword
+    arguments ``__``)."""
+    out: dict[str, Any] = {}
+    for key, value in flat.items():
+        *parents, last = key.split(sep)
+        d = out
+        for p in parents:
             d = d.setdefault(p, {})
-        d[parts[-1]] = value
-    return _apply(cfg, nested, "")
+        d[last] = value
+    return out
 
 
 # --------------------------------------------------------------------------

@@ -46,7 +46,7 @@ import numpy as np
 
 from estimators.validation import integer
 
-from .config import ScenarioConfig, load_toml, preset, read_toml
+from .config import ScenarioConfig, load_toml, nest, preset, read_toml
 from .io import atomic_write_json, atomic_write_text
 from .metrics import ci95, summarize
 
@@ -67,17 +67,6 @@ class SweepSpec:
     runs: int
     chunk_runs: int
     seeds: tuple[int, ...]
-
-
-def _flat_to_nested(d: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        parts = k.split(".")
-        cur = out
-        for p in parts[:-1]:
-            cur = cur.setdefault(p, {})
-        cur[parts[-1]] = v
-    return out
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
@@ -148,7 +137,7 @@ def _points(spec: SweepSpec) -> list[dict[str, Any]]:
 def _scenario(spec: SweepSpec, point: dict[str, Any]):
     base = load_toml(spec.base["config"]) if "config" in spec.base else preset(
         spec.base["preset"])
-    cfg = ScenarioConfig.from_dict(_flat_to_nested(spec.scenario), base=base)
+    cfg = ScenarioConfig.from_dict(nest(spec.scenario), base=base)
     point = dict(point)
     obs = point.get("observation_time")
     # the guard time follows a short slot; a slot that is not a positive number is left to
@@ -162,7 +151,7 @@ def _scenario(spec: SweepSpec, point: dict[str, Any]):
                              f"{2 * cfg.dt:g} s (the guard time, half the slot at most, is a "
                              f"multiple of dt > 0); or set acoustic.sound_speed = inf")
         point["acoustic.guard_time"] = guard
-    return ScenarioConfig.from_dict(_flat_to_nested(point), base=cfg)
+    return ScenarioConfig.from_dict(nest(point), base=cfg)
 
 
 def plan_tasks(spec: SweepSpec) -> list[dict[str, Any]]:
