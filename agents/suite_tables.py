@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coopnav_env.io import check_markers, write_between
+from coopnav_env.io import atomic_write, check_markers, write_between
 from coopnav_env.tasks import TaskReferences, get_task
 
 from .registry import make_policy
@@ -175,8 +175,5 @@ def picture(task: str, path: str | Path, seed: int, policy_seed: int = 0) -> Non
     ax[1].set_ylabel("CAUV position error over the slot (m)")
     ax[1].grid(alpha=0.3)
     fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=100)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100), suffix=".png")
     plt.close(fig)
-    os.replace(tmp, path)

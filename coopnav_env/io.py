@@ -22,13 +22,15 @@ import os
 import re
 import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_write_text", "atomic_write_json", "file_mode", "OutputDir", "to_jsonable",
-           "check_output_dir", "check_output_file", "MARKER", "check_markers", "write_between"]
+__all__ = ["atomic_write", "atomic_write_text", "atomic_write_json", "file_mode", "OutputDir",
+           "to_jsonable", "check_output_dir", "check_output_file", "MARKER", "check_markers",
+           "write_between"]
 
 #: the file that marks a folder as published by :class:`OutputDir` (replaceable)
 MARKER = ".coopnav-output"
@@ -51,27 +53,37 @@ def to_jsonable(x: Any) -> Any:
     return x
 
 
-def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically: a temporary file beside it, renamed over it.
+def atomic_write(path: str | Path, write: Callable[[Path], Any], suffix: str = ".tmp") -> None:
+    """Write a file atomically: ``write(tmp)`` fills a temporary file beside ``path`` (named
+    ``.NAME.*SUFFIX``: give the suffix a writer that infers the format needs, ``.png``),
+    which is then renamed over ``path``; on any exception it is removed.
 
     An existing file is replaced (readers see the old or the new content, never a
     mix) and keeps its permission bits; a new file gets ``0o666`` less the umask, as
-    ``open(path, "w")`` would (the temporary file's own mode is 0600).
+    ``open(path, "w")`` would (:func:`file_mode`; the temporary file's own mode is 0600).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     mode = file_mode(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    os.close(fd)
     try:
-        os.fchmod(fd, mode)
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
+        write(Path(tmp))
+        os.chmod(tmp, mode)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (:func:`atomic_write`), synced to disk."""
+    def write(tmp: Path) -> None:
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+    atomic_write(path, write)
 
 
 def file_mode(path: str | Path) -> int:

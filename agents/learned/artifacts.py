@@ -27,14 +27,13 @@ import json
 import math
 import os
 import re
-import tempfile
 import warnings
 import zipfile
 from pathlib import Path
 from typing import Any
 
 from coopnav_env.env import one_of
-from coopnav_env.io import atomic_write_json, file_mode
+from coopnav_env.io import atomic_write, atomic_write_json
 
 from ..base import PolicySpec, spec_of, task_of
 from ..registry import MODEL_LOADERS, register_policy
@@ -90,17 +89,7 @@ def obs_fingerprint(env: Any) -> str:
 def save_model(model: Any, path: Path, meta: dict[str, Any]) -> Path:
     """Write ``model`` to the zip ``path`` and ``meta`` plus the weights' checksum to the
     JSON beside it, each atomically (the zip first). Returns the JSON's path."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    mode = file_mode(path)  # mkstemp's 0600 would outlive the rename
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".zip")
-    os.close(fd)
-    try:
-        model.save(tmp)
-        os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, model.save, suffix=".zip")
     js = path.with_suffix(".json")
     atomic_write_json(js, {**meta, "weights_sha256": weights_checksum(path)})
     return js

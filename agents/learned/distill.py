@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from coopnav_env import runner
+from coopnav_env.io import atomic_write
 from coopnav_env.schedules import event_holds
 
 from ..base import Policy
@@ -90,10 +90,8 @@ def teacher_data(venv: TrainingVectorEnv, teacher: Policy, episodes: int, gamma:
     bar.close()
     X, A, R = np.concatenate(obs_l), np.concatenate(act_l), np.concatenate(rew_l)
     if cache is not None:
-        Path(cache).parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(cache).with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, X=X, A=A, R=R, key=np.array(key))
-        os.replace(tmp, cache)
+        atomic_write(cache, lambda tmp: np.savez_compressed(tmp, X=X, A=A, R=R,
+                                                           key=np.array(key)), suffix=".npz")
     return X, A, R
 
 

@@ -328,17 +328,7 @@ def run(args: argparse.Namespace) -> int:
 
 def write_plot(rep: dict, path: str) -> None:
     """The per-slot CAUV pose ANEES PNG, written atomically (temporary file + rename)."""
-    import os
-    from pathlib import Path
-
+    from ..io import atomic_write
     from ..plotting import plot_nees_per_slot
 
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.stem}.{os.getpid()}.tmp.png")
-    try:
-        plot_nees_per_slot(rep, tmp)
-        os.replace(tmp, target)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    atomic_write(path, lambda tmp: plot_nees_per_slot(rep, tmp), suffix=".png")
