@@ -118,7 +118,7 @@ class _Waypoints(Mission):
 
     closed_loop = True
 
-    def __init__(self, n_vehicles: int, cfg: MissionConfig, accept: float = 2.0):
+    def __init__(self, cfg: MissionConfig, n_vehicles: int, accept: float = 2.0):
         super().__init__(n_vehicles)
         self.wps = np.asarray(cfg.waypoints, float)
         self.speed = cfg.speed
@@ -294,8 +294,4 @@ class Stations(OpenLoopMission):
         return u
 
 
-def _waypoints(cfg: MissionConfig, N: int) -> Mission:
-    return _Waypoints(N, cfg)
-
-
-MISSIONS.register("waypoints", _waypoints)
+MISSIONS.register("waypoints", _Waypoints)

@@ -17,6 +17,13 @@ def pyplot():
     return plt
 
 
+def _save(fig, path) -> None:
+    """Lay out, write (120 dpi) and close a figure."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    pyplot().close(fig)
+
+
 def plot_tracks(truth: np.ndarray, estimates: dict[str, np.ndarray], path, title: str = "") -> None:
     """Fig. 2 style: true and estimated x-y tracks of every vehicle of one run.
 
@@ -41,9 +48,7 @@ def plot_tracks(truth: np.ndarray, estimates: dict[str, np.ndarray], path, title
     ax.grid(alpha=0.3)
     ax.set_title(title)
     ax.legend(fontsize=7, ncol=2, loc="best")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_table1(algos: dict, path, runs: int) -> None:
@@ -66,9 +71,7 @@ def plot_table1(algos: dict, path, runs: int) -> None:
     ax.set_title("Table I: 4 AUVs, 300 s, observation time 5 s, no GPS")
     ax.legend()
     ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_sweep(sweep: dict, path, which: str = "cauv", title: str = "") -> None:
@@ -86,9 +89,7 @@ def plot_sweep(sweep: dict, path, which: str = "cauv", title: str = "") -> None:
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_fig4(sweep: dict, path) -> None:
@@ -111,9 +112,7 @@ def plot_fig4(sweep: dict, path) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     axes[1].set_xlim(0, t[-1])
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_xerror(r: dict, path, title: str = "", vehicles=(0,)) -> None:
@@ -135,9 +134,7 @@ def plot_xerror(r: dict, path, title: str = "", vehicles=(0,)) -> None:
         ax.legend(fontsize=8, loc="upper left")
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_nees_per_slot(rep: dict, path, key: str = "cauv_pose_anees_per_slot",
@@ -160,6 +157,4 @@ def plot_nees_per_slot(rep: dict, path, key: str = "cauv_pose_anees_per_slot",
     ax.set_title(f"{rep['preset']}: per-slot ANEES over {rep['runs']} runs")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7, ncol=2, loc="best")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
