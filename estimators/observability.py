@@ -81,6 +81,7 @@ from typing import Any
 
 import numpy as np
 
+from .centralized_fej import team_nullspace
 from .validation import integer
 
 __all__ = [
@@ -391,14 +392,9 @@ def se2_generators(state: np.ndarray) -> dict[str, np.ndarray]:
     invariant under them and eq. 8 is equivariant, so they are unobservable
     without absolute measurements.
     """
-    p = np.asarray(state, dtype=float).reshape(-1, 3)
-    tx = np.zeros_like(p)
-    tx[:, 0] = 1.0
-    ty = np.zeros_like(p)
-    ty[:, 1] = 1.0
-    rot = np.stack([-p[:, 1], p[:, 0], np.ones(len(p))], 1)
-    return {"team translation x": tx.ravel(), "team translation y": ty.ravel(),
-            "team rotation": rot.ravel()}
+    W = team_nullspace(np.asarray(state, dtype=float).reshape(1, -1, 3))[0]
+    return {"team translation x": W[:, 0], "team translation y": W[:, 1],
+            "team rotation": W[:, 2]}
 
 
 def _candidate_directions(state: np.ndarray) -> dict[str, np.ndarray]:
