@@ -331,8 +331,7 @@ class World:
         bias = np.tile(bias_mean, (B, 1))
         if np.any(bias_std > 0):
             bias += bias_std * self.streams.normal("bias", (N,))
-        self._odo_sq = np.sqrt(cfg.q_per_vehicle) if cfg.vehicle_odometry else \
-            np.tile(np.sqrt(np.array(od.q, float)), (N, 1))
+        self._odo_sq = np.sqrt(cfg.q_per_vehicle)
         self.bias = bias
         #: (B, N) speed scale errors: measured velocity = (1 + scale) true velocity
         scale = self._speed_scale_mean(B)
@@ -398,13 +397,9 @@ class World:
         gyro biases, (mean (2,), std) of the ocean current, zeros without one). Public
         configuration: what an imagined future draws its constants from."""
         cfg = self.cfg
-        if cfg.vehicle_odometry:  # a heterogeneous team: each vehicle's own gyro bias
-            vo = cfg.vehicle_odometry
-            bias = (np.array([o.gyro_bias for o in vo], float),
-                    np.array([o.gyro_bias_std for o in vo], float))
-        else:
-            od = cfg.odometry
-            bias = (np.full(self.N, float(od.gyro_bias)), np.full(self.N, od.gyro_bias_std))
+        vo = cfg.odometry_per_vehicle  # a heterogeneous team: each vehicle's own gyro bias
+        bias = (np.array([o.gyro_bias for o in vo], float),
+                np.array([o.gyro_bias_std for o in vo], float))
         cur = (np.array(cfg.current, float), float(cfg.current_std)) if cfg.has_current \
             else (np.zeros(2), 0.0)
         return bias, cur
