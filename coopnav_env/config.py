@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from estimators.validation import integer, number
+from estimators.validation import integer, number, one_of
 
 try:
     import tomllib
@@ -78,11 +78,6 @@ def _check(path: str, value: Any, lo: float, hi: float, lo_open=False, hi_open=F
         raise ValueError(f"{path} must be in {lb}{lo:g}, {his}{rb}, got {value!r}")
 
 
-def _choice(path: str, value: Any, allowed: tuple[str, ...]) -> None:
-    if value not in allowed:
-        raise ValueError(f"{path} must be one of {', '.join(map(repr, allowed))}, got {value!r}")
-
-
 def _num(default: float, lo: float, hi: float, **bounds: bool) -> Any:
     """A number field in [lo, hi] (``lo_open``, ``hi_open``, ``allow_inf`` as :func:`_check`)."""
     return field(default=default, metadata={"check": lambda p, v: _check(p, v, lo, hi, **bounds)})
@@ -95,7 +90,7 @@ def _int(default: int, lo: int, hi: int) -> Any:
 
 def _one_of(default: str, allowed: tuple[str, ...]) -> Any:
     """A string field with one of ``allowed``."""
-    return field(default=default, metadata={"check": lambda p, v: _choice(p, v, allowed)})
+    return field(default=default, metadata={"check": lambda p, v: one_of(p, v, allowed)})
 
 
 def _flag(default: bool) -> Any:

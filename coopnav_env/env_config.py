@@ -8,14 +8,13 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from estimators import available
-from estimators.validation import integer
+from estimators.validation import integer, one_of
 
 from .config import PRESETS, ScenarioConfig, preset
 from .observation import ObservationSpec, make_spec
@@ -26,14 +25,6 @@ __all__ = ["EnvConfig", "make_env_config", "episode_seed", "check_seed", "render
 REWARD_MODES = ("error", "uncertainty")
 MASK_MODES = ("info", "observation", "observation_only")
 RENDER_MODES = (None, "rgb_array", "human")
-
-
-def one_of(name: str, value: Any, allowed: Sequence[Any]) -> Any:
-    """``value`` if it is one of ``allowed``, else ``ValueError`` naming ``name`` and them."""
-    if value not in allowed:
-        raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}, "
-                         f"got {value!r}")
-    return value
 
 
 def render_modes() -> list[str]:
@@ -205,9 +196,7 @@ def make_env_config(*, task: Any = None, n_fauvs: int | None = None,
         hint = " (the default)" if estimator == "alg2" else ""
         raise ValueError(f"estimator {estimator!r}{hint} is not registered in this "
                          f"installation; estimator must be one of {', '.join(names)}")
-    if reward_mode not in REWARD_MODES:
-        raise ValueError(f"reward_mode must be one of {', '.join(map(repr, REWARD_MODES))}, "
-                         f"got {reward_mode!r}")
+    one_of("reward_mode", reward_mode, REWARD_MODES)
     if not isinstance(team_reward, (bool, np.bool_)):
         raise ValueError(f"team_reward must be True or False, got {team_reward!r}")
     cost = _positive("surfacing_cost", surfacing_cost, allow_zero=True)

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-__all__ = ["number", "integer", "noise_diagonal", "check_range_event", "check_tx_event",
+__all__ = ["number", "integer", "one_of", "noise_diagonal", "check_range_event", "check_tx_event",
            "check_gps_event", "check_events"]
 
 
@@ -70,6 +70,14 @@ def integer(name: str, value: Any, lo: int, hi: int | None = None) -> int:
         rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
         raise ValueError(f"{name} must be an integer {rng}, got {value!r}")
     return int(value)
+
+
+def one_of(name: str, value: Any, allowed: Any) -> Any:
+    """``value`` if it is one of ``allowed``, else ``ValueError`` naming ``name`` and them."""
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}, "
+                         f"got {value!r}")
+    return value
 
 
 def noise_diagonal(name: str, q: Any, n_vehicles: int) -> np.ndarray:

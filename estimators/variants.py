@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from .components import FirstOrderWindow, LinearRange, RangeUpdater, WindowPredictor
 from .range_second_order import SecondOrderRange
 from .second_order import SecondMomentWindow
+from .validation import one_of
 
 __all__ = ["WINDOWS", "RANGES", "Variant", "PRESETS", "ALIASES", "window_predictor",
            "range_updater", "variant_name", "parse_name"]
@@ -48,7 +49,7 @@ def _pick(kind: str, table: dict, spec):
         return table[spec]
     if any(spec is v for v in table.values()):
         return spec
-    raise ValueError(f"{kind} must be one of {', '.join(map(repr, table))}, got {spec!r}")
+    return one_of(kind, spec, tuple(table))
 
 
 def window_predictor(spec: str | WindowPredictor) -> WindowPredictor:
