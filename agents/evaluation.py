@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from estimators.validation import integer
+from estimators.validation import integer, one_of
 
 from .base import Policy
 from .registry import MODEL_LOADERS, POLICY_FACTORIES, make_policy, policy_names, register_policy
@@ -94,8 +94,7 @@ def evaluate_policy(policy: Policy, episodes: int = 100, seed: int = EVAL_SEED,
         if not hasattr(policy, "actions"):
             raise ValueError(f"actions applies to learned policies (a trained model), not "
                              f"{getattr(policy, 'name', type(policy).__name__)!r}")
-        if actions not in ("mode", "sample"):
-            raise ValueError(f"actions must be one of 'mode', 'sample', got {actions!r}")
+        one_of("actions", actions, ("mode", "sample"))
         previous = policy.actions
         policy.actions = actions
         try:

@@ -32,7 +32,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from coopnav_kernels import run_split
-from estimators.validation import integer
+from estimators.validation import integer, one_of
 
 #: stream purposes; a stream's index is part of its seed, so new purposes are only ever
 #: appended (every existing stream keeps its numbers)
@@ -169,8 +169,7 @@ class RunStreams:
 
     def bank(self, name: str, shape: tuple[int, ...], kind: str, chunk: int,
              dtype=np.float64) -> StreamBank:
-        if name not in STREAMS:
-            raise ValueError(f"stream must be one of {', '.join(STREAMS)}, got {name!r}")
+        one_of("stream", name, STREAMS, quote=False)
         return StreamBank((self.gens, name), shape, kind, chunk, dtype, batch=self.batch)
 
     def normal(self, name: str, shape: tuple[int, ...]) -> np.ndarray:

@@ -82,7 +82,7 @@ from typing import Any
 import numpy as np
 
 from .centralized_fej import team_nullspace
-from .validation import integer
+from .validation import integer, one_of
 
 __all__ = [
     "GPS_CASES",
@@ -164,10 +164,8 @@ class TeamModel:
 def _check_args(n_auvs: int, gps: str, gps_vehicle: int, mode: str,
                 stationary: tuple[int, ...]) -> None:
     integer("n_auvs", n_auvs, 2, MAX_AUVS)
-    if gps not in GPS_CASES:
-        raise ValueError(f"gps must be one of {', '.join(GPS_CASES)}, got {gps!r}")
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    one_of("gps", gps, GPS_CASES, quote=False)
+    one_of("mode", mode, MODES, quote=False)
     integer("gps_vehicle (a FAUV index)", gps_vehicle, 1, n_auvs - 1)
     for v in stationary:
         integer(f"stationary {tuple(stationary)!r}: each vehicle index", v, 0, n_auvs - 1)

@@ -72,11 +72,12 @@ def integer(name: str, value: Any, lo: int, hi: int | None = None) -> int:
     return int(value)
 
 
-def one_of(name: str, value: Any, allowed: Any) -> Any:
-    """``value`` if it is one of ``allowed``, else ``ValueError`` naming ``name`` and them."""
+def one_of(name: str, value: Any, allowed: Any, quote: bool = True) -> Any:
+    """``value`` if it is one of ``allowed``, else ``ValueError`` naming ``name`` and them
+    (each quoted, unless ``quote=False``)."""
     if value not in allowed:
-        raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}, "
-                         f"got {value!r}")
+        raise ValueError(f"{name} must be one of {', '.join(map(repr if quote else str, allowed))}"
+                         f", got {value!r}")
     return value
 
 

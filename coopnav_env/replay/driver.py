@@ -93,7 +93,7 @@ from estimators import available, drive_block, estimator_class, family, make_est
 from estimators.bias_augmented import DEFAULT_BIAS_RW, DEFAULT_BIAS_STD, BiasAugmented
 from estimators.events import RangeEvent, TxEvent
 from estimators.models import OdometryBlock, wrap
-from estimators.validation import integer, number
+from estimators.validation import integer, number, one_of
 
 from ..metrics import pose_nees
 from .mrclam import MrclamDataset
@@ -220,12 +220,8 @@ class ReplaySettings:
             raise ValueError(f"gate_prob must be in (0, 1) or None, got {self.gate_prob!r}")
         if self.slot is not None and self.slot < self.dt:
             raise ValueError(f"slot must be >= dt={self.dt:g} s, got {self.slot!r}")
-        if self.schedule not in SCHEDULES:
-            raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, "
-                             f"got {self.schedule!r}")
-        if self.direction not in DIRECTIONS:
-            raise ValueError(f"direction must be one of {', '.join(DIRECTIONS)}, "
-                             f"got {self.direction!r}")
+        one_of("schedule", self.schedule, SCHEDULES, quote=False)
+        one_of("direction", self.direction, DIRECTIONS, quote=False)
         rows = []
         for i, row in enumerate(self.odometry_correction):
             if len(row) != 5:
