@@ -279,15 +279,14 @@ OUTPUT_ARGS = ("out", "plot")
 
 def _estimators(args: argparse.Namespace) -> list[str]:
     from estimators import available
+    from estimators.validation import one_of
 
     from ..reproduce import table1_estimators
 
     reg = available()
     names = list(args.estimators or table1_estimators(variants=True))
     for n in names:
-        if n not in reg:
-            raise ValueError(f"--estimators: each name must be one of {', '.join(reg)}, "
-                             f"got {n!r}")
+        one_of("--estimators", n, reg, quote=False)
     return names
 
 

@@ -24,12 +24,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _estimators(args: argparse.Namespace) -> list[str]:
     from estimators import available
+    from estimators.validation import one_of
 
     reg = available()
     for n in args.estimator or ():
-        if n not in reg:
-            raise ValueError(f"--estimator must be one of {', '.join(reg)} (each name), "
-                             f"got {n!r}")
+        one_of("--estimator", n, reg, quote=False)
     return list(args.estimator or [n for n in ("prediction", "alg2") if n in reg])
 
 
