@@ -410,9 +410,11 @@ class MissionConfig:
 # --------------------------------------------------------------------------
 # the scenario
 # --------------------------------------------------------------------------
-def _is_multiple(x: float, step: float) -> bool:
-    r = x / step
-    return abs(r - round(r)) < 1e-6
+def _multiple(path: str, x: float, step: float, of: str, what: str = "a multiple",
+              tail: str = "") -> None:
+    """``ValueError`` unless ``x`` is a whole multiple of ``step`` (named ``of``)."""
+    if abs(x / step - round(x / step)) >= 1e-6:
+        raise ValueError(f"{path} must be {what} of {of}={step:g}{tail}, got {x!r}")
 
 
 @dataclass(frozen=True)
@@ -461,12 +463,8 @@ class ScenarioConfig:
         if not isinstance(self.name, str):
             raise ValueError(f"name must be a string, got {self.name!r}")
         _check_fields(self, "")
-        if not _is_multiple(self.duration, self.dt):
-            raise ValueError(f"duration must be a positive multiple of dt={self.dt:g}, "
-                             f"got {self.duration!r}")
-        if not _is_multiple(self.observation_time, self.dt):
-            raise ValueError(f"observation_time must be a positive multiple of dt={self.dt:g}, "
-                             f"got {self.observation_time!r}")
+        _multiple("duration", self.duration, self.dt, "dt", "a positive multiple")
+        _multiple("observation_time", self.observation_time, self.dt, "dt", "a positive multiple")
         for sub, cls in (("mission", MissionConfig), ("initial", InitialConfig),
                          ("odometry", OdometryNoise), ("acoustic", AcousticConfig),
                          ("gps", GpsConfig)):
@@ -474,9 +472,8 @@ class ScenarioConfig:
                 raise ValueError(f"{sub} must be a {cls.__name__}, got "
                                  f"{type(getattr(self, sub)).__name__}")
         g = self.acoustic.guard_time
-        if not _is_multiple(g, self.dt):
-            raise ValueError(f"acoustic.guard_time must be a multiple of dt={self.dt:g} in "
-                             f"[0, observation_time={self.observation_time:g}), got {g!r}")
+        _multiple("acoustic.guard_time", g, self.dt, "dt",
+                  tail=f" in [0, observation_time={self.observation_time:g})")
         if g >= self.observation_time:
             raise ValueError(
                 f"observation_time={self.observation_time:g} must be greater than "
@@ -487,13 +484,10 @@ class ScenarioConfig:
             if not 0 <= v < self.n_auvs:
                 raise ValueError(f"gps.vehicles entries must be in [0, {self.n_auvs - 1}] "
                                  f"(n_auvs={self.n_auvs}), got {v!r}")
-        if not _is_multiple(self.gps.period, self.dt):
-            raise ValueError(f"gps.period must be a multiple of dt={self.dt:g}, "
-                             f"got {self.gps.period!r}")
-        if self.gps.schedule == "random_every" and not _is_multiple(
-                self.gps.interval, self.observation_time):
-            raise ValueError("gps.interval must be a multiple of observation_time="
-                             f"{self.observation_time:g}, got {self.gps.interval!r}")
+        _multiple("gps.period", self.gps.period, self.dt, "dt")
+        if self.gps.schedule == "random_every":
+            _multiple("gps.interval", self.gps.interval, self.observation_time,
+                      "observation_time")
         vo = self.vehicle_odometry
         if isinstance(vo, list):
             vo = tuple(OdometryNoise(**v) if isinstance(v, dict) else v for v in vo)
