@@ -81,7 +81,8 @@ from typing import Any
 
 import numpy as np
 
-from .validation import integer
+from .centralized_fej import team_nullspace
+from .validation import integer, one_of
 
 __all__ = [
     "GPS_CASES",
@@ -163,10 +164,8 @@ class TeamModel:
 def _check_args(n_auvs: int, gps: str, gps_vehicle: int, mode: str,
                 stationary: tuple[int, ...]) -> None:
     integer("n_auvs", n_auvs, 2, MAX_AUVS)
-    if gps not in GPS_CASES:
-        raise ValueError(f"gps must be one of {', '.join(GPS_CASES)}, got {gps!r}")
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    one_of("gps", gps, GPS_CASES, quote=False)
+    one_of("mode", mode, MODES, quote=False)
     integer("gps_vehicle (a FAUV index)", gps_vehicle, 1, n_auvs - 1)
     for v in stationary:
         integer(f"stationary {tuple(stationary)!r}: each vehicle index", v, 0, n_auvs - 1)
@@ -391,14 +390,9 @@ def se2_generators(state: np.ndarray) -> dict[str, np.ndarray]:
     invariant under them and eq. 8 is equivariant, so they are unobservable
     without absolute measurements.
     """
-    p = np.asarray(state, dtype=float).reshape(-1, 3)
-    tx = np.zeros_like(p)
-    tx[:, 0] = 1.0
-    ty = np.zeros_like(p)
-    ty[:, 1] = 1.0
-    rot = np.stack([-p[:, 1], p[:, 0], np.ones(len(p))], 1)
-    return {"team translation x": tx.ravel(), "team translation y": ty.ravel(),
-            "team rotation": rot.ravel()}
+    W = team_nullspace(np.asarray(state, dtype=float).reshape(1, -1, 3))[0]
+    return {"team translation x": W[:, 0], "team translation y": W[:, 1],
+            "team rotation": W[:, 2]}
 
 
 def _candidate_directions(state: np.ndarray) -> dict[str, np.ndarray]:
