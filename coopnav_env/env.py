@@ -325,6 +325,7 @@ class CoopNavParallelEnv(ParallelEnv):
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._cauv_meaning = f"0 = silence, i = range fauv_i for i in 1..{n}"
         self._fauv_meaning = "0 = stay at depth, 1 = surface"
+        self._plain, self._binary = frozenset((int,)), frozenset((0, 1))  # ``_parse``
         self._masks_in_obs = self.config.action_masks in ("observation", "observation_only")
         self._masks_in_infos = self.config.action_masks != "observation_only"
         spec = self._core.spec
@@ -396,10 +397,10 @@ class CoopNavParallelEnv(ParallelEnv):
                                "never started)")
         target, surface = self._parse(actions)
         core = self._core
-        core.step(np.array([target]), surface)
+        core.step(target, surface)
         agents = self.agents
         obs = self._observations()
-        rewards = dict.fromkeys(agents, float(core.reward[0]))
+        rewards = dict.fromkeys(agents, core.reward.item())
         trunc = core.truncated
         terminations = dict.fromkeys(agents, False)
         truncations = dict.fromkeys(agents, trunc)
@@ -410,16 +411,19 @@ class CoopNavParallelEnv(ParallelEnv):
             self.render()
         return obs, rewards, terminations, truncations, infos
 
-    def _parse(self, actions: Any) -> tuple[int, np.ndarray]:
+    def _parse(self, actions: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The actions as the core's (1,) target and (1, n) surfacing arrays (fresh: the
+        core may keep them)."""
         if type(actions) is dict and len(actions) == len(self.possible_agents):
             try:  # the common case: every agent, plain ints in range
                 vals = [actions[a] for a in self.possible_agents]
             except KeyError:
                 vals = None
-            if vals is not None and all(type(v) is int for v in vals) and \
-                    0 <= vals[0] <= self.n_fauvs and all(v == 0 or v == 1 for v in vals[1:]):
-                return vals[0], np.array([vals[1:]], bool)
-        return self._parse_checked(actions)
+            if vals is not None and self._plain.issuperset(map(type, vals)) and \
+                    0 <= vals[0] <= self.n_fauvs and self._binary.issuperset(vals[1:]):
+                return np.array(vals[:1], np.int64), np.array([vals[1:]], bool)
+        target, surface = self._parse_checked(actions)
+        return np.array([target], np.int64), surface
 
     def _parse_checked(self, actions: Any) -> tuple[int, np.ndarray]:
         if not isinstance(actions, dict):
@@ -459,23 +463,24 @@ class CoopNavParallelEnv(ParallelEnv):
     def _infos(self) -> dict[str, dict[str, Any]]:
         core = self._core
         std = core.pos_std[0].tolist()
-        surf = core.surfaced[0].tolist()
-        deliv = bool(core.delivered[0])
-        invalid = [bool(core.invalid_cauv[0])] + core.invalid_fauv[0].tolist()
-        tgt = int(core.target[0]) if deliv else -1
-        ranged = [deliv] + [tgt == i for i in range(1, len(std))]
+        ranged = [False] * len(std)
+        if core.delivered[0]:
+            ranged[0] = ranged[core.target.item()] = True
         infos = {a: {"invalid_action": inv, "range_delivered": r, "surfaced": su,
                      "position_std_m": sd}
-                 for a, inv, r, su, sd in zip(self.possible_agents, invalid, ranged, surf, std)}
+                 for a, inv, r, su, sd in zip(self.possible_agents,
+                                              core.invalid_cauv.tolist() +
+                                              core.invalid_fauv[0].tolist(),
+                                              ranged, core.surfaced[0].tolist(), std)}
         if self._masks_in_infos:
-            infos["cauv"]["action_mask"] = core.cauv_mask[0].copy()
-            for a, m in zip(self.possible_agents[1:], core.fauv_mask[0].copy()):
-                infos[a]["action_mask"] = m
+            masks = [core.cauv_mask[0].copy(), *core.fauv_mask[0].copy()]
+            for info, m in zip(infos.values(), masks):
+                info["action_mask"] = m
         if self.truth_infos:
             err = core.err[0].tolist()
-            for a, e in zip(self.possible_agents, err):
-                infos[a]["cauv_error_m"] = err[0]
-                infos[a]["position_error_m"] = e
+            for info, e in zip(infos.values(), err):
+                info["cauv_error_m"] = err[0]
+                info["position_error_m"] = e
         return infos
 
     def belief_view(self) -> BeliefView:
