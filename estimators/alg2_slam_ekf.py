@@ -121,7 +121,7 @@ from .centralized_fej import propagate_nullspace, team_nullspace
 from .ekf import block_diag, pose_fix, range_measurement
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
-from .models import f64, rot, wrap, wrap1
+from .models import f64, rot, vehicle_rows, wrap, wrap1
 
 __all__ = ["Alg2SlamEKF", "ALG2_UPLINK", "FLAG_ABSOLUTE", "rotate_cov_into",
            "set_absolute_entry", "sekf_predict_reference"]
@@ -417,13 +417,13 @@ class Alg2SlamEKF(Estimator):
 
     # ------------------------------------------------------------------ messages
     def make_message(self, tx: TxEvent) -> dict[str, np.ndarray]:
-        b = np.arange(self.B)
         s = tx.sender
-        m = self.mean[b, s]
-        absolute = self.absolute[b, s]
-        cov = np.where(absolute[:, None, None], self.cov[b, s], self.rekf_P[b, s])
+        m = vehicle_rows(self.mean, s)
+        absolute = vehicle_rows(self.absolute, s)
+        cov = np.where(absolute[:, None, None], vehicle_rows(self.cov, s),
+                       vehicle_rows(self.rekf_P, s))
         return {"id": s, "time": np.full(self.B, tx.time), "x": m[:, 0], "y": m[:, 1],
-                "theta": wrap(m[:, 2]), "cov": cov, "jac": self.rekf_d[b, s],
+                "theta": wrap(m[:, 2]), "cov": cov, "jac": vehicle_rows(self.rekf_d, s),
                 "flags": np.where(absolute, FLAG_ABSOLUTE, 0)}
 
     # ------------------------------------------------------------------ SEKF steps
@@ -498,13 +498,12 @@ class Alg2SlamEKF(Estimator):
     def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
         """Algorithm 2, step 2a (i-vi) in every run with a valid range."""
         B, N = self.B, self.N
-        b = self._b
         s = ev.sender
         msg = ev.message
         lever = self.cauv_lever(ev)
         x_p, P_p, step = self._sekf_predict(s, msg)
         xr = x_p.reshape(B, N, 3)
-        x0, xs = xr[:, 0], xr[b, s]
+        x0, xs = xr[:, 0], vehicle_rows(xr, s)
         h, Ha, Hb = range_measurement(x0[:, :2], x0[:, 2], lever, xs[:, :2], xs[:, 2], None)
         H = np.empty((B, 1, 3 * N))
         _range_row_kernel(Ha, Hb, s, H)

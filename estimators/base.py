@@ -38,7 +38,7 @@ from .components import RangeUpdater, WindowPredictor
 from .ekf import chi2_threshold, joseph_update, symmetrize
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
-from .models import OdometryBlock, as_q, f64, wrap
+from .models import OdometryBlock, as_q, f64, vehicle_rows, wrap
 from .track import Track
 from .validation import check_events, integer, noise_diagonal, number
 from .variants import range_updater, variant_name, window_predictor
@@ -442,17 +442,19 @@ class Estimator:
     # ------------------------------------------------------------------ messages
     def make_message(self, tx: TxEvent) -> dict[str, np.ndarray]:
         """Default uplink: the sender's own pose and covariance (:data:`POSE_COV_UPLINK`)."""
-        b = self._b
-        m = self.mean[b, tx.sender]
+        m = vehicle_rows(self.mean, tx.sender)
         return {"id": tx.sender, "time": np.full(self.B, tx.time), "x": m[:, 0], "y": m[:, 1],
-                "theta": wrap(m[:, 2]), "cov": self.cov[b, tx.sender]}
+                "theta": wrap(m[:, 2]), "cov": vehicle_rows(self.cov, tx.sender)}
 
     def on_tx(self, tx: TxEvent) -> None:
         """Remember what the sender knew at transmission (for the reply and delay handling)."""
-        b = self._b
-        self._tx = {"index": tx.index, "sender": tx.sender.copy(),
-                    "mean": self.mean[b, tx.sender], "cov": self.cov[b, tx.sender]}
-        self._fix_since_tx[b, tx.sender] = False
+        s = tx.sender
+        self._tx = {"index": tx.index, "sender": s.copy(), "mean": vehicle_rows(self.mean, s),
+                    "cov": vehicle_rows(self.cov, s)}
+        if self.B == 1:
+            self._fix_since_tx[0, s.item()] = False
+        else:
+            self._fix_since_tx[self._b, s] = False
         if self.uplink is not None:
             self.bytes_sent += tx.active * self.uplink.size
 
@@ -506,7 +508,7 @@ class Estimator:
             from the received pose (what an REKF restarted there holds).
         """
         s = ev.sender
-        ok = ok & ~self._fix_since_tx[self._b, s]
+        ok = ok & ~vehicle_rows(self._fix_since_tx, s)
         mean_tx = np.array(mean_tx, float, copy=True)
         cov_tx = np.array(cov_tx, float, copy=True)
         if self.downlink is not None:
@@ -581,6 +583,8 @@ def drive_block(est: Estimator, odo: OdometryBlock, events,
     pass the events of :meth:`coopnav_env.world.World.step_slot`, valid by
     construction); the block itself is still checked.
     """
+    if trusted and est.B == 1:  # one copy (the PettingZoo env): a leaner loop
+        return _drive_one(est, odo, events, lazy)
     est.check_block(odo)  # before the events, and again when the block begins
     if not isinstance(events, (list, tuple)):
         events = list(events)
@@ -614,3 +618,41 @@ def drive_block(est: Estimator, odo: OdometryBlock, events,
             raise TypeError(f"unknown event type {type(ev).__name__}")
     est.advance(odo.T)
     return est.track if lazy else est.track.array
+
+
+def _drive_one(est: Estimator, odo: OdometryBlock, events, lazy: bool) -> np.ndarray | Track:
+    """:func:`drive_block` of trusted events for one run (B = 1), the same calls in the same
+    order: the block is checked once (by ``begin_block``), a GPS event's fix is in the one
+    run (else its window is not split, as the batched loop's per-run mask gives), and the
+    range event takes the message by a shallow copy instead of ``dataclasses.replace``."""
+    est.begin_block(odo)
+    tx_state = est.uses_tx_state
+    uplink = est.uplink
+    send = uplink is not None and not est.drop_messages
+    pending: dict[str, np.ndarray] | None = None
+    for ev in events:
+        cls = type(ev)
+        if cls is GpsEvent:
+            est.advance(ev.index, runs=None if ev.mask.any() else _NO_RUN)
+            est.on_gps(ev)
+            est.mark()
+        elif cls is TxEvent:
+            if tx_state:
+                est.advance(ev.index)
+                est.on_tx(ev)
+                pending = uplink.roundtrip(est.make_message(ev), est.quantize) \
+                    if send and ev.active[0] else None
+        elif cls is RangeEvent:
+            est.advance(ev.index)
+            if pending is not None or uplink is None:
+                ev = copy.copy(ev)
+                ev.message = pending
+                est.on_range(ev)
+            est.mark()
+        else:
+            raise TypeError(f"unknown event type {type(ev).__name__}")
+    est.advance(odo.T)
+    return est.track if lazy else est.track.array
+
+
+_NO_RUN = np.zeros(1, bool)  # ``advance``'s runs of a GPS event without a fix in the run

@@ -326,15 +326,19 @@ def joseph_update(x: np.ndarray, P: np.ndarray, H: np.ndarray, y: np.ndarray, R:
             or R.shape[1:] != (m, m) or H.shape[0] not in (1, B) or R.shape[0] not in (1, B):
         raise ValueError(f"joseph_update: inconsistent shapes x {x.shape}, P {P.shape}, "
                          f"H {H.shape}, y {y.shape}, R {R.shape}")
-    mask = np.ones(B, bool) if mask is None else as_batch(mask, (B,), bool, "mask")
+    if mask is None:
+        mask = np.ones(B, bool)
+    elif not (type(mask) is np.ndarray and mask.dtype == np.bool_ and mask.shape == (B,)
+              and mask.flags.c_contiguous):
+        mask = as_batch(mask, (B,), bool, "mask")
     key = (m, tuple(angle_rows))
     angle = _ANGLE_ROWS.get(key)
     if angle is None:
         angle = np.zeros(m, bool)
         angle[list(angle_rows)] = True
         _ANGLE_ROWS[key] = angle
-    x_out = np.empty_like(x)
-    P_out = np.empty_like(P)
+    x_out = np.empty((B, n))
+    P_out = np.empty((B, n, n))
     applied = np.empty(B, bool)
     nis = np.empty(B)
     S = np.empty((B, m, m))

@@ -9,10 +9,11 @@ from .motion import (
            integrate,
            integrate_vehicle,
            rot,
+           vehicle_rows,
            wrap,
            wrap1,
 )
 from .odometry import ALL_VEHICLES, OdometryBlock, as_q
 
 __all__ = ["rot", "wrap", "wrap1", "integrate", "integrate_vehicle", "OdometryBlock", "apply_phi",
-           "as_q", "f64", "as_batch", "first_outside", "ALL_VEHICLES"]
+           "as_q", "f64", "vehicle_rows", "as_batch", "first_outside", "ALL_VEHICLES"]

@@ -28,7 +28,7 @@ from numba import njit
 import coopnav_kernels  # noqa: F401 - sets numba's cache folder before any kernel here
 
 __all__ = ["rot", "wrap", "wrap1", "integrate", "integrate_vehicle", "apply_phi", "phi_entry",
-           "f64", "as_batch", "first_outside"]
+           "f64", "vehicle_rows", "as_batch", "first_outside"]
 
 # The hot primitives are numba kernels (``@njit(cache=True)``, no fastmath: results
 # stay IEEE-reproducible, and every run b is computed by the same scalar code
@@ -56,6 +56,14 @@ def rot(theta: np.ndarray) -> np.ndarray:
 def f64(a) -> np.ndarray:
     """``a`` as a C-contiguous float64 array (the kernels' input)."""
     return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def vehicle_rows(a: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """``a[b, s[b]]`` for every run b of ``a`` (B, N, ...) and vehicles ``s`` (B,) int: a copy,
+    as that fancy index gives, read without one for a single run (the PettingZoo env)."""
+    if s.shape == (1,) and len(a) == 1:
+        return a[:, s.item()].copy()
+    return a[np.arange(len(s)), s]
 
 
 def as_batch(a, shape: tuple[int, ...], dtype=np.float64, name: str = "argument") -> np.ndarray:
