@@ -532,7 +532,7 @@ class Alg2SlamEKF(Estimator):
         """FAUV fixes: local update + absolute flag (an absolute message replaces the
         entry and its first estimate at the next range). CAUV fix: SEKF i), pose update,
         vi) (the CAUV entry's first estimate <- its prediction)."""
-        m0 = ev.mask[:, 0].copy()
+        m0 = ev.mask[:, 0]
         # the CAUV's own fix goes to the SEKF below, not to its local filter
         fauv = ev.fauv_fixes()
         if fauv is not None:
@@ -540,6 +540,7 @@ class Alg2SlamEKF(Estimator):
             self.absolute |= fauv.mask
         if not m0.any():  # FAUV fixes only (the CAUV does not surface in the paper)
             return
+        m0 = m0.copy()
         x_p, P_p, step = self._sekf_predict(np.ones(self.B, int), None)
         x_new, P_new, res = pose_fix(x_p, P_p, ev.z[:, 0], ev.R, m0, 0, 3)
         ok = res.applied

@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 
 from .components import RangeUpdater, WindowPredictor
-from .ekf import chi2_threshold, joseph_update, symmetrize
+from .ekf import chi2_threshold, joseph_update, pose_fixes, symmetrize
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
 from .models import OdometryBlock, as_q, f64, vehicle_rows, wrap
@@ -63,7 +63,6 @@ def message_pose(msg: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return pose, np.asarray(msg["cov"], float)
 
 
-_EYE3 = np.eye(3)[None]
 
 
 @njit(cache=True)
@@ -546,10 +545,8 @@ class Estimator:
         One masked Joseph update over all (run, vehicle) filters at once.
         """
         B, N = self.B, self.N
-        y = (ev.z - self.mean).reshape(B * N, 3)
-        x, P, _ = joseph_update(self.mean.reshape(B * N, 3), self.cov.reshape(B * N, 3, 3),
-                                _EYE3, y, ev.R, mask=ev.mask.reshape(B * N), angle_rows=(2,),
-                                diagnostics=False)
+        x, P = pose_fixes(self.mean.reshape(B * N, 3), self.cov.reshape(B * N, 3, 3),
+                          ev.z.reshape(B * N, 3), ev.R, ev.mask.reshape(B * N))
         self.mean = x.reshape(B, N, 3)
         self.cov = P.reshape(B, N, 3, 3)
         self._fix_since_tx |= ev.mask
@@ -624,7 +621,7 @@ def _drive_one(est: Estimator, odo: OdometryBlock, events, lazy: bool) -> np.nda
     """:func:`drive_block` of trusted events for one run (B = 1), the same calls in the same
     order: the block is checked once (by ``begin_block``), a GPS event's fix is in the one
     run (else its window is not split, as the batched loop's per-run mask gives), and the
-    range event takes the message by a shallow copy instead of ``dataclasses.replace``."""
+    range event takes the message in a shallow copy."""
     est.begin_block(odo)
     tx_state = est.uses_tx_state
     uplink = est.uplink
@@ -645,9 +642,9 @@ def _drive_one(est: Estimator, odo: OdometryBlock, events, lazy: bool) -> np.nda
         elif cls is RangeEvent:
             est.advance(ev.index)
             if pending is not None or uplink is None:
-                ev = copy.copy(ev)
-                ev.message = pending
-                est.on_range(ev)
+                with_message = object.__new__(RangeEvent)  # a copy, cheaper than replace()
+                with_message.__dict__.update(vars(ev), message=pending)
+                est.on_range(with_message)
             est.mark()
         else:
             raise TypeError(f"unknown event type {type(ev).__name__}")

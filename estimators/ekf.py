@@ -279,6 +279,23 @@ def pose_fix(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, mask: n
 
 
 _ANGLE_ROWS: dict[tuple, np.ndarray] = {}
+_EYE3 = np.eye(3)[None]
+_HEADING = np.array([False, False, True])
+
+
+def pose_fixes(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, R: np.ndarray,
+               mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """GPS pose fixes (H = I, the heading row wrapped) of the filters ``mask`` (M,) among M
+    local filters ``mean`` (M, 3), ``cov`` (M, 3, 3), fixes ``z`` (M, 3), noise ``R`` (3, 3):
+    the updated (mean, cov), the numbers of :func:`joseph_update` without its conversions
+    and diagnostics (the others are copied)."""
+    x, P = f64(mean), f64(cov)
+    M = x.shape[0]
+    x_out, P_out = np.empty((M, 3)), np.empty((M, 3, 3))
+    _joseph_kernel(x, P, _EYE3, np.ascontiguousarray(z - x), f64(R).reshape(1, 3, 3),
+                   np.ascontiguousarray(mask, bool), math.inf, _HEADING, False, x_out, P_out,
+                   np.empty(M, bool), np.empty(M), np.empty((M, 3, 3)))
+    return x_out, P_out
 
 
 def joseph_update(x: np.ndarray, P: np.ndarray, H: np.ndarray, y: np.ndarray, R: np.ndarray,

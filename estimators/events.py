@@ -71,9 +71,11 @@ class GpsEvent:
     def fauv_fixes(self) -> GpsEvent | None:
         """This event without the CAUV's fixes (vehicle 0), or None when no FAUV has one:
         the part a joint filter hands to its FAUVs' local filters."""
+        if not self.mask[:, 1:].any():
+            return None
         mask = self.mask.copy()
         mask[:, 0] = False
-        return GpsEvent(self.index, self.time, mask, self.z, self.R) if mask.any() else None
+        return GpsEvent(self.index, self.time, mask, self.z, self.R)
 
 
 Event = TxEvent | RangeEvent | GpsEvent

@@ -303,9 +303,9 @@ class MessageLayout:
     def encode(self, msg: dict[str, np.ndarray]) -> np.ndarray:
         """Pack a batch of messages into bytes: uint8 array (B, size)."""
         offsets, cols, kinds, offs = self._plan
-        for fname, _ in self.fields:
-            if fname not in msg:
-                raise ValueError(f"message {self.name!r} is missing field {fname!r}")
+        if not self.names <= msg.keys():
+            fname = next(f for f, _ in self.fields if f not in msg)
+            raise ValueError(f"message {self.name!r} is missing field {fname!r}")
         if not self.fields:
             raise ValueError(f"message {self.name!r} has no fields")
         B = np.shape(msg[self.fields[0][0]])[0]

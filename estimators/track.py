@@ -18,6 +18,14 @@ _NO_K = np.zeros(0, np.int64)
 _NO_OK = np.ones((1, 0), bool)
 
 
+def _stack_runs(arrays: list[np.ndarray]) -> np.ndarray:
+    """``np.stack(arrays, axis=1)`` of (B, ...) arrays: (B, len(arrays), ...); for one run a
+    concatenation (several times cheaper than ``np.stack``, the same array)."""
+    if len(arrays[0]) == 1:
+        return np.concatenate(arrays)[None]
+    return np.stack(arrays, axis=1)
+
+
 class Track:
     """An estimator's means over one block, kept as dead-reckoning segments.
 
@@ -117,13 +125,13 @@ class Track:
         # segment starts and marks with the batch axis first: (B, S, N, 3), (B, K, N, 3)
         if self.segments:
             jk = self._bounds()
-            starts = np.stack([s for _, _, s in self.segments], axis=1)
+            starts = _stack_runs([s for _, _, s in self.segments])
         else:
             jk = _NO_JK
             starts = np.zeros((B, 0, N, 3))
         if self.marks:
             mk = np.array(list(self.marks), np.int64)
-            mv = np.stack(list(self.marks.values()), axis=1)
+            mv = _stack_runs(list(self.marks.values()))
             oks = list(self.mark_ok.values())
             if all(o is None for o in oks):
                 mok = np.ones((1, len(oks)), bool)
