@@ -640,7 +640,8 @@ def _drive_one(est: Estimator, odo: OdometryBlock, events, lazy: bool) -> np.nda
                 pending = uplink.roundtrip(est.make_message(ev), est.quantize) \
                     if send and ev.active[0] else None
         elif cls is RangeEvent:
-            est.advance(ev.index)
+            if ev.index != est.k or est._lag is not None:  # else a no-op
+                est.advance(ev.index)
             if pending is not None or uplink is None:
                 with_message = object.__new__(RangeEvent)  # a copy, cheaper than replace()
                 with_message.__dict__.update(vars(ev), message=pending)
@@ -648,7 +649,8 @@ def _drive_one(est: Estimator, odo: OdometryBlock, events, lazy: bool) -> np.nda
             est.mark()
         else:
             raise TypeError(f"unknown event type {type(ev).__name__}")
-    est.advance(odo.T)
+    if odo.T != est.k or est._lag is not None:  # else a no-op (the slot ends with its range)
+        est.advance(odo.T)
     return est.track if lazy else est.track.array
 
 
