@@ -233,11 +233,14 @@ class AcousticConfig:
         included). ``delivery="none"``: ``1 - packet_loss`` up to ``max_range``.
         """
         d = np.asarray(distance, dtype=float)
-        p = np.full(d.shape, 1.0 - self.packet_loss)
         if self.delivery == "logistic" and not math.isinf(self.range50):
             with np.errstate(over="ignore"):
-                p = p / (1.0 + np.exp((d - self.range50) / self.range_width))
-        return np.where(d > self.max_range, 0.0, p)
+                p = np.asarray((1.0 - self.packet_loss) /
+                               (1.0 + np.exp((d - self.range50) / self.range_width)))
+        else:
+            p = np.full(d.shape, 1.0 - self.packet_loss)
+        # (nothing is beyond an infinite max_range: the where is a copy then)
+        return p if math.isinf(self.max_range) else np.where(d > self.max_range, 0.0, p)
 
 
 @dataclass(frozen=True)
