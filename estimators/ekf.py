@@ -279,6 +279,23 @@ def pose_fix(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, mask: n
 
 
 _ANGLE_ROWS: dict[tuple, np.ndarray] = {}
+_EYE3 = np.eye(3)[None]
+_HEADING = np.array([False, False, True])
+
+
+def pose_fixes(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, R: np.ndarray,
+               mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """GPS pose fixes (H = I, the heading row wrapped) of the filters ``mask`` (M,) among M
+    local filters ``mean`` (M, 3), ``cov`` (M, 3, 3), fixes ``z`` (M, 3), noise ``R`` (3, 3):
+    the updated (mean, cov), the numbers of :func:`joseph_update` without its conversions
+    and diagnostics (the others are copied)."""
+    x, P = f64(mean), f64(cov)
+    M = x.shape[0]
+    x_out, P_out = np.empty((M, 3)), np.empty((M, 3, 3))
+    _joseph_kernel(x, P, _EYE3, np.ascontiguousarray(z - x), f64(R).reshape(1, 3, 3),
+                   np.ascontiguousarray(mask, bool), math.inf, _HEADING, False, x_out, P_out,
+                   np.empty(M, bool), np.empty(M), np.empty((M, 3, 3)))
+    return x_out, P_out
 
 
 def joseph_update(x: np.ndarray, P: np.ndarray, H: np.ndarray, y: np.ndarray, R: np.ndarray,
@@ -326,15 +343,19 @@ def joseph_update(x: np.ndarray, P: np.ndarray, H: np.ndarray, y: np.ndarray, R:
             or R.shape[1:] != (m, m) or H.shape[0] not in (1, B) or R.shape[0] not in (1, B):
         raise ValueError(f"joseph_update: inconsistent shapes x {x.shape}, P {P.shape}, "
                          f"H {H.shape}, y {y.shape}, R {R.shape}")
-    mask = np.ones(B, bool) if mask is None else as_batch(mask, (B,), bool, "mask")
+    if mask is None:
+        mask = np.ones(B, bool)
+    elif not (type(mask) is np.ndarray and mask.dtype == np.bool_ and mask.shape == (B,)
+              and mask.flags.c_contiguous):
+        mask = as_batch(mask, (B,), bool, "mask")
     key = (m, tuple(angle_rows))
     angle = _ANGLE_ROWS.get(key)
     if angle is None:
         angle = np.zeros(m, bool)
         angle[list(angle_rows)] = True
         _ANGLE_ROWS[key] = angle
-    x_out = np.empty_like(x)
-    P_out = np.empty_like(P)
+    x_out = np.empty((B, n))
+    P_out = np.empty((B, n, n))
     applied = np.empty(B, bool)
     nis = np.empty(B)
     S = np.empty((B, m, m))
