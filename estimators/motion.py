@@ -141,26 +141,19 @@ def phi_entry(P, dx, dy, S, add_s, out):
     o11 = p11 + (jy * c1 + c1 * jy + ptt * jy * jy)
     n0 = c0 + ptt * jx
     n1 = c1 + ptt * jy
-    if add_s:
-        out[0, 0] = o00 + S[0, 0]
-        out[0, 1] = o01 + S[0, 1]
-        out[1, 0] = o10 + S[1, 0]
-        out[1, 1] = o11 + S[1, 1]
-        out[0, 2] = n0 + S[0, 2]
-        out[1, 2] = n1 + S[1, 2]
-        out[2, 0] = n0 + S[2, 0]
-        out[2, 1] = n1 + S[2, 1]
-        out[2, 2] = ptt + S[2, 2]
-    else:
-        out[0, 0] = o00
-        out[0, 1] = o01
-        out[1, 0] = o10
-        out[1, 1] = o11
-        out[0, 2] = n0
-        out[1, 2] = n1
-        out[2, 0] = n0
-        out[2, 1] = n1
-        out[2, 2] = ptt
+    out[0, 0] = o00
+    out[0, 1] = o01
+    out[1, 0] = o10
+    out[1, 1] = o11
+    out[0, 2] = n0
+    out[1, 2] = n1
+    out[2, 0] = n0
+    out[2, 1] = n1
+    out[2, 2] = ptt
+    if add_s:  # S is never out, whose entries are all read above
+        for r in range(3):
+            for c in range(3):
+                out[r, c] += S[r, c]
 
 
 @njit(cache=True)
