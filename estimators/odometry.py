@@ -143,6 +143,14 @@ class OdometryBlock:
         if not 0 <= j <= k <= self.T:
             raise ValueError(f"window must satisfy 0 <= j <= k <= T={self.T}, got j={j}, k={k}")
 
+    def checked_mean(self, mean: np.ndarray) -> np.ndarray:
+        """``mean`` as float64 poses (B, N, 3) of this block's runs and vehicles, else
+        ``ValueError`` naming the shapes."""
+        mean = f64(mean)
+        if mean.shape != (self.B, self.N, 3):
+            raise ValueError(f"mean must have shape {(self.B, self.N, 3)}, got {mean.shape}")
+        return mean
+
     # ------------------------------------------------------------------
     def advance_mean(self, mean: np.ndarray, j: int, k: int) -> tuple[np.ndarray, np.ndarray]:
         r"""Carry poses ``mean`` (B, N, 3) at sub-step j to sub-step k.
@@ -154,9 +162,7 @@ class OdometryBlock:
         (B, N, 2), the two parameters of the window's Jacobian Phi(k, j).
         """
         self.check_window(j, k)
-        mean = f64(mean)
-        if mean.shape != (self.B, self.N, 3):
-            raise ValueError(f"mean must have shape {(self.B, self.N, 3)}, got {mean.shape}")
+        mean = self.checked_mean(mean)
         out = np.empty_like(mean)
         d = np.empty((self.B, self.N, 2))
         wk.advance_kernel(self.raw, mean, ALL_VEHICLES, j, k, out, d)
@@ -275,9 +281,7 @@ class OdometryBlock:
         The same operations as :meth:`advance_mean` (``mean + d``): bit-identical at k.
         """
         self.check_window(j, k)
-        mean = f64(mean)
-        if mean.shape != (self.B, self.N, 3):
-            raise ValueError(f"mean must have shape {(self.B, self.N, 3)}, got {mean.shape}")
+        mean = self.checked_mean(mean)
         out = np.empty((self.B, k - j, self.N, 3))
         wk.mean_traj_kernel(self.raw, mean, j, k, out)
         return out

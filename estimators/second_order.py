@@ -207,9 +207,7 @@ def second_order_window(odo: OdometryBlock, mean: np.ndarray, heading_var: np.nd
         raise ValueError(f"heading_var must have shape {(B, N)}, got {var_t.shape}")
     if not np.all(var_t >= 0.0):
         raise ValueError("heading_var must be >= 0 (a variance) everywhere")
-    mean = f64(mean)
-    if mean.shape != (B, N, 3):
-        raise ValueError(f"mean must have shape {(B, N, 3)}, got {mean.shape}")
+    mean = odo.checked_mean(mean)
     state = _anchor_state(B, N)
     state["s0"][:] = var_t
     js = np.full(B, j, np.int64)
