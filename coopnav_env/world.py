@@ -528,7 +528,8 @@ class World:
             u_meas, raw = measured_controls(u_src, self._odo_bank.take(T, expand=False),
                                             self._odo_sq, self.bias[self._lead], dt,
                                             self.speed_scale[self._lead])
-            truth, u_meas, raw = truth[self._groups], u_meas[self._groups], raw[self._groups]
+            truth, u_meas, raw = (self._per_run(i, a) for i, a in enumerate((truth, u_meas,
+                                                                             raw)))
         else:
             u_meas, raw = measured_controls(u_src, self._odo_bank.take(T), self._odo_sq,
                                             self.bias, dt, self.speed_scale)
@@ -677,6 +678,17 @@ class World:
         return (rows, lead) if all(same) else (None, None)
 
     # ------------------------------------------------------------------ helpers
+    def _per_run(self, i: int, a: np.ndarray) -> np.ndarray:
+        """``a[self._groups]``: a group array spread over its runs, into buffer ``i`` of
+        this World, reused from slot to slot (a fresh array of that size every slot costs
+        ten times the copy; an imagined slot's block is read before the next slot)."""
+        bufs = self.__dict__.setdefault("_run_buffers", {})
+        shape = (len(self._groups),) + a.shape[1:]
+        size = math.prod(shape)
+        if i not in bufs or bufs[i].size < size:
+            bufs[i] = np.empty(size)
+        return np.take(a, self._groups, axis=0, out=bufs[i][:size].reshape(shape))
+
     def _speed_scale_mean(self, B: int) -> np.ndarray:
         """(B, N) the speed scale errors' prior means (the vehicles' odometry models, read
         once: imagined worlds restart from them at every decision)."""
