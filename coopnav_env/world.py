@@ -687,7 +687,9 @@ class World:
         size = math.prod(shape)
         if i not in bufs or bufs[i].size < size:
             bufs[i] = np.empty(size)
-        return np.take(a, self._groups, axis=0, out=bufs[i][:size].reshape(shape))
+        # mode "wrap" writes to ``out`` directly ("raise" goes through a fresh temporary)
+        return np.take(a, self._groups, axis=0, out=bufs[i][:size].reshape(shape),
+                       mode="wrap")
 
     def _speed_scale_mean(self, B: int) -> np.ndarray:
         """(B, N) the speed scale errors' prior means (the vehicles' odometry models, read
