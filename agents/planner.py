@@ -253,7 +253,7 @@ class LookaheadPlanner(GeometricGreedy):
             else:
                 target = rollout.targets(o)
                 up, holds = rollout.surfacing(o, holds)
-            plan.step(target, up == 1)
+            plan.step(target, up == 1, observe=h < H - 1)  # the last slot: no decision
             cost += plan.err[:, 0] if self.cost == "error" else plan.pos_std[:, 0]
         left = min(self.spec.max_steps - slot - H, H)  # 0 where the episode ends first
         if left > 0 and self.terminal_weight > 0:

@@ -117,11 +117,13 @@ class Core:
         self._observe(cov, mean)
         self.cov = cov
 
-    def step(self, target: np.ndarray, surface: np.ndarray) -> None:
+    def step(self, target: np.ndarray, surface: np.ndarray, observe: bool = True) -> None:
         """One slot in every copy. ``target`` (B,) int in [0, n], ``surface`` (B, n) bool.
 
         The inputs must already be validated (the drivers do it); masked
-        choices are replaced by their no-op (silence, stay at depth).
+        choices are replaced by their no-op (silence, stay at depth). ``observe=False``
+        leaves the features unencoded (``obs`` None): a look-ahead's last imagined slot,
+        which nothing decides from.
         """
         B, N = self.B, self.N
         if self.world is None:
@@ -162,7 +164,7 @@ class Core:
         self.budget_used += ss_total
         # the range bookkeeping needs this slot's position std: computed with the features
         self._observe(cov, mean, range_ev if range_ev is not None and delivered.any() else None,
-                      tgt)
+                      tgt, observe)
         pos_std = self.pos_std
         ec = self.config
         if ec.reward_mode == "error":
@@ -257,10 +259,11 @@ class Core:
 
     # ------------------------------------------------------------------
     def _observe(self, cov: np.ndarray, mean: np.ndarray, range_ev: RangeEvent | None = None,
-                 target: np.ndarray | None = None) -> None:
+                 target: np.ndarray | None = None, observe: bool = True) -> None:
         """The contact table (``range_ev``: this slot's delivered exchanges), the action
         masks (:func:`coopnav_env.contacts.record_slot`) and the features of every copy,
-        encoded by the observation spec (:mod:`coopnav_env.observation`)."""
+        encoded by the observation spec (:mod:`coopnav_env.observation`; not with
+        ``observe=False``)."""
         B, N, n = self.B, self.N, self.n
         budget = self.config.surfacing_budget
         if range_ev is not None:
@@ -274,14 +277,19 @@ class Core:
                     self.spec.encodes_reports, self.transit, self.budget_used < budget,
                     self.pos_std, self.t_range, self.last_range, self.table_std,
                     self.report_pos, self.report_shape, self.cauv_mask, self.fauv_mask)
-        self.obs = np.empty((B, self.obs_dim), np.float32)
-        st = ObservationState(
-            t=self.t, t_fix=self.t_fix, t_range=self.t_range, surfaced=self.surfaced,
-            transit=self.transit, time_left=1.0 - self.steps / self.max_steps,
-            budget_left=1.0 - self.budget_used / budget if math.isfinite(budget) else
-            np.ones(B), table_std=self.table_std, last_range=self.last_range,
-            report_pos=self.report_pos, report_shape=self.report_shape, obs=self.obs)
-        if not self.spec.encode(st, cov, mean, self._delivery):
+        if observe:
+            self.obs = np.empty((B, self.obs_dim), np.float32)
+            st = ObservationState(
+                t=self.t, t_fix=self.t_fix, t_range=self.t_range, surfaced=self.surfaced,
+                transit=self.transit, time_left=1.0 - self.steps / self.max_steps,
+                budget_left=1.0 - self.budget_used / budget if math.isfinite(budget) else
+                np.ones(B), table_std=self.table_std, last_range=self.last_range,
+                report_pos=self.report_pos, report_shape=self.report_shape, obs=self.obs)
+            finite = self.spec.encode(st, cov, mean, self._delivery)
+        else:
+            self.obs = None
+            finite = np.isfinite(self.pos_std).all() and np.isfinite(cov[..., 2, 2]).all()
+        if not finite:
             raise FloatingPointError(f"estimator {self.config.estimator!r} produced a "
                                      f"non-finite covariance at t={self.t:g} s")
 
