@@ -7,7 +7,9 @@ training seeds from 0, never the evaluation seeds) are evaluated by this checkou
 a baseline tree (``--baseline``, default commit e921390, the search before it became
 batch-independent, extracted with ``git archive`` into ``--baseline-dir``). Each
 evaluation runs in a subprocess of its own with the same ``COOPNAV_THREADS`` (``--threads``)
-after a warm-up episode (numba's caches loaded); the two trees alternate which goes
+after a warm-up (two short episodes in one batch, as many slots as the look-ahead simulates:
+every kernel specialization the timed run uses is loaded from numba's cache there, not in
+the timed run); the two trees alternate which goes
 first. Printed per row: each tree's ``decision_ms`` (one copy, one slot, wall clock), the
 speed-up, the process CPU time per decision of the whole evaluation (env included: the same
 in both trees; the figure a loaded machine disturbs least) and its speed-up,
@@ -46,8 +48,8 @@ import json, sys, time
 from agents.evaluation import evaluate_policy, make_policy
 a = json.loads(sys.argv[1])
 kw = {"task": a["task"]} | ({"mission_time": a["mission_time"]} if a["mission_time"] else {})
-evaluate_policy(make_policy(a["policy"], dict(kw, mission_time=a["warmup_s"])), episodes=1,
-                seed=a["seed"], env_kwargs=dict(kw, mission_time=a["warmup_s"]), n_envs=1)
+evaluate_policy(make_policy(a["policy"], dict(kw, mission_time=a["warmup_s"])), episodes=2,
+                seed=a["seed"], env_kwargs=dict(kw, mission_time=a["warmup_s"]), n_envs=2)
 pol = make_policy(a["policy"], kw)
 cpu = time.process_time()
 r = evaluate_policy(pol, episodes=a["episodes"], seed=a["seed"], env_kwargs=kw,
@@ -106,7 +108,7 @@ def run(tasks: list[str], episodes: int, seed: int, baseline: Path, threads: int
     t0 = time.perf_counter()
     i = 0
     for task in tasks:
-        warm = 3 * _slot_seconds(task)
+        warm = _warmup_seconds(task, mission_time)
         for policy in policies:
             order = ("old", "new") if i % 2 == 0 else ("new", "old")
             i += 1
@@ -138,10 +140,13 @@ def run(tasks: list[str], episodes: int, seed: int, baseline: Path, threads: int
     return out
 
 
-def _slot_seconds(task: str) -> float:
+def _warmup_seconds(task: str, mission_time: float | None) -> float:
+    """The warm-up's mission: 30 slots (the longest look-ahead, an event and its dive
+    included), at most the timed one's."""
     from coopnav_env.tasks import get_task
 
-    return get_task(task).scenario.observation_time
+    t = get_task(task)
+    return min(30 * t.scenario.observation_time, mission_time or t.mission_time)
 
 
 def _slots(task: str, mission_time: float | None) -> int:
