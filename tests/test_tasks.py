@@ -254,6 +254,47 @@ def test_a_branched_core_continues_its_source_runs(estimator):
         b.est.load_runs(a.snapshot().filters, np.array([3]))
 
 
+def test_an_imagined_core_gives_the_same_runs_grouped_or_not_and_unobserved():
+    """Imagined futures drawn per group (runs of one group share truth and odometry, spread
+    over the runs into buffers the World keeps from slot to slot, at changing batch sizes)
+    equal the same draws given to every run on its own; a slot stepped with
+    ``observe=False`` leaves ``obs`` None and everything else as observed."""
+    from coopnav_env.rng import DrawBuffer
+
+    cfg = make_env_config(task="coopnav/Spread-v1", mission_time=200.0)
+    a = Core(cfg, 2)
+    a.reset([np.random.SeedSequence(i) for i in range(2)])
+    pol = GeometricGreedy(cfg)
+    for _ in range(3):
+        act = pol.act(a.obs)
+        a.step(act[:, 0], act[:, 1:] == 1)
+    snap, pose = a.snapshot(), a.world.pose
+    rng = np.random.default_rng(5)
+    for rows in (np.array([0, 0, 1, 1, 1]), np.array([1, 0, 0])):  # the buffers shrink
+        demand = a.world.noise_demand(a.steps * cfg.scenario.slot_steps, 3)
+        draws = {k: rng.standard_normal((2, n, *shape)).astype(dt) for k, (n, shape, _, dt)
+                 in demand.items()}
+        draws["channel"] = rng.random(draws["channel"].shape)
+        grouped, alone = Core(cfg, 1, errors=True), Core(cfg, 1, errors=True)
+        grouped.restart_from(snap.take(rows), pose[rows],
+                             noise={k: DrawBuffer(v, rows) for k, v in draws.items()})
+        alone.restart_from(snap.take(rows), pose[rows],
+                           noise={k: DrawBuffer(v[rows]) for k, v in draws.items()})
+        assert grouped.world._groups is not None and alone.world._groups is None
+        for h in range(3):
+            target = np.arange(len(rows)) % 3 + 1
+            surface = np.zeros((len(rows), 3), bool)
+            surface[0, h % 3] = True
+            grouped.step(target, surface, observe=h < 2)
+            alone.step(target, surface)
+            for name in ("err", "pos_std", "reward", "cauv_mask", "fauv_mask", "table_std"):
+                np.testing.assert_array_equal(getattr(grouped, name), getattr(alone, name))
+            np.testing.assert_array_equal(grouped.est.beliefs()[1], alone.est.beliefs()[1])
+            if h < 2:
+                np.testing.assert_array_equal(grouped.obs, alone.obs)
+        assert grouped.obs is None and np.isfinite(alone.obs).all()
+
+
 def test_only_the_observation_module_indexes_observations_by_position():
     """No policy or driver decodes features by position: they go through the spec."""
     import pathlib
