@@ -247,6 +247,14 @@ class GeometricGreedy(_Greedy):
         if not self.layout.has("cauv.fauv_1.rel_x"):
             raise ValueError(f"GeometricGreedy needs observations with geometry (v1), got "
                              f"{self.layout.version}; use InformationGreedy on v0")
+        lay = self.layout
+        #: the columns :meth:`gains` reads, decoded in one gather: the CAUV's cov_sx, cov_sy,
+        #: cov_rho, then (n each) rel_x, rel_y, the FAUVs' cov_sx, cov_sy, cov_rho, p_deliver
+        self._gain_cols = np.concatenate(
+            [lay.own_cols(f, "all")[:1] for f in ("cov_sx", "cov_sy", "cov_rho")]
+            + [lay.table_cols(f) for f in ("rel_x", "rel_y")]
+            + [lay.own_cols(f) for f in ("cov_sx", "cov_sy", "cov_rho")]
+            + [lay.table_cols("p_deliver")])
 
     # ------------------------------------------------------------------ parts
     def gains(self, obs: np.ndarray, update: bool = True) -> np.ndarray:
@@ -260,13 +268,12 @@ class GeometricGreedy(_Greedy):
         range just delivered (contact age 0) loses the scalar update, and they are
         renormalized to mean 1 (``update``: advance them by one slot).
         """
-        lay, R = self.layout, self.spec.range_var
-        sx, sy = lay.own(obs, "cov_sx", "cauv"), lay.own(obs, "cov_sy", "cauv")
-        rho = lay.own(obs, "cov_rho", "cauv")
-        rx, ry = lay.table(obs, "rel_x"), lay.table(obs, "rel_y")
+        lay, R, n = self.layout, self.spec.range_var, self.spec.n_fauvs
+        x = lay.decode(obs, self._gain_cols)  # the same values as feature by feature
+        sx, sy, rho = x[..., 0], x[..., 1], x[..., 2]
+        rx, ry, fx, fy, fr, p = (x[..., 3 + k * n:3 + (k + 1) * n] for k in range(6))
         d = np.maximum(np.hypot(rx, ry), 1e-9)
         ux, uy = rx / d, ry / d
-        fx, fy, fr = lay.own(obs, "cov_sx"), lay.own(obs, "cov_sy"), lay.own(obs, "cov_rho")
         a = self.los_weight
         v_los = (ux * sx[:, None]) ** 2 + (uy * sy[:, None]) ** 2 \
             + 2 * ux * uy * (rho * sx * sy)[:, None]
@@ -274,7 +281,7 @@ class GeometricGreedy(_Greedy):
         f = a * ((ux * fx) ** 2 + (uy * fy) ** 2 + 2 * ux * uy * fr * fx * fy) \
             + (1 - a) * 0.5 * (fx * fx + fy * fy)
         v = self._weights(obs, v, f) * v if update else self.w * v
-        g = lay.table(obs, "p_deliver") * v * v / (v + f + R)
+        g = p * v * v / (v + f + R)
         return np.where(lay.in_transit(obs), -np.inf, g)
 
     def eligible(self, obs: np.ndarray, holds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
