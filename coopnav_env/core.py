@@ -121,9 +121,8 @@ class Core:
         """One slot in every copy. ``target`` (B,) int in [0, n], ``surface`` (B, n) bool.
 
         The inputs must already be validated (the drivers do it); masked
-        choices are replaced by their no-op (silence, stay at depth). ``observe=False``
-        leaves the features unencoded (``obs`` None): a look-ahead's last imagined slot,
-        which nothing decides from.
+        choices are replaced by their no-op (silence, stay at depth). ``observe=False``:
+        no features (``obs`` None), for a look-ahead's last imagined slot.
         """
         B, N = self.B, self.N
         if self.world is None:
@@ -277,19 +276,17 @@ class Core:
                     self.spec.encodes_reports, self.transit, self.budget_used < budget,
                     self.pos_std, self.t_range, self.last_range, self.table_std,
                     self.report_pos, self.report_shape, self.cauv_mask, self.fauv_mask)
-        if observe:
-            self.obs = np.empty((B, self.obs_dim), np.float32)
-            st = ObservationState(
-                t=self.t, t_fix=self.t_fix, t_range=self.t_range, surfaced=self.surfaced,
-                transit=self.transit, time_left=1.0 - self.steps / self.max_steps,
-                budget_left=1.0 - self.budget_used / budget if math.isfinite(budget) else
-                np.ones(B), table_std=self.table_std, last_range=self.last_range,
-                report_pos=self.report_pos, report_shape=self.report_shape, obs=self.obs)
-            finite = self.spec.encode(st, cov, mean, self._delivery)
-        else:
-            self.obs = None
-            finite = np.isfinite(self.pos_std).all() and np.isfinite(cov[..., 2, 2]).all()
-        if not finite:
+        if not observe and np.isfinite(self.pos_std).all() and np.isfinite(cov[..., 2, 2]).all():
+            self.obs = None  # (a non-finite belief is reported by the encoder below)
+            return
+        self.obs = np.empty((B, self.obs_dim), np.float32)
+        st = ObservationState(
+            t=self.t, t_fix=self.t_fix, t_range=self.t_range, surfaced=self.surfaced,
+            transit=self.transit, time_left=1.0 - self.steps / self.max_steps,
+            budget_left=1.0 - self.budget_used / budget if math.isfinite(budget) else
+            np.ones(B), table_std=self.table_std, last_range=self.last_range,
+            report_pos=self.report_pos, report_shape=self.report_shape, obs=self.obs)
+        if not self.spec.encode(st, cov, mean, self._delivery):
             raise FloatingPointError(f"estimator {self.config.estimator!r} produced a "
                                      f"non-finite covariance at t={self.t:g} s")
 

@@ -528,8 +528,7 @@ class World:
             u_meas, raw = measured_controls(u_src, self._odo_bank.take(T, expand=False),
                                             self._odo_sq, self.bias[self._lead], dt,
                                             self.speed_scale[self._lead])
-            truth, u_meas, raw = (self._per_run(i, a) for i, a in enumerate((truth, u_meas,
-                                                                             raw)))
+            truth, u_meas, raw = (self._per_run(i, a) for i, a in enumerate([truth, u_meas, raw]))
         else:
             u_meas, raw = measured_controls(u_src, self._odo_bank.take(T), self._odo_sq,
                                             self.bias, dt, self.speed_scale)
@@ -679,17 +678,13 @@ class World:
 
     # ------------------------------------------------------------------ helpers
     def _per_run(self, i: int, a: np.ndarray) -> np.ndarray:
-        """``a[self._groups]``: a group array spread over its runs, into buffer ``i`` of
-        this World, reused from slot to slot (a fresh array of that size every slot costs
-        ten times the copy; an imagined slot's block is read before the next slot)."""
-        bufs = self.__dict__.setdefault("_run_buffers", {})
-        shape = (len(self._groups),) + a.shape[1:]
-        size = math.prod(shape)
-        if i not in bufs or bufs[i].size < size:
-            bufs[i] = np.empty(size)
+        """``a[self._groups]`` in buffer ``i``, kept from slot to slot (a fresh array of this
+        size costs ten times the copy; an imagined block is read before the next slot)."""
+        shape, bufs = (len(self._groups),) + a.shape[1:], self.__dict__.setdefault("_bufs", {})
+        if bufs.get(i, np.empty(0)).size < math.prod(shape):
+            bufs[i] = np.empty(math.prod(shape))
         # mode "wrap" writes to ``out`` directly ("raise" goes through a fresh temporary)
-        return np.take(a, self._groups, axis=0, out=bufs[i][:size].reshape(shape),
-                       mode="wrap")
+        return np.take(a, self._groups, 0, bufs[i][:math.prod(shape)].reshape(shape), "wrap")
 
     def _speed_scale_mean(self, B: int) -> np.ndarray:
         """(B, N) the speed scale errors' prior means (the vehicles' odometry models, read
