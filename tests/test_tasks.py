@@ -261,14 +261,8 @@ def test_an_imagined_core_gives_the_same_runs_grouped_or_not_and_unobserved():
     ``observe=False`` leaves ``obs`` None and everything else as observed."""
     from coopnav_env.rng import DrawBuffer
 
-    cfg = make_env_config(task="coopnav/Spread-v1", mission_time=200.0)
-    a = Core(cfg, 2)
-    a.reset([np.random.SeedSequence(i) for i in range(2)])
-    pol = GeometricGreedy(cfg)
-    for _ in range(3):
-        act = pol.act(a.obs)
-        a.step(act[:, 0], act[:, 1:] == 1)
-    snap, pose = a.snapshot(), a.world.pose
+    a = _core_after("coopnav/Spread-v1", 3)
+    cfg, snap, pose = a.config, a.snapshot(), a.world.pose
     rng = np.random.default_rng(5)
     for rows in (np.array([0, 0, 1, 1, 1]), np.array([1, 0, 0])):  # the buffers shrink
         demand = a.world.noise_demand(a.steps * cfg.scenario.slot_steps, 3)
