@@ -341,7 +341,7 @@ class LookaheadPlanner(GeometricGreedy):
         from coopnav_env.env import Core
 
         if self._plan is None or self._plan.config is not config:
-            self._plan = Core(config, 1, errors=self.cost == "error")
+            self._plan = Core(config, 1, errors="cauv" if self.cost == "error" else False)
             self._plan.world = World(config.scenario, seeds=[np.random.SeedSequence(0)])
         return self._plan
 

@@ -43,13 +43,16 @@ class Core:
     ``record`` lists the copies whose trajectories are kept for rendering. With
     ``errors=False`` the truth-based error (``err``, and with it an error reward) is not
     computed (NaN): a look-ahead planner that scores its imagined futures by the beliefs
-    saves that work.
+    saves that work; with ``errors="cauv"`` only the CAUV's (the FAUVs' NaN), for one that
+    scores them by the CAUV's error.
     """
 
     def __init__(self, config: EnvConfig, batch: int, record: Sequence[int] = (),
-                 errors: bool = True) -> None:
+                 errors: bool | str = True) -> None:
+        if errors not in (True, False, "cauv"):
+            raise ValueError(f"errors must be True, False or 'cauv', got {errors!r}")
         self.config = config
-        self.errors = bool(errors)
+        self.errors = errors
         self.cfg = cfg = config.scenario
         self.B = int(batch)
         self.N = cfg.n_auvs
@@ -144,8 +147,14 @@ class Core:
         self.steps += 1
 
         # eq. 7 over the slot's sub-steps 1..T (truth: reward and diagnostics only)
-        self.err = track.position_error(block.truth_complex, sum_over_time=True) * \
-            (1.0 / block.T) if self.errors else np.full((B, N), np.nan)
+        self.err = np.full((B, N), np.nan)
+        if self.errors:
+            V = 1 if self.errors == "cauv" else N
+            truth_c = block.truth_complex if V == N else np.empty((B, V, block.T), complex)
+            if V < N:  # the first V vehicles' x + i y at sub-steps 1..T, time innermost
+                truth_c.real[...] = block.truth[:, 1:, :V, 0].transpose(0, 2, 1)
+                truth_c.imag[...] = block.truth[:, 1:, :V, 1].transpose(0, 2, 1)
+            self.err[:, :V] = track.position_error(truth_c, sum_over_time=True) * (1.0 / block.T)
 
         range_ev = None
         for ev in block.events:

@@ -99,10 +99,11 @@ class Track:
         return self._array
 
     def position_error(self, truth_c: np.ndarray, sum_over_time: bool = False) -> np.ndarray:
-        r"""Euclidean x-y errors (B, N, T) at sub-steps 1 .. T (time innermost).
+        r"""Euclidean x-y errors (B, V, T) at sub-steps 1 .. T (time innermost).
 
-        ``truth_c`` (B, N, T) complex: true positions x + i y at sub-steps 1 .. T
-        (metrics only; the estimator never sees them). Inside a segment started
+        ``truth_c`` (B, V, T) complex: true positions x + i y at sub-steps 1 .. T of the
+        first V of the N vehicles (metrics only; the estimator never sees them). Inside a
+        segment started
         at sub-step j from ``start``, the estimate at t is
         :math:`\hat p_t = \hat p_j + R(\alpha)(P_t - P_j)` (as :meth:`OdometryBlock.mean_traj`,
         headings never materialized); marks replace the samples at their sub-steps.
@@ -112,8 +113,10 @@ class Track:
         odo = self.odo
         B, N, T = odo.B, odo.N, odo.T
         truth_c = np.ascontiguousarray(truth_c, dtype=np.complex128)
-        if truth_c.shape != (B, N, T):
-            raise ValueError(f"truth_c must have shape {(B, N, T)}, got {truth_c.shape}")
+        V = truth_c.shape[1] if truth_c.ndim == 3 else 0
+        if truth_c.shape != (B, V, T) or not 1 <= V <= N:
+            raise ValueError(f"truth_c must have shape {(B, N, T)} (or fewer vehicles, the "
+                             f"first ones), got {truth_c.shape}")
         # segment starts and marks with the batch axis first: (B, S, N, 3), (B, K, N, 3)
         if self.segments:
             jk = self._bounds()
@@ -133,9 +136,9 @@ class Track:
             mk = _NO_K
             mv = np.zeros((B, 0, N, 3))
             mok = _NO_OK
-        out = np.empty((B, N, 1 if sum_over_time else T))
-        _track_error_kernel(odo.raw, jk, f64(starts), mk, f64(mv), mok, truth_c,
-                            bool(sum_over_time), out)
+        out = np.empty((B, V, 1 if sum_over_time else T))
+        _track_error_kernel(odo.raw[:, :, :V], jk, f64(starts)[:, :, :V], mk, f64(mv)[:, :, :V],
+                            mok, truth_c, bool(sum_over_time), out)
         return out[:, :, 0] if sum_over_time else out
 
 

@@ -149,8 +149,15 @@ def test_track_error_sums_equal_sample_errors():
     per_sample = tr.position_error(blk.truth_complex)
     sums = tr.position_error(blk.truth_complex, sum_over_time=True)
     np.testing.assert_allclose(sums, per_sample.sum(axis=2), rtol=1e-13)
-    with pytest.raises(ValueError, match="truth_c must have shape"):
-        tr.position_error(blk.truth_complex[:, :, 1:])
+    # the first vehicles alone: the same numbers, bit for bit
+    for V in (1, 2):
+        np.testing.assert_array_equal(tr.position_error(blk.truth_complex[:, :V]),
+                                      per_sample[:, :V])
+        np.testing.assert_array_equal(tr.position_error(blk.truth_complex[:, :V], True),
+                                      sums[:, :V])
+    for bad in (blk.truth_complex[:, :, 1:], blk.truth_complex[:, :0]):
+        with pytest.raises(ValueError, match="truth_c must have shape"):
+            tr.position_error(bad)
 
 
 def test_message_bytes_by_hand():

@@ -258,7 +258,8 @@ def test_an_imagined_core_gives_the_same_runs_grouped_or_not_and_unobserved():
     """Imagined futures drawn per group (runs of one group share truth and odometry, spread
     over the runs into buffers the World keeps from slot to slot, at changing batch sizes)
     equal the same draws given to every run on its own; a slot stepped with
-    ``observe=False`` leaves ``obs`` None and everything else as observed."""
+    ``observe=False`` leaves ``obs`` None and everything else as observed; ``errors="cauv"``
+    computes the CAUV's error alone."""
     from coopnav_env.rng import DrawBuffer
 
     a = _core_after("coopnav/Spread-v1", 3)
@@ -269,7 +270,7 @@ def test_an_imagined_core_gives_the_same_runs_grouped_or_not_and_unobserved():
         draws = {k: rng.standard_normal((2, n, *shape)).astype(dt) for k, (n, shape, _, dt)
                  in demand.items()}
         draws["channel"] = rng.random(draws["channel"].shape)
-        grouped, alone = Core(cfg, 1, errors=True), Core(cfg, 1, errors=True)
+        grouped, alone = Core(cfg, 1, errors="cauv"), Core(cfg, 1, errors=True)
         grouped.restart_from(snap.take(rows), pose[rows],
                              noise={k: DrawBuffer(v, rows) for k, v in draws.items()})
         alone.restart_from(snap.take(rows), pose[rows],
@@ -281,12 +282,17 @@ def test_an_imagined_core_gives_the_same_runs_grouped_or_not_and_unobserved():
             surface[0, h % 3] = True
             grouped.step(target, surface, observe=h < 2)
             alone.step(target, surface)
-            for name in ("err", "pos_std", "reward", "cauv_mask", "fauv_mask", "table_std"):
+            for name in ("pos_std", "reward", "cauv_mask", "fauv_mask", "table_std"):
                 np.testing.assert_array_equal(getattr(grouped, name), getattr(alone, name))
+            # errors="cauv": the CAUV's error alone, bit for bit
+            np.testing.assert_array_equal(grouped.err[:, 0], alone.err[:, 0])
+            assert np.isnan(grouped.err[:, 1:]).all() and np.isfinite(alone.err).all()
             np.testing.assert_array_equal(grouped.est.beliefs()[1], alone.est.beliefs()[1])
             if h < 2:
                 np.testing.assert_array_equal(grouped.obs, alone.obs)
         assert grouped.obs is None and np.isfinite(alone.obs).all()
+    with pytest.raises(ValueError, match="errors must be True, False or 'cauv'"):
+        Core(cfg, 1, errors="fauvs")
 
 
 def test_only_the_observation_module_indexes_observations_by_position():
