@@ -253,7 +253,7 @@ class LookaheadPlanner(GeometricGreedy):
             else:
                 target = rollout.targets(o)
                 up, holds = rollout.surfacing(o, holds)
-            plan.step(target, up == 1)
+            plan.step(target, up == 1, observe=h < H - 1)  # the last slot: no decision
             cost += plan.err[:, 0] if self.cost == "error" else plan.pos_std[:, 0]
         left = min(self.spec.max_steps - slot - H, H)  # 0 where the episode ends first
         if left > 0 and self.terminal_weight > 0:
@@ -341,7 +341,7 @@ class LookaheadPlanner(GeometricGreedy):
         from coopnav_env.env import Core
 
         if self._plan is None or self._plan.config is not config:
-            self._plan = Core(config, 1, errors=self.cost == "error")
+            self._plan = Core(config, 1, errors="cauv" if self.cost == "error" else False)
             self._plan.world = World(config.scenario, seeds=[np.random.SeedSequence(0)])
         return self._plan
 

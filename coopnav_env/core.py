@@ -43,13 +43,16 @@ class Core:
     ``record`` lists the copies whose trajectories are kept for rendering. With
     ``errors=False`` the truth-based error (``err``, and with it an error reward) is not
     computed (NaN): a look-ahead planner that scores its imagined futures by the beliefs
-    saves that work.
+    saves that work; with ``errors="cauv"`` only the CAUV's (the FAUVs' NaN), for one that
+    scores them by the CAUV's error.
     """
 
     def __init__(self, config: EnvConfig, batch: int, record: Sequence[int] = (),
-                 errors: bool = True) -> None:
+                 errors: bool | str = True) -> None:
+        if errors not in (True, False, "cauv"):
+            raise ValueError(f"errors must be True, False or 'cauv', got {errors!r}")
         self.config = config
-        self.errors = bool(errors)
+        self.errors = errors
         self.cfg = cfg = config.scenario
         self.B = int(batch)
         self.N = cfg.n_auvs
@@ -117,11 +120,12 @@ class Core:
         self._observe(cov, mean)
         self.cov = cov
 
-    def step(self, target: np.ndarray, surface: np.ndarray) -> None:
+    def step(self, target: np.ndarray, surface: np.ndarray, observe: bool = True) -> None:
         """One slot in every copy. ``target`` (B,) int in [0, n], ``surface`` (B, n) bool.
 
         The inputs must already be validated (the drivers do it); masked
-        choices are replaced by their no-op (silence, stay at depth).
+        choices are replaced by their no-op (silence, stay at depth). ``observe=False``:
+        no features (``obs`` None), for a look-ahead's last imagined slot.
         """
         B, N = self.B, self.N
         if self.world is None:
@@ -143,8 +147,14 @@ class Core:
         self.steps += 1
 
         # eq. 7 over the slot's sub-steps 1..T (truth: reward and diagnostics only)
-        self.err = track.position_error(block.truth_complex, sum_over_time=True) * \
-            (1.0 / block.T) if self.errors else np.full((B, N), np.nan)
+        self.err = np.full((B, N), np.nan)
+        if self.errors:
+            V = 1 if self.errors == "cauv" else N
+            truth_c = block.truth_complex if V == N else np.empty((B, V, block.T), complex)
+            if V < N:  # the first V vehicles' x + i y at sub-steps 1..T, time innermost
+                truth_c.real[...] = block.truth[:, 1:, :V, 0].transpose(0, 2, 1)
+                truth_c.imag[...] = block.truth[:, 1:, :V, 1].transpose(0, 2, 1)
+            self.err[:, :V] = track.position_error(truth_c, sum_over_time=True) * (1.0 / block.T)
 
         range_ev = None
         for ev in block.events:
@@ -162,7 +172,7 @@ class Core:
         self.budget_used += ss_total
         # the range bookkeeping needs this slot's position std: computed with the features
         self._observe(cov, mean, range_ev if range_ev is not None and delivered.any() else None,
-                      tgt)
+                      tgt, observe)
         pos_std = self.pos_std
         ec = self.config
         if ec.reward_mode == "error":
@@ -257,10 +267,11 @@ class Core:
 
     # ------------------------------------------------------------------
     def _observe(self, cov: np.ndarray, mean: np.ndarray, range_ev: RangeEvent | None = None,
-                 target: np.ndarray | None = None) -> None:
+                 target: np.ndarray | None = None, observe: bool = True) -> None:
         """The contact table (``range_ev``: this slot's delivered exchanges), the action
         masks (:func:`coopnav_env.contacts.record_slot`) and the features of every copy,
-        encoded by the observation spec (:mod:`coopnav_env.observation`)."""
+        encoded by the observation spec (:mod:`coopnav_env.observation`; not with
+        ``observe=False``)."""
         B, N, n = self.B, self.N, self.n
         budget = self.config.surfacing_budget
         if range_ev is not None:
@@ -274,6 +285,9 @@ class Core:
                     self.spec.encodes_reports, self.transit, self.budget_used < budget,
                     self.pos_std, self.t_range, self.last_range, self.table_std,
                     self.report_pos, self.report_shape, self.cauv_mask, self.fauv_mask)
+        if not observe and np.isfinite(self.pos_std).all() and np.isfinite(cov[..., 2, 2]).all():
+            self.obs = None  # (a non-finite belief is reported by the encoder below)
+            return
         self.obs = np.empty((B, self.obs_dim), np.float32)
         st = ObservationState(
             t=self.t, t_fix=self.t_fix, t_range=self.t_range, surfaced=self.surfaced,

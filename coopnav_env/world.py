@@ -523,7 +523,7 @@ class World:
             u_meas, raw = measured_controls(u_src, self._odo_bank.take(T, expand=False),
                                             self._odo_sq, self.bias[self._lead], dt,
                                             self.speed_scale[self._lead])
-            truth, u_meas, raw = truth[self._groups], u_meas[self._groups], raw[self._groups]
+            truth, u_meas, raw = (self._per_run(i, a) for i, a in enumerate([truth, u_meas, raw]))
         else:
             u_meas, raw = measured_controls(u_src, self._odo_bank.take(T), self._odo_sq,
                                             self.bias, dt, self.speed_scale)
@@ -672,6 +672,15 @@ class World:
         return (rows, lead) if all(same) else (None, None)
 
     # ------------------------------------------------------------------ helpers
+    def _per_run(self, i: int, a: np.ndarray) -> np.ndarray:
+        """``a[self._groups]`` in buffer ``i``, kept from slot to slot (a fresh array of this
+        size costs ten times the copy; an imagined block is read before the next slot)."""
+        shape, bufs = (len(self._groups),) + a.shape[1:], self.__dict__.setdefault("_bufs", {})
+        if bufs.get(i, np.empty(0)).size < math.prod(shape):
+            bufs[i] = np.empty(math.prod(shape))
+        # mode "wrap" writes to ``out`` directly ("raise" goes through a fresh temporary)
+        return np.take(a, self._groups, 0, bufs[i][:math.prod(shape)].reshape(shape), "wrap")
+
     def _speed_scale_mean(self, B: int) -> np.ndarray:
         """(B, N) the speed scale errors' prior means (the vehicles' odometry models, read
         once: imagined worlds restart from them at every decision)."""
