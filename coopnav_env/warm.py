@@ -76,7 +76,11 @@ def start(command: str) -> subprocess.Popen | None:
         shutil.rmtree(claims, ignore_errors=True)
         return None
     process.claims = claims
-    meet(process, key)
+    try:
+        meet(process, key)
+    except BaseException:  # an interrupt while compiling: stop it, leave no claims
+        stop(process)
+        raise
     return process
 
 

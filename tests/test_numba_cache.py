@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from numba.core.registry import CPUDispatcher
 
 import coopnav_kernels
@@ -181,6 +182,27 @@ def test_a_cold_first_run_of_reproduce_compiles_in_a_second_process(monkeypatch,
     monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
     q = table1()
     assert q is not None and len(_FakeProcess.started) == 2 and q.kw["start_new_session"]
+
+
+def test_an_interrupt_while_compiling_stops_the_warming_process(monkeypatch):
+    """Ctrl-C while the command compiles beside the warming process (in a session of its
+    own, so the terminal's SIGINT does not reach it) stops it and removes its claims."""
+    from coopnav_env import warm
+
+    monkeypatch.setattr(warm.subprocess, "Popen", _FakeProcess)
+    monkeypatch.setattr(warm.os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.delenv("COOPNAV_WARM", raising=False)
+
+    def interrupted(process, key):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(warm, "meet", interrupted)
+    _FakeProcess.started.clear()
+    warm.plan("reproduce", "reproduce table1")
+    with pytest.raises(KeyboardInterrupt):
+        warm.start("reproduce")
+    (p,) = _FakeProcess.started
+    assert p.stopped and not Path(p.claims).exists()
 
 
 _COMPILES = """
