@@ -676,8 +676,9 @@ class World:
         """``a[self._groups]`` in buffer ``i``, kept from slot to slot (a fresh array of this
         size costs ten times the copy; an imagined block is read before the next slot)."""
         shape, bufs = (len(self._groups),) + a.shape[1:], self.__dict__.setdefault("_bufs", {})
-        if bufs.get(i, np.empty(0)).size < math.prod(shape):
-            bufs[i] = np.empty(math.prod(shape))
+        buf = bufs.get(i)
+        if buf is None or buf.size < math.prod(shape) or buf.dtype != a.dtype:
+            bufs[i] = np.empty(math.prod(shape), a.dtype)
         # mode "wrap" writes to ``out`` directly ("raise" goes through a fresh temporary)
         return np.take(a, self._groups, 0, bufs[i][:math.prod(shape)].reshape(shape), "wrap")
 
