@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -580,57 +580,20 @@ def drive_block(est: Estimator, odo: OdometryBlock, events,
     pass the events of :meth:`coopnav_env.world.World.step_slot`, valid by
     construction); the block itself is still checked.
     """
-    if trusted and est.B == 1:  # one copy (the PettingZoo env): a leaner loop
-        return _drive_one(est, odo, events, lazy)
-    est.check_block(odo)  # before the events, and again when the block begins
     if not isinstance(events, (list, tuple)):
         events = list(events)
     if not trusted:
+        est.check_block(odo)  # a bad block is named before the events' checks
         check_events(events, est.B, est.N, odo.T, est.dt)
-    est.begin_block(odo)
-    pending: dict[str, np.ndarray] | None = None
-    for ev in events:
-        if isinstance(ev, TxEvent) and not est.uses_tx_state:
-            continue
-        if not isinstance(ev, GpsEvent):
-            est.advance(ev.index)
-        if isinstance(ev, TxEvent):
-            pending = None
-            est.on_tx(ev)
-            if est.uplink is not None and not est.drop_messages and ev.active.any():
-                pending = est.uplink.roundtrip(est.make_message(ev), est.quantize)
-        elif isinstance(ev, RangeEvent):
-            # nothing usable arrived when no message went out (silence, dropped or
-            # oversize messages); the mark is made either way, so that what a run
-            # records never depends on the other runs of its batch
-            if pending is not None or est.uplink is None:
-                est.on_range(replace(ev, message=pending))
-            est.mark()
-        elif isinstance(ev, GpsEvent):
-            # only the runs with a fix split their window here (batch independence)
-            est.advance(ev.index, runs=ev.mask.any(axis=1))
-            est.on_gps(ev)
-            est.mark()
-        else:
-            raise TypeError(f"unknown event type {type(ev).__name__}")
-    est.advance(odo.T)
-    return est.track if lazy else est.track.array
-
-
-def _drive_one(est: Estimator, odo: OdometryBlock, events, lazy: bool) -> np.ndarray | Track:
-    """:func:`drive_block` of trusted events for one run (B = 1), the same calls in the same
-    order: the block is checked once (by ``begin_block``), a GPS event's fix is in the one
-    run (else its window is not split, as the batched loop's per-run mask gives), and the
-    range event takes the message in a shallow copy."""
-    est.begin_block(odo)
-    tx_state = est.uses_tx_state
-    uplink = est.uplink
+    est.begin_block(odo)  # checks the block
+    tx_state, uplink = est.uses_tx_state, est.uplink
     send = uplink is not None and not est.drop_messages
     pending: dict[str, np.ndarray] | None = None
     for ev in events:
         cls = type(ev)
         if cls is GpsEvent:
-            est.advance(ev.index, runs=None if ev.mask.any() else _NO_RUN)
+            # only the runs with a fix split their window here (batch independence)
+            est.advance(ev.index, runs=ev.mask.any(axis=1))
             est.on_gps(ev)
             est.mark()
         elif cls is TxEvent:
@@ -638,10 +601,12 @@ def _drive_one(est: Estimator, odo: OdometryBlock, events, lazy: bool) -> np.nda
                 est.advance(ev.index)
                 est.on_tx(ev)
                 pending = uplink.roundtrip(est.make_message(ev), est.quantize) \
-                    if send and ev.active[0] else None
+                    if send and ev.active.any() else None
         elif cls is RangeEvent:
-            if ev.index != est.k or est._lag is not None:  # else a no-op
-                est.advance(ev.index)
+            est.advance(ev.index)
+            # nothing usable arrived when no message went out (silence, dropped or
+            # oversize messages); the mark is made either way, so that what a run
+            # records never depends on the other runs of its batch
             if pending is not None or uplink is None:
                 with_message = object.__new__(RangeEvent)  # a copy, cheaper than replace()
                 with_message.__dict__.update(vars(ev), message=pending)
@@ -649,9 +614,6 @@ def _drive_one(est: Estimator, odo: OdometryBlock, events, lazy: bool) -> np.nda
             est.mark()
         else:
             raise TypeError(f"unknown event type {type(ev).__name__}")
-    if odo.T != est.k or est._lag is not None:  # else a no-op (the slot ends with its range)
-        est.advance(odo.T)
+    est.advance(odo.T)
     return est.track if lazy else est.track.array
 
-
-_NO_RUN = np.zeros(1, bool)  # ``advance``'s runs of a GPS event without a fix in the run

@@ -1,6 +1,6 @@
-"""One run (B = 1) takes fast paths (drive_block's loop for trusted events, vehicle rows
-read without fancy indexing, pose fixes straight to the Joseph kernel): each gives the
-numbers of the general path, bit for bit."""
+"""One run (B = 1): drive_block with trusted events (the block checked once, no event
+checks), vehicle rows read without fancy indexing and pose fixes straight to the Joseph
+kernel each give the numbers of the general path, bit for bit."""
 
 from __future__ import annotations
 
