@@ -67,10 +67,17 @@ class Block:
         """True positions x + i y at sub-steps 1 .. T, (B, N, T) complex, time innermost
         (metrics only)."""
         if self._truth_c is None:
-            c = np.empty((self.truth.shape[0], self.truth.shape[2], self.T), complex)
-            _truth_complex_kernel(self.truth, c)
-            self._truth_c = c
+            self._truth_c = self.truth_complex_of(self.truth.shape[2])
         return self._truth_c
+
+    def truth_complex_of(self, V: int) -> np.ndarray:
+        """:attr:`truth_complex` of the first ``V`` vehicles, (B, V, T) (for a cost that
+        reads only those)."""
+        if V == self.truth.shape[2] and self._truth_c is not None:
+            return self._truth_c
+        c = np.empty((self.truth.shape[0], V, self.T), complex)
+        _truth_complex_kernel(self.truth, c)
+        return c
 
     def odometry(self) -> OdometryBlock:
         """The measured controls, integrated once and shared by every estimator."""
@@ -87,8 +94,9 @@ class Block:
 
 @batch_kernel("bb", work="8 * out.size")
 @njit(cache=True, nogil=True)
-def _truth_complex_kernel(truth, out):
-    B, T1, N, _ = truth.shape
+def _truth_complex_kernel(truth, out):  # the first out.shape[1] vehicles
+    B, N, _ = out.shape
+    T1 = truth.shape[1]
     for b in range(B):
         for n in range(N):
             for t in range(1, T1):

@@ -150,11 +150,8 @@ class Core:
         self.err = np.full((B, N), np.nan)
         if self.errors:
             V = 1 if self.errors == "cauv" else N
-            truth_c = block.truth_complex if V == N else np.empty((B, V, block.T), complex)
-            if V < N:  # the first V vehicles' x + i y at sub-steps 1..T, time innermost
-                truth_c.real[...] = block.truth[:, 1:, :V, 0].transpose(0, 2, 1)
-                truth_c.imag[...] = block.truth[:, 1:, :V, 1].transpose(0, 2, 1)
-            self.err[:, :V] = track.position_error(truth_c, sum_over_time=True) * (1.0 / block.T)
+            self.err[:, :V] = track.position_error(block.truth_complex_of(V),
+                                                   sum_over_time=True) * (1.0 / block.T)
 
         range_ev = None
         for ev in block.events:
