@@ -66,21 +66,131 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from coopnav_env.schedules import (
+    BUDGET_EPS,
     SurfacingEvents,
     advance_holds,
     direction_weights,
     event_fits,
     event_holds,
     range_gain,
+    shield_row,
     shield_surfacing,
+    weights_row,
 )
 from estimators.validation import integer, number
 
 from .base import Policy, spec_of
 
-__all__ = ["InformationGreedy", "GeometricGreedy", "greedy_policy", "range_gain"]
+__all__ = ["InformationGreedy", "GeometricGreedy", "greedy_policy", "range_gain",
+           "greedy_kernel"]
+
+#: what one :func:`greedy_kernel` call computes (bits of ``mode``)
+_GAINS, _UPDATE, _TARGET, _ELIGIBLE, _SURFACE = 1, 2, 4, 8, 16
+_NO_W, _NO_HOLDS, _NO_START = np.ones((0, 0)), np.zeros((0, 0), np.int64), np.zeros(0, np.int64)
+
+
+@njit(cache=True, nogil=True)
+def greedy_kernel(obs, cols, scale, offset, params, w, holds, start, mode, gains, target, up,
+                  cand, prio):
+    """:class:`GeometricGreedy`'s arithmetic, every copy b of ``obs`` (B, D) float32.
+
+    ``cols`` (the observation's columns, ``scale``/``offset`` their decoding): the CAUV's
+    cov_sx, cov_sy, cov_rho, then n each: rel_x, rel_y, the FAUVs' cov_sx, cov_sy,
+    cov_rho, p_deliver, position_std, time_since_contact, in_transit, surfaced; then
+    time_remaining and budget_remaining. ``params``: los_weight, range_var, growth,
+    threshold_m, max_away, event_cost, pace_events, hold, surfacing_budget, dive_time,
+    observation_time, max_steps. ``mode`` bits: ``_GAINS`` the gains into ``gains`` (B, n)
+    (``_UPDATE``: the weights ``w`` (B, n) advance one slot first, in place), ``_TARGET``
+    the argmax into ``target`` (B,), ``_ELIGIBLE`` the FAUVs that may start an event and
+    their priority (``cand``, ``prio``), ``_SURFACE`` the slot's surfacing commands into
+    ``up`` (B, n) and the event holds ``holds`` (B, n) advanced in place (``start`` (B,)
+    forces the event started, else the greedy's own choice).
+    """
+    n = gains.shape[1]
+    x, v, f = np.empty(cols.shape[0]), np.empty(n), np.empty(n)
+    just = np.empty(n, np.bool_)
+    order, hp = np.empty(n, np.int64), np.empty(n)
+    a, r_var, growth = params[0], params[1], params[2]
+    budget, dive, max_steps = params[8], params[9], params[11]
+    finite = np.isfinite(budget)
+    P = 3 + 5 * n  # p_deliver's first column, then std, age, transit, surfaced, time, budget
+    for b in range(obs.shape[0]):
+        for j in range(cols.shape[0]):  # ObservationSpec.decode (raw flags: scale 1)
+            x[j] = np.float64(obs[b, cols[j]]) * scale[j] + offset[j]
+        k = np.int64(np.rint((1.0 - x[P + 5 * n]) * max_steps))  # ObservationSpec.slot_index
+        used = budget * (1.0 - min(max(x[P + 5 * n + 1], 0.0), 1.0)) if finite else 0.0
+        if mode & _GAINS:
+            sx, sy, rho = x[0], x[1], x[2]
+            for i in range(n):
+                rx, ry, fx, fy, fr = x[3 + i], x[3 + n + i], x[3 + 2 * n + i], \
+                    x[3 + 3 * n + i], x[3 + 4 * n + i]
+                d = max(np.hypot(rx, ry), 1e-9)
+                ux, uy = rx / d, ry / d
+                c1, c2, e1, e2 = ux * sx, uy * sy, ux * fx, uy * fy
+                v[i] = a * ((c1 * c1 + c2 * c2) + 2 * ux * uy * (rho * sx * sy)) \
+                    + (1 - a) * 0.5 * (sx * sx + sy * sy)
+                f[i] = a * ((e1 * e1 + e2 * e2) + 2 * ux * uy * fr * fx * fy) \
+                    + (1 - a) * 0.5 * (fx * fx + fy * fy)
+                just[i] = x[P + 2 * n + i] == 0.0 and k > 0
+            if mode & _UPDATE:
+                if k == 0:
+                    w[b, :] = 1.0
+                weights_row(w[b], v, f, r_var, growth, k > 0, just, w[b])
+            for i in range(n):
+                vi = w[b, i] * v[i]
+                gains[b, i] = -np.inf if x[P + 3 * n + i] > 0.5 else \
+                    x[P + i] * vi * vi / (vi + f[i] + r_var)
+            if mode & _TARGET:
+                best = _argmax(gains[b])
+                target[b] = best + 1 if np.isfinite(gains[b, best]) else 0
+        if mode & (_ELIGIBLE | _SURFACE) == 0:
+            continue
+        h = holds[b]
+        busy = 0
+        for i in range(n):  # away from depth (in transit or surfaced)
+            just[i] = x[P + 3 * n + i] > 0.5 or x[P + 4 * n + i] > 0.5
+            busy += just[i] or h[i] > 0
+        s = start[b] if start.shape[0] else -1
+        if mode & _ELIGIBLE or s < 0:  # coopnav_env.schedules.event_fits, paced
+            fits = busy < params[4]
+            if finite:
+                fits &= used + dive * busy + params[5] <= budget + BUDGET_EPS
+                fits &= used + params[5] <= budget * (k + 1) / max_steps + params[6] * params[5]
+            for i in range(n):
+                std = x[P + n + i]
+                cand[b, i] = fits and h[i] <= 0 and std > params[3] and not just[i]
+                prio[b, i] = x[P + i] * std if cand[b, i] else -np.inf
+            if s < 0:
+                best = _argmax(prio[b])
+                s = best + 1 if cand[b, best] else 0
+        if mode & _SURFACE == 0:
+            continue
+        if s > 0:
+            h[s - 1] = np.int64(params[7])
+        away = 0
+        for i in range(n):
+            up[b, i] = h[i] > 0
+            hp[i] = h[i]
+            away += just[i]
+        if finite:
+            shield_row(up[b], hp, just, used + dive * away, params[10], dive, budget, order)
+        for i in range(n):  # coopnav_env.schedules.advance_holds
+            h[i] = 0 if h[i] > 0 and up[b, i] != 1 else max(h[i] - 1, 0)
+
+
+@njit(cache=True, nogil=True)
+def _argmax(x):
+    """np.argmax of a row: the first largest entry, or the first NaN."""
+    best = 0
+    for i in range(x.shape[0]):
+        if x[i] != x[i]:
+            return i
+        if x[i] > x[best]:
+            best = i
+    return best
 
 
 class _Greedy(Policy):
@@ -247,14 +357,25 @@ class GeometricGreedy(_Greedy):
         if not self.layout.has("cauv.fauv_1.rel_x"):
             raise ValueError(f"GeometricGreedy needs observations with geometry (v1), got "
                              f"{self.layout.version}; use InformationGreedy on v0")
-        lay = self.layout
-        #: the columns :meth:`gains` reads, decoded in one gather: the CAUV's cov_sx, cov_sy,
-        #: cov_rho, then (n each) rel_x, rel_y, the FAUVs' cov_sx, cov_sy, cov_rho, p_deliver
-        self._gain_cols = np.concatenate(
+        lay, s = self.layout, self.spec
+        #: the columns :func:`greedy_kernel` reads (see there), their scales and offsets
+        self._cols = np.concatenate(
             [lay.own_cols(f, "all")[:1] for f in ("cov_sx", "cov_sy", "cov_rho")]
             + [lay.table_cols(f) for f in ("rel_x", "rel_y")]
             + [lay.own_cols(f) for f in ("cov_sx", "cov_sy", "cov_rho")]
-            + [lay.table_cols("p_deliver")])
+            + [lay.table_cols("p_deliver"), lay.own_cols("position_std"),
+               lay.table_cols("time_since_contact"), lay.own_cols("in_transit"),
+               lay.own_cols("surfaced"), lay.cols("cauv.time_remaining"),
+               lay.cols("cauv.budget_remaining")]).astype(np.int64)
+        decoded = 3 + 7 * s.n_fauvs  # the rest are read raw (ObservationSpec.raw)
+        self._scale = np.array([lay.features[c].scale for c in self._cols[:decoded]]
+                               + [1.0] * (len(self._cols) - decoded))
+        self._offset = np.array([lay.features[c].offset for c in self._cols[:decoded]]
+                                + [0.0] * (len(self._cols) - decoded))
+        self._params = np.array([self.los_weight, s.range_var, self.growth, self.threshold_m,
+                                 self.max_away, self.event_cost, self.pace_events, self.hold,
+                                 s.surfacing_budget, s.dive_time, s.observation_time,
+                                 s.max_steps], float)
 
     # ------------------------------------------------------------------ parts
     def gains(self, obs: np.ndarray, update: bool = True) -> np.ndarray:
@@ -268,46 +389,47 @@ class GeometricGreedy(_Greedy):
         range just delivered (contact age 0) loses the scalar update, and they are
         renormalized to mean 1 (``update``: advance them by one slot).
         """
-        lay, R, n = self.layout, self.spec.range_var, self.spec.n_fauvs
-        x = lay.decode(obs, self._gain_cols)  # the same values as feature by feature
-        sx, sy, rho = x[..., 0], x[..., 1], x[..., 2]
-        rx, ry, fx, fy, fr, p = (x[..., 3 + k * n:3 + (k + 1) * n] for k in range(6))
-        d = np.maximum(np.hypot(rx, ry), 1e-9)
-        ux, uy = rx / d, ry / d
-        a = self.los_weight
-        v_los = (ux * sx[:, None]) ** 2 + (uy * sy[:, None]) ** 2 \
-            + 2 * ux * uy * (rho * sx * sy)[:, None]
-        v = a * v_los + (1 - a) * 0.5 * (sx * sx + sy * sy)[:, None]
-        f = a * ((ux * fx) ** 2 + (uy * fy) ** 2 + 2 * ux * uy * fr * fx * fy) \
-            + (1 - a) * 0.5 * (fx * fx + fy * fy)
-        v = self._weights(obs, v, f) * v if update else self.w * v
-        g = p * v * v / (v + f + R)
-        return np.where(lay.in_transit(obs), -np.inf, g)
+        return self._run(obs, _GAINS | (_UPDATE if update else 0))["gains"]
+
+    def targets(self, obs: np.ndarray) -> np.ndarray:
+        """(B,) the most informative FAUV not in transit (0 if all are; advances the
+        weights one slot)."""
+        return self._run(obs, _GAINS | _UPDATE | _TARGET)["target"]
 
     def eligible(self, obs: np.ndarray, holds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(B, n) FAUVs that may start an event now, and their priority p_i sigma_i."""
-        cand, std, busy = self._may_start(obs, holds, self.pace_events)
-        cand &= (busy < self.max_away)[:, None]
-        return cand, np.where(cand, self.layout.table(obs, "p_deliver") * std, -np.inf)
+        r = self._run(obs, _ELIGIBLE, holds.copy())
+        return r["cand"], r["prio"]
 
     def surfacing(self, obs: np.ndarray, holds: np.ndarray,
                   start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(B, n) surfacing commands and the updated holds; ``start`` (B,) forces a choice
         of event to start (0: none, i: FAUV i), else the greedy's own choice."""
-        B, n = holds.shape
-        if start is None:
-            cand, prio = self.eligible(obs, holds)
-            best = np.argmax(prio, axis=1)
-            start = np.where(cand[np.arange(B), best], best + 1, 0)
-        holds = holds.copy()
-        b = np.nonzero(start > 0)[0]
-        holds[b, start[b] - 1] = self.hold
-        up = holds > 0
-        a = np.zeros((B, 1 + n), np.int64)
-        a[:, 1:] = up
-        a = shield_surfacing(obs, a, self.spec, priority=holds.astype(float))
-        holds = advance_holds(holds, a[:, 1:] == 1)
-        return a[:, 1:], holds
+        holds = holds.astype(np.int64)  # a copy: updated in place
+        return self._run(obs, _SURFACE, holds, start)["up"], holds
+
+    def slot(self, obs: np.ndarray, holds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The greedy's whole slot in one kernel call: (B,) range targets (the weights
+        advance one slot) and (B, n) surfacing commands; ``holds`` (B, n) int64 is updated
+        in place."""
+        r = self._run(obs, _GAINS | _UPDATE | _TARGET | _SURFACE, holds)
+        return r["target"], r["up"]
+
+    def _run(self, obs: np.ndarray, mode: int, holds: np.ndarray | None = None,
+             start: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """One call of :func:`greedy_kernel` over the copies of ``obs``."""
+        B, n = obs.shape[0], self.spec.n_fauvs
+        if mode & _UPDATE and self.w.shape[0] != B:
+            self.w = np.ones((B, n))
+        out = {"gains": np.empty((B, n)), "target": np.empty(B, np.int64),
+               "up": np.empty((B, n), np.int64), "cand": np.empty((B, n), bool),
+               "prio": np.empty((B, n))}
+        greedy_kernel(np.ascontiguousarray(obs, np.float32), self._cols, self._scale,
+                      self._offset, self._params, self.w if mode & _GAINS else _NO_W,
+                      _NO_HOLDS if holds is None else holds,
+                      _NO_START if start is None else np.ascontiguousarray(start, np.int64),
+                      mode, out["gains"], out["target"], out["up"], out["cand"], out["prio"])
+        return out
 
     def sync_events(self, events: SurfacingEvents | np.ndarray) -> None:
         """Set the policy's event holds (B, n: slots each FAUV's running event still
@@ -325,8 +447,7 @@ class GeometricGreedy(_Greedy):
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         self._state(obs)
         a = np.zeros((obs.shape[0], 1 + self.spec.n_fauvs), np.int64)
-        a[:, 0] = self.targets(obs)
-        a[:, 1:], self.holds = self.surfacing(obs, self.holds)
+        a[:, 0], a[:, 1:] = self.slot(obs, self.holds)
         return a
 
 

@@ -251,8 +251,7 @@ class LookaheadPlanner(GeometricGreedy):
                 target = np.where(plan.cauv_mask[np.arange(plan.B), t_first] == 1, t_first, 0)
                 up, holds = rollout.surfacing(o, holds, start=s_first)
             else:
-                target = rollout.targets(o)
-                up, holds = rollout.surfacing(o, holds)
+                target, up = rollout.slot(o, holds)
             plan.step(target, up == 1, observe=h < H - 1)  # the last slot: no decision
             cost += plan.err[:, 0] if self.cost == "error" else plan.pos_std[:, 0]
         left = min(self.spec.max_steps - slot - H, H)  # 0 where the episode ends first

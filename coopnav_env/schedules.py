@@ -29,13 +29,15 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from numba import njit
+from numba.extending import register_jitable
 
 from estimators.validation import integer
 
 __all__ = ["round_robin", "event_hold", "event_cost", "event_holds", "advance_holds",
            "EventSchedule", "BUDGET_EPS", "budget_used", "budget_committed", "event_fits",
            "fig8_budget", "shield_surfacing", "SurfacingEvents", "range_gain",
-           "direction_weights"]
+           "direction_weights", "shield_row", "weights_row", "pairwise_sum"]
 
 #: slack of every budget comparison (vehicle-seconds): float rounding, never a real margin
 BUDGET_EPS = 1e-6
@@ -201,22 +203,48 @@ def shield_surfacing(obs: np.ndarray, actions: np.ndarray, spec: Any,
         return actions
     lay = spec.layout
     a = np.array(actions, dtype=np.int64, copy=True)
-    B, n = a.shape[0], spec.n_fauvs
+    n = spec.n_fauvs
     away = lay.in_transit(obs) | lay.surfaced(obs)
     committed = budget_committed(spec, obs, away)
-    up = a[:, 1:] == 1
     if priority is None:
         priority = away.astype(float) * n + (n - np.arange(n))[None, :]
-    order = np.argsort(-np.asarray(priority, float), axis=1, kind="stable")
-    b = np.arange(B)
-    for j in range(n):
-        i = order[:, j]
-        want = up[b, i]
-        extra = spec.observation_time + np.where(away[b, i], 0.0, spec.dive_time)
-        ok = want & (committed + extra <= budget + BUDGET_EPS)
-        committed = committed + np.where(ok, extra, 0.0)
-        a[b[want & ~ok], 1 + i[want & ~ok]] = 0
+    prio = np.ascontiguousarray(np.broadcast_to(np.asarray(priority, float), away.shape))
+    _shield_kernel(a, prio, np.ascontiguousarray(away), committed, spec.observation_time,
+                   spec.dive_time, budget)
     return a
+
+
+@njit(cache=True, nogil=True)
+def _shield_kernel(a, priority, away, committed, observation_time, dive_time, budget):
+    order = np.empty(a.shape[1] - 1, np.int64)
+    for b in range(a.shape[0]):
+        shield_row(a[b, 1:], priority[b], away[b], committed[b], observation_time, dive_time,
+                   budget, order)
+
+
+@njit(cache=True, nogil=True)
+def shield_row(up, priority, away, committed, observation_time, dive_time, budget, order):
+    """One copy of :func:`shield_surfacing`, in place: ``up`` (n,) int64 surfacing commands
+    (1: up), ``priority`` (n,), ``away`` (n,) bool, ``committed`` the copy's
+    :func:`budget_committed`; ``order`` (n,) int64 scratch. The commands are visited by
+    ``priority``, largest first (equals: by index; NaN last), and a command is dropped when
+    its slot and its dive would overrun ``budget``."""
+    n = up.shape[0]
+    for i in range(n):  # a stable insertion sort
+        j = i
+        while j > 0 and (priority[i] > priority[order[j - 1]] or (
+                priority[order[j - 1]] != priority[order[j - 1]] and priority[i] == priority[i])):
+            order[j] = order[j - 1]
+            j -= 1
+        order[j] = i
+    for j in range(n):
+        i = order[j]
+        if up[i] == 1:
+            extra = observation_time + (0.0 if away[i] else dive_time)
+            if committed + extra <= budget + BUDGET_EPS:
+                committed = committed + extra
+            else:
+                up[i] = 0
 
 
 class SurfacingEvents:
@@ -280,8 +308,10 @@ class SurfacingEvents:
 
 
 # ------------------------------------------------------------------ ranging heuristics
+@register_jitable
 def range_gain(v: np.ndarray, f: np.ndarray, r_var: float) -> np.ndarray:
-    """Variance removed along a direction by one range: v^2 / (v + f + R) (scalar Kalman)."""
+    """Variance removed along a direction by one range: v^2 / (v + f + R) (scalar Kalman;
+    arrays, or scalars in a kernel)."""
     return v * v / (v + f + r_var)
 
 
@@ -298,10 +328,65 @@ def direction_weights(w: np.ndarray, v: np.ndarray, f: np.ndarray, r_var: float,
     weights are renormalized to mean 1: relative to ``v`` per direction, or for an
     isotropic ``v`` the carried variances themselves (the same weights; the v0 heuristic's
     form, kept so that its decisions stay bit-identical). Copies that have not
-    ``started`` (B, 1) keep ``w``.
+    ``started`` (B, 1) keep ``w``. Returns a new array (:func:`weights_row` per copy).
     """
-    v_prev = w * v + np.where(started, growth, 0.0)
-    v_post = np.where(just, v_prev - range_gain(v_prev, f, r_var), v_prev)
-    rel = v_post if v.shape[1] == 1 else v_post / np.maximum(v, 1e-12)
-    return np.where(started, rel / np.maximum(rel.mean(axis=1, keepdims=True), 1e-12), w)
+    out = np.empty(w.shape)
+    _weights_kernel(np.ascontiguousarray(w, float), np.ascontiguousarray(v, float),
+                    np.ascontiguousarray(np.broadcast_to(f, w.shape), float), float(r_var),
+                    float(growth), np.ascontiguousarray(started[:, 0]),
+                    np.ascontiguousarray(np.broadcast_to(just, w.shape)), out)
+    return out
 
+
+@njit(cache=True, nogil=True)
+def _weights_kernel(w, v, f, r_var, growth, started, just, out):
+    for b in range(w.shape[0]):
+        weights_row(w[b], v[b], f[b], r_var, growth, started[b], just[b], out[b])
+
+
+@njit(cache=True, nogil=True)
+def weights_row(w, v, f, r_var, growth, started, just, out):
+    """One copy of :func:`direction_weights` into ``out`` (n,): ``v`` (n,) or (1,)
+    (isotropic), ``started`` a bool. The mean is numpy's (pairwise beyond 8 FAUVs)."""
+    n = w.shape[0]
+    if not started:
+        out[:] = w
+        return
+    iso = v.shape[0] == 1
+    for i in range(n):
+        vi = v[0] if iso else v[i]
+        vp = w[i] * vi + growth
+        if just[i]:
+            vp = vp - range_gain(vp, f[i], r_var)
+        out[i] = vp if iso else vp / _maximum(vi, 1e-12)
+    m = _maximum(pairwise_sum(out) / n, 1e-12)
+    for i in range(n):
+        out[i] = out[i] / m
+
+
+@register_jitable
+def _maximum(x, y):
+    """np.maximum of two floats (NaN wins)."""
+    return x if x >= y or x != x else y
+
+
+@njit(cache=True, nogil=True)
+def pairwise_sum(a):
+    """numpy's sum of a contiguous float64 row (its pairwise summation, up to 128 items)."""
+    n = a.shape[0]
+    if n < 8:
+        res = -0.0
+        for i in range(n):
+            res += a[i]
+        return res
+    r = a[:8].copy()
+    i = 8
+    while i < n - (n % 8):
+        for j in range(8):
+            r[j] += a[i + j]
+        i += 8
+    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    while i < n:
+        res += a[i]
+        i += 1
+    return res
