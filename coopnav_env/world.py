@@ -87,9 +87,18 @@ def _surface_kernel(progress, surface, up, down, inst_up, inst_down, dt, prog_en
     for b in range(B):
         for n in range(N):
             away_steps[b, n] = 0
-        for t in range(T1):
-            for n in range(N):
-                up_cmd = surface[b, n]
+            up_cmd = surface[b, n]
+            if not up_cmd and (progress[b, n] <= 0.0 or inst_down):
+                # at depth and staying there (most vehicles, most slots): nothing moves
+                streak[b, n] = -1
+                prog_end[b, n] = 0.0
+                for t in range(T1):
+                    surfaced[b, t, n] = False
+                    fixable[b, t, n] = False
+                    if t > 0:
+                        away[b, t - 1, n] = False
+                continue
+            for t in range(T1):
                 p = progress[b, n]
                 if t > 0:
                     p = p + (up if up_cmd else -down) * (t * dt)
