@@ -58,7 +58,11 @@ dives still owed and the spending keeps to a linear pace; among candidates the
 largest :math:`p_i \sigma_i` goes first (a FAUV the CAUV can reach afterwards).
 Everything comes from the observation, read by name.
 
-It is also the rollout policy of the look-ahead planners (:mod:`agents.planner`).
+It is also the rollout policy of the look-ahead planners (:mod:`agents.planner`). Its
+arithmetic (gains, weights, targets, eligible events, the budget shield, the holds) is one
+compiled kernel, :func:`greedy_kernel`, called once per slot for every copy
+(:meth:`GeometricGreedy.slot`): the greedy policy and every imagined slot of the planners
+run the same code.
 """
 
 from __future__ import annotations
@@ -196,9 +200,7 @@ def _argmax(x):
 class _Greedy(Policy):
     """What both greedy heuristics share: the surfacing rule's parameters (checked), the
     event's hold and cost, the dead-reckoning growth per slot (m^2 per axis, from the CAUV's
-    Q), the per-copy state (event holds ``holds``, direction weights ``w``), the FAUVs that
-    may start an event and the range target (the largest :meth:`gains`, silence if every
-    FAUV is in transit)."""
+    Q) and the per-copy state (event holds ``holds``, direction weights ``w``)."""
 
     name = "greedy"
     stateful = True
@@ -226,43 +228,6 @@ class _Greedy(Policy):
 
     def _state(self, obs: np.ndarray) -> None:
         self.holds = event_holds(self.holds, self.layout.slot_index(obs), self.spec.n_fauvs)
-
-    def _weights(self, obs: np.ndarray, v: np.ndarray, f: np.ndarray) -> np.ndarray:
-        """The direction weights advanced by the last slot (growth everywhere, then the
-        direction of the range just delivered shrinks; 1 at a copy's first slot)."""
-        B = obs.shape[0]
-        if self.w.shape[0] != B:
-            self.w = np.ones((B, self.spec.n_fauvs))
-        k = self.layout.slot_index(obs)
-        self.w[k == 0] = 1.0
-        started = (k > 0)[:, None]
-        just = (self.layout.raw(obs, "cauv.fauv_{i}.time_since_contact") == 0.0) & started
-        self.w = direction_weights(self.w, v, f, self.spec.range_var, self.growth, started, just)
-        return self.w
-
-    def _may_start(self, obs: np.ndarray, holds: np.ndarray, pace: float | None
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(B, n) the FAUVs at depth and not holding whose std exceeds the threshold, where
-        a whole event fits the budget (``pace``: events ahead of a linear schedule, None:
-        unpaced); (B, n) their std and (B,) the FAUVs away or holding."""
-        lay = self.layout
-        std = lay.own(obs, "position_std")
-        away = lay.in_transit(obs) | lay.surfaced(obs)
-        holding = holds > 0
-        fits = event_fits(self.spec, obs, away | holding, self.event_cost, pace)
-        cand = ~away & ~holding & (std > self.threshold_m) & fits[:, None]
-        return cand, std, (holding | away).sum(axis=1)
-
-    def gains(self, obs: np.ndarray) -> np.ndarray:
-        """(B, n) the value of ranging each FAUV (-inf: in transit). Subclasses."""
-        raise NotImplementedError
-
-    def targets(self, obs: np.ndarray) -> np.ndarray:
-        """(B,) the most informative FAUV not in transit (0 if all are)."""
-        g = self.gains(obs)
-        best = np.argmax(g, axis=1)
-        ok = np.isfinite(g[np.arange(obs.shape[0]), best])
-        return np.where(ok, best + 1, 0)
 
 
 class InformationGreedy(_Greedy):
@@ -293,6 +258,39 @@ class InformationGreedy(_Greedy):
         self.pace = bool(pace)
 
     # ------------------------------------------------------------------ parts
+    def _weights(self, obs: np.ndarray, v: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """The direction weights advanced by the last slot (growth everywhere, then the
+        direction of the range just delivered shrinks; 1 at a copy's first slot)."""
+        B = obs.shape[0]
+        if self.w.shape[0] != B:
+            self.w = np.ones((B, self.spec.n_fauvs))
+        k = self.layout.slot_index(obs)
+        self.w[k == 0] = 1.0
+        started = (k > 0)[:, None]
+        just = (self.layout.raw(obs, "cauv.fauv_{i}.time_since_contact") == 0.0) & started
+        self.w = direction_weights(self.w, v, f, self.spec.range_var, self.growth, started, just)
+        return self.w
+
+    def _may_start(self, obs: np.ndarray, holds: np.ndarray, pace: float | None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(B, n) the FAUVs at depth and not holding whose std exceeds the threshold, where
+        a whole event fits the budget (``pace``: events ahead of a linear schedule, None:
+        unpaced); (B, n) their std and (B,) the FAUVs away or holding."""
+        lay = self.layout
+        std = lay.own(obs, "position_std")
+        away = lay.in_transit(obs) | lay.surfaced(obs)
+        holding = holds > 0
+        fits = event_fits(self.spec, obs, away | holding, self.event_cost, pace)
+        cand = ~away & ~holding & (std > self.threshold_m) & fits[:, None]
+        return cand, std, (holding | away).sum(axis=1)
+
+    def targets(self, obs: np.ndarray) -> np.ndarray:
+        """(B,) the most informative FAUV not in transit (0 if all are)."""
+        g = self.gains(obs)
+        best = np.argmax(g, axis=1)
+        ok = np.isfinite(g[np.arange(obs.shape[0]), best])
+        return np.where(ok, best + 1, 0)
+
     def gains(self, obs: np.ndarray) -> np.ndarray:
         """(B, n) variance removed by a range to each FAUV (advances the weights one slot),
         from the CAUV's variance along each FAUV's direction and the FAUVs' (m^2)."""
