@@ -396,14 +396,14 @@ class GeometricGreedy(_Greedy):
 
     def eligible(self, obs: np.ndarray, holds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(B, n) FAUVs that may start an event now, and their priority p_i sigma_i."""
-        r = self._run(obs, _ELIGIBLE, holds.copy())
+        r = self._run(obs, _ELIGIBLE, np.array(holds, np.int64, order="C"))
         return r["cand"], r["prio"]
 
     def surfacing(self, obs: np.ndarray, holds: np.ndarray,
                   start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(B, n) surfacing commands and the updated holds; ``start`` (B,) forces a choice
         of event to start (0: none, i: FAUV i), else the greedy's own choice."""
-        holds = holds.astype(np.int64)  # a copy: updated in place
+        holds = np.array(holds, np.int64, order="C")  # a copy: updated in place
         return self._run(obs, _SURFACE, holds, start)["up"], holds
 
     def slot(self, obs: np.ndarray, holds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -417,14 +417,26 @@ class GeometricGreedy(_Greedy):
              start: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """One call of :func:`greedy_kernel` over the copies of ``obs``."""
         B, n = obs.shape[0], self.spec.n_fauvs
-        if mode & _UPDATE and self.w.shape[0] != B:
-            self.w = np.ones((B, n))
+        w = _NO_W
+        if mode & _UPDATE:
+            if self.w.shape[0] != B:
+                self.w = np.ones((B, n))
+            w = self.w = np.ascontiguousarray(self.w, np.float64)  # advanced in place
+        elif mode & _GAINS:  # read, not written: numpy's broadcasting rules
+            w = self.w if self.w.shape == (B, n) and self.w.dtype == np.float64 and \
+                self.w.flags.c_contiguous else np.array(np.broadcast_to(self.w, (B, n)), float)
+        if holds is not None and (holds.shape != (B, n) or holds.dtype != np.int64
+                                  or not holds.flags.c_contiguous):
+            raise ValueError(f"event holds must be a C-contiguous int64 array of shape "
+                             f"({B}, {n}), got {holds.dtype} {holds.shape}")
+        if start is not None and np.shape(start) != (B,):
+            raise ValueError(f"start must have shape ({B},), got {np.shape(start)}")
         out = {"gains": np.empty((B, n)), "target": np.empty(B, np.int64),
                "up": np.empty((B, n), np.int64), "cand": np.empty((B, n), bool),
                "prio": np.empty((B, n))}
-        greedy_kernel(np.ascontiguousarray(obs, np.float32), self._cols, self._scale,
-                      self._offset, self._params, self.w if mode & _GAINS else _NO_W,
-                      _NO_HOLDS if holds is None else holds,
+        dtype = np.float64 if obs.dtype == np.float64 else np.float32  # values as given
+        greedy_kernel(np.ascontiguousarray(obs, dtype), self._cols, self._scale,
+                      self._offset, self._params, w, _NO_HOLDS if holds is None else holds,
                       _NO_START if start is None else np.ascontiguousarray(start, np.int64),
                       mode, out["gains"], out["target"], out["up"], out["cand"], out["prio"])
         return out
@@ -440,7 +452,7 @@ class GeometricGreedy(_Greedy):
                 or (h.size and h.min() < 0):
             raise ValueError(f"event holds must be non-negative integers of shape (B, "
                              f"{self.spec.n_fauvs}), got {h.dtype} {h.shape}")
-        self.holds = h.astype(np.int64)
+        self.holds = np.array(h, np.int64, order="C")
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         self._state(obs)

@@ -219,3 +219,18 @@ def test_the_weights_kernel_is_numpys_arithmetic():
                                           ref_weights(w, v, f, 0.5, 0.01, started, just))
         x = rng.standard_normal(n) * 10 ** rng.uniform(-3, 3, n)
         assert pairwise_sum(x) == np.add.reduce(x)
+
+
+def test_state_of_another_batch_is_an_error_and_float64_observations_read_as_given():
+    cfg, frames = _episodes("coopnav/Paper-v1", B=3, slots=3)
+    obs, n = frames[-1], cfg.obs_spec.n
+    pol = GeometricGreedy(cfg)
+    with pytest.raises(ValueError):  # no weights of this batch to read (numpy's rule)
+        pol.gains(obs, update=False)
+    with pytest.raises(ValueError, match="holds"):
+        pol.eligible(obs, np.zeros((2, n), np.int64))
+    with pytest.raises(ValueError, match="start"):
+        pol.surfacing(obs, np.zeros((3, n), np.int64), start=np.zeros(2, np.int64))
+    ref, wide = RefGreedy(pol), GeometricGreedy(cfg)
+    np.testing.assert_array_equal(wide.targets(obs.astype(np.float64)), ref.targets(obs))
+    np.testing.assert_array_equal(wide.w, ref.w)
