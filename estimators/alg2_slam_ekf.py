@@ -118,10 +118,10 @@ from coopnav_kernels import batch_kernel
 from .base import POSE_COV_REPLY, Estimator
 from .centralized_ekf import joint_propagate_run
 from .centralized_fej import propagate_nullspace, team_nullspace
-from .ekf import block_diag, pose_fix, range_measurement
+from .ekf import block_diag, joseph_kernel, pose_fix, range_kernel
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
-from .models import f64, rot, vehicle_rows, wrap, wrap1
+from .models import f64, rot, wrap, wrap1
 
 __all__ = ["Alg2SlamEKF", "ALG2_UPLINK", "FLAG_ABSOLUTE", "rotate_cov_into",
            "set_absolute_entry", "sekf_predict_reference"]
@@ -362,6 +362,86 @@ def _range_row_kernel(Ha, Hb, s, H):
             H[b, 0, o + i] += Hb[b, i]
 
 
+#: what :func:`_uplink_kernel` can put in a message column (``MessageLayout.sources``)
+_UPLINK_NAMES = ("id", "time", "x", "y", "theta", ("jac", 0), ("jac", 1), "flags")
+
+
+@njit(cache=True)
+def _uplink_kernel(mean, cov, rekf_P, rekf_d, absolute, s, time, src, values, mcov):
+    """Alg2's uplink of FAUV ``s[b]`` in every run, as a layout's scalar columns ``values``
+    (F, B) (column c: entry ``src[c]`` of :data:`_UPLINK_NAMES`) and its ``cov`` field
+    ``mcov`` (B, 3, 3): the FAUV's pose (heading wrapped), its REKF covariance and
+    displacement, the flags; an absolute message (a GPS fix since its last observation)
+    carries its local covariance instead."""
+    for b in range(s.shape[0]):
+        v = s[b]
+        a = absolute[b, v]
+        for c in range(src.shape[0]):
+            k = src[c]
+            if k == 0:
+                values[c, b] = v
+            elif k == 1:
+                values[c, b] = time
+            elif k == 4:
+                values[c, b] = wrap1(mean[b, v, 2])
+            elif k < 4:
+                values[c, b] = mean[b, v, k - 2]
+            elif k < 7:
+                values[c, b] = rekf_d[b, v, k - 5]
+            else:
+                values[c, b] = FLAG_ABSOLUTE if a else 0
+        src_cov = cov if a else rekf_P
+        for i in range(3):
+            for j in range(3):
+                mcov[b, i, j] = src_cov[b, v, i, j]
+
+
+_sekf_predict_run = _sekf_predict_kernel.kernel  # the serial kernel, for the range event's
+
+
+@batch_kernel("bbbbbbbb-bbbbbbb-bbbb---bbbbbbbbbbbbb",
+              work="x.size * x.shape[1] ** 2")
+@njit(cache=True, nogil=True)
+def _range_event_kernel(x, P, anchor, rekf_d, rekf_P, mean, table, s, has_msg, m_jac, m_theta,
+                        m_cov, m_abs, m_x, m_y, first, fej, lever, z, valid, own, r_var, gate,
+                        update, x_p, P_p, d_used, move, first_out, h, Ha, H, x_new, P_new,
+                        applied, sent, Ps):
+    """Algorithm 2's range event in every run, in one call: steps i)-iii)
+    (:func:`_sekf_predict_kernel`: ``x_p``, ``P_p`` and the step's ``d_used``, ``move``,
+    ``first_out``), the range ``h`` and its Jacobian (``Ha`` on the CAUV, the SEKF row
+    ``H``) from the predicted CAUV through its ``lever`` arm to the predicted FAUV s,
+    then, with ``update``, the EKF's range update (:func:`~estimators.ekf.joseph_update` of
+    the innovation ``z - h`` with noise ``r_var``, gated at ``gate``, in the runs ``valid``:
+    ``x_new``, ``P_new``, ``applied``) and step iv) where applied
+    (:func:`_sekf_accept_kernel`: x, P and the reply's ``sent``, ``Ps``). Without
+    ``update`` (another range updater or joint update) it stops after the Jacobian."""
+    B = x.shape[0]
+    heading0 = np.empty(B)
+    for b in range(B):
+        heading0[b] = mean[b, 0, 2]
+    _sekf_predict_run(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_msg, m_jac,
+                      m_theta, m_cov, m_abs, m_x, m_y, first, fej, x_p, P_p, d_used, move,
+                      first_out)
+    pa = np.empty((B, 2))
+    pb = np.empty((B, 2))
+    for b in range(B):
+        o = 3 * s[b]
+        pa[b, 0], pa[b, 1] = x_p[b, 0], x_p[b, 1]
+        pb[b, 0], pb[b, 1] = x_p[b, o], x_p[b, o + 1]
+    Hb = np.empty((B, 3))
+    range_kernel(pa, lever, pb, np.zeros((0, 2)), True, False, h, Ha, Hb)
+    _range_row_kernel(Ha, Hb, s, H)
+    if not update:
+        return
+    y = np.empty((B, 1))
+    for b in range(B):
+        y[b, 0] = z[b] - h[b]
+    R = np.full((1, 1, 1), r_var)
+    joseph_kernel(x_p, P_p, H, y, R, valid, gate, np.zeros(1, np.bool_), True, x_new, P_new,
+                  applied, np.empty(B), np.empty((B, 1, 1)))
+    _sekf_accept_kernel(applied, x_new, P_new, s, own, x, P, sent, Ps)
+
+
 class Alg2SlamEKF(Estimator):
     """Algorithm 2: SEKF over all poses on the CAUV + an REKF on every vehicle.
 
@@ -416,17 +496,48 @@ class Alg2SlamEKF(Estimator):
         self.rekf_d = self.rekf_d + d
 
     # ------------------------------------------------------------------ messages
+    def _uplink(self, tx: TxEvent) -> tuple[np.ndarray, np.ndarray]:
+        """The uplink's scalar columns (F, B) and covariance (B, 3, 3) (:func:`_uplink_kernel`)."""
+        lay = self.uplink
+        src = lay.sources(_UPLINK_NAMES)
+        if (src < 0).any():
+            raise ValueError(f"{self.name}: uplink {lay.name!r} has columns Alg2 does not fill "
+                             f"(it fills {', '.join(map(str, _UPLINK_NAMES))} and cov)")
+        values, mcov = np.empty((len(src), self.B)), np.empty((self.B, 3, 3))
+        _uplink_kernel(self.mean, self.cov, self.rekf_P, self.rekf_d, self.absolute,
+                       np.ascontiguousarray(tx.sender, np.int64), float(tx.time), src, values,
+                       mcov)
+        return values, mcov
+
     def make_message(self, tx: TxEvent) -> dict[str, np.ndarray]:
-        s = tx.sender
-        m = vehicle_rows(self.mean, s)
-        absolute = vehicle_rows(self.absolute, s)
-        cov = np.where(absolute[:, None, None], vehicle_rows(self.cov, s),
-                       vehicle_rows(self.rekf_P, s))
-        return {"id": s, "time": np.full(self.B, tx.time), "x": m[:, 0], "y": m[:, 1],
-                "theta": wrap(m[:, 2]), "cov": cov, "jac": vehicle_rows(self.rekf_d, s),
-                "flags": np.where(absolute, FLAG_ABSOLUTE, 0)}
+        values, mcov = self._uplink(tx)
+        return self.uplink.from_columns(values, {"cov": mcov})
+
+    def uplink_message(self, tx: TxEvent) -> dict[str, np.ndarray]:
+        values, mcov = self._uplink(tx)
+        out = self.uplink.roundtrip_columns(values, mcov) if self.quantize else None
+        if out is None:  # unquantized, or a value the encoding refuses (roundtrip names it)
+            out = self.uplink.roundtrip(self.uplink.from_columns(values, {"cov": mcov}),
+                                        self.quantize)
+        return out
 
     # ------------------------------------------------------------------ SEKF steps
+    def _message_args(self, msg: dict[str, np.ndarray] | None) -> tuple:
+        """The uplink message as the predict kernel's arguments (has_msg, jac, theta, cov,
+        absolute, x, y); zeros without one."""
+        if msg is None:
+            z1, z2, z3 = self._zero_msg
+            return False, z2, z1, z3, np.zeros(self.B, bool), z1, z1
+        absolute = (np.asarray(msg["flags"]).astype(np.int64) & FLAG_ABSOLUTE) > 0
+        return (True, f64(msg["jac"]), f64(msg["theta"]), f64(msg["cov"]), absolute,
+                f64(msg["x"]), f64(msg["y"]))
+
+    def _step_outputs(self) -> tuple[np.ndarray, ...]:
+        """Fresh x, P, d_used, move and first_out of an SEKF step."""
+        B, N = self.B, self.N
+        return (np.empty_like(self.x), np.empty_like(self.P), np.empty((B, N, 2)),
+                np.empty((B, N), bool), np.empty((B, N, 2)))
+
     def _sekf_predict(self, s: np.ndarray, msg: dict[str, np.ndarray] | None):
         r"""Steps i)-iii) for every run; returns the predicted (x, P) and the step's
         ``(first estimates after it, Jacobian displacements, moved entries)``, kept by
@@ -440,22 +551,11 @@ class Alg2SlamEKF(Estimator):
         iii) :math:`P \leftarrow \Phi P \Phi^T + Q_{SEKF}` (eq. 6), with FEJ Jacobians
         when ``fej``.
         """
-        B, N = self.B, self.N
         s = np.ascontiguousarray(s, np.int64)
-        x_out = np.empty_like(self.x)
-        P_out = np.empty_like(self.P)
-        d_used = np.empty((B, N, 2))
-        move = np.empty((B, N), bool)
-        first_out = np.empty((B, N, 2))
-        if msg is None:
-            z1, z2, z3 = self._zero_msg
-            m = (False, z2, z1, z3, np.zeros(B, bool), z1, z1)
-        else:
-            absolute = (np.asarray(msg["flags"]).astype(np.int64) & FLAG_ABSOLUTE) > 0
-            m = (True, f64(msg["jac"]), f64(msg["theta"]), f64(msg["cov"]), absolute,
-                 f64(msg["x"]), f64(msg["y"]))
+        x_out, P_out, d_used, move, first_out = self._step_outputs()
         _sekf_predict_kernel(self.x, self.P, self.anchor, self.rekf_d, self.rekf_P,
-                             f64(self.mean[:, 0, 2]), self.table, s, *m, self.first, self.fej,
+                             f64(self.mean[:, 0, 2]), self.table, s,
+                             *self._message_args(msg), self.first, self.fej,
                              x_out, P_out, d_used, move, first_out)
         return x_out, P_out, (first_out, d_used, move)
 
@@ -496,36 +596,50 @@ class Alg2SlamEKF(Estimator):
                             self.rekf_d)
 
     def update_range(self, ev: RangeEvent, valid: np.ndarray) -> None:
-        """Algorithm 2, step 2a (i-vi) in every run with a valid range."""
+        """Algorithm 2, step 2a (i-vi) in every run with a valid range: steps i)-iv) in one
+        kernel call (:func:`_range_event_kernel`) for the EKF's range update; another range
+        updater or joint update takes the predicted SEKF from it and makes its own."""
         B, N = self.B, self.N
-        s = ev.sender
-        msg = ev.message
+        s = np.ascontiguousarray(ev.sender, np.int64)
         lever = self.cauv_lever(ev)
-        x_p, P_p, step = self._sekf_predict(s, msg)
-        xr = x_p.reshape(B, N, 3)
-        x0, xs = xr[:, 0], vehicle_rows(xr, s)
-        h, Ha, Hb = range_measurement(x0[:, :2], x0[:, 2], lever, xs[:, :2], xs[:, 2], None)
-        H = np.empty((B, 1, 3 * N))
-        _range_row_kernel(Ha, Hb, s, H)
-        corr, R = self.ranges.terms(ev, P_p, s, h, Ha)
-        y = (ev.z - h if corr is None else ev.z - h - corr)[:, None]
-        x_new, P_new, res = self._joint_update(x_p, P_p, H, y, R, valid)
-        ok = res.applied
+        x_p, P_p, d_used, move, first_out = self._step_outputs()
+        h, Ha, H = np.empty(B), np.empty((B, 3)), np.empty((B, 1, 3 * N))
+        x_new, P_new, ok = np.empty_like(self.x), np.empty_like(self.P), np.empty(B, bool)
+        sent, Ps_post = np.empty((B, 3)), np.empty((B, 3, 3))
+        fused = self._fused_range
+        own = self._tx["mean"]
+        _range_event_kernel(self.x, self.P, self.anchor, self.rekf_d, self.rekf_P, self.mean,
+                            self.table, s, *self._message_args(ev.message), self.first,
+                            self.fej, lever, ev.z, valid, own, float(ev.r_var),
+                            math.inf if self.gate is None else float(self.gate), fused,
+                            x_p, P_p, d_used, move, first_out, h, Ha, H, x_new, P_new, ok,
+                            sent, Ps_post)
+        if not fused:
+            corr, R = self.ranges.terms(ev, P_p, s, h, Ha)
+            y = (ev.z - h if corr is None else ev.z - h - corr)[:, None]
+            x_new, P_new, res = self._joint_update(x_p, P_p, H, y, R, valid)
+            ok = res.applied
         self.rejected += valid & ~ok
         self.updates += ok
         if not ok.any():
             return
-        self._keep_first(ok, step, ev, lever)
+        self._keep_first(ok, (first_out, d_used, move), ev, lever)
         # iv) keep the posterior where applied; v) reply to the CCFAUV with its part
         # (pose at transmission, marginal covariance); its REKF restarts at the received pose
-        sent = np.empty((B, 3))
-        Ps_post = np.empty((B, 3, 3))
-        _sekf_accept_kernel(ok, x_new, P_new, s, self._tx["mean"], self.x, self.P, sent, Ps_post)
+        if not fused:
+            _sekf_accept_kernel(ok, x_new, P_new, s, own, self.x, self.P, sent, Ps_post)
         rep = self.reply_to_sender(ev, sent, Ps_post, ok)
         _restart_rekf_kernel(rep["ok"], s, rep["mean_tx"], rep["d"], rep["S"], self.anchor,
                              self.table, self.rekf_d, self.rekf_P, self.absolute)
         # vi) the CAUV
         self._commit_cauv(ok)
+
+    @property
+    def _fused_range(self) -> bool:
+        """Whether the range event's kernel makes the update too: the EKF's range terms
+        and joint update (no subclass replaces them)."""
+        return self.ranges.name == "linear" and \
+            type(self)._joint_update is Estimator._joint_update
 
     # ------------------------------------------------------------------ GPS
     def on_gps(self, ev: GpsEvent) -> None:

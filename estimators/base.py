@@ -12,6 +12,7 @@ Hooks (the CoLo-AT pattern: every algorithm implements the same few)::
     begin_block(odo)             a new block of odometry
     advance(k)                   predict every local filter to sub-step k
     make_message(tx)  -> dict    the FAUV's uplink payload (its own knowledge)
+    uplink_message(tx) -> dict   what the CAUV decodes of it (through its byte encoding)
     on_range(ev)                 a range and the decoded message reached the CAUV
                                  (update_range(ev, valid) in the runs where it is valid)
     on_gps(ev)                   pose fixes of surfaced vehicles
@@ -445,6 +446,11 @@ class Estimator:
         return {"id": tx.sender, "time": np.full(self.B, tx.time), "x": m[:, 0], "y": m[:, 1],
                 "theta": wrap(m[:, 2]), "cov": vehicle_rows(self.cov, tx.sender)}
 
+    def uplink_message(self, tx: TxEvent) -> dict[str, np.ndarray]:
+        """What the CAUV decodes of the sender's uplink: :meth:`make_message` through the
+        layout's byte encoding (``quantize``), or exactly."""
+        return self.uplink.roundtrip(self.make_message(tx), self.quantize)
+
     def on_tx(self, tx: TxEvent) -> None:
         """Remember what the sender knew at transmission (for the reply and delay handling)."""
         s = tx.sender
@@ -600,8 +606,7 @@ def drive_block(est: Estimator, odo: OdometryBlock, events,
             if tx_state:
                 est.advance(ev.index)
                 est.on_tx(ev)
-                pending = uplink.roundtrip(est.make_message(ev), est.quantize) \
-                    if send and ev.active.any() else None
+                pending = est.uplink_message(ev) if send and ev.active.any() else None
         elif cls is RangeEvent:
             est.advance(ev.index)
             # nothing usable arrived when no message went out (silence, dropped or

@@ -25,7 +25,8 @@ from coopnav_kernels import batch_kernel
 
 from .models import as_batch, f64, wrap
 
-__all__ = ["symmetrize", "symmetrize_run", "joseph_update", "joseph_reference",
+__all__ = ["symmetrize", "symmetrize_run", "joseph_update", "joseph_reference", "joseph_kernel",
+           "range_kernel",
            "range_measurement", "chi2_threshold", "nees", "UpdateResult", "block_diag",
            "diag_blocks", "range_row", "pose_fix"]
 
@@ -241,6 +242,10 @@ def _joseph_kernel(x, P, H, y, R, mask, gate, angle, all_runs, x_out, P_out, app
         symmetrize_run(P_out[b])
 
 
+#: the serial Joseph kernel, for kernels that make the update inside their own loop
+joseph_kernel = _joseph_kernel.kernel
+
+
 def block_diag(blocks: np.ndarray) -> np.ndarray:
     """The joint covariance (B, kN, kN) with the per-vehicle ``blocks`` (B, N, k, k) on its
     diagonal and zeros elsewhere."""
@@ -392,7 +397,9 @@ def joseph_reference(x, P, H, y, R, mask=None, gate=None, angle_rows=(), diagnos
 
 
 @njit(cache=True)
-def _range_kernel(pa, la, pb, lb, has_la, has_lb, h, Ha, Hb):
+def range_kernel(pa, la, pb, lb, has_la, has_lb, h, Ha, Hb):
+    """:func:`range_measurement` of validated (M, 2) points and lever arms (``has_la``,
+    ``has_lb``: whether ``la``, ``lb`` are given), into h (M,), Ha and Hb (M, 3)."""
     for i in range(pa.shape[0]):
         qax, qay = pa[i, 0], pa[i, 1]
         qbx, qby = pb[i, 0], pb[i, 1]
@@ -439,7 +446,7 @@ def range_measurement(pa: np.ndarray, tha: np.ndarray, la: np.ndarray | None,
     h = np.empty(M)
     Ha = np.empty((M, 3))
     Hb = np.empty((M, 3))
-    _range_kernel(pa, za, pb, zb, la is not None, lb is not None, h, Ha, Hb)
+    range_kernel(pa, za, pb, zb, la is not None, lb is not None, h, Ha, Hb)
     return h.reshape(lead), Ha.reshape(lead + (3,)), Hb.reshape(lead + (3,))
 
 

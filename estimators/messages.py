@@ -240,6 +240,25 @@ def _decode_cov2_kernel(data, off, half, out):
         out[b, 1, 0] = r * s0 * s1
 
 
+@njit(cache=True)
+def _roundtrip_kernel(values, kinds, offs, cov, cov_off, half_pos, half, data, vals_out,
+                      cov_out, sd, need):
+    """``decode(encode(.))`` of a layout's scalar columns ``values`` (F, B) and of its one
+    cov3 field ``cov`` (B, 3, 3) at byte ``cov_off`` (-1: none), through the bytes ``data``
+    (B, size), in one call: the kernels of :meth:`MessageLayout.encode` and
+    :meth:`MessageLayout.decode` in their order. Returns -1 if a value cannot be encoded
+    (the caller lets ``encode`` name it), else the number of runs :func:`_finish_cov` must
+    finish."""
+    f, _ = _encode_scalars_kernel(values, kinds, offs, POS_RES, data)
+    if f >= 0 or (cov_off >= 0 and not _encode_cov_kernel(cov, half_pos, data, cov_off)):
+        return -1
+    _decode_scalars_kernel(data, kinds, offs, POS_RES, vals_out)
+    if cov_off < 0:
+        return 0
+    return _decode_cov_kernel(data, cov_off, half, POS_QVAR, ANGLE_QVAR, cov_out, sd, need)
+
+
+_NO_COV = np.zeros((0, 3, 3))
 _SCALAR_KINDS = {"id": 0, "flags": 0, "time": 1, "pos": 2, "angle": 3}
 
 
@@ -300,21 +319,43 @@ class MessageLayout:
         return tuple((f, k, o) for (f, k), o in zip(self.fields, offsets)
                      if k not in _SCALAR_KINDS and k != "vec2")
 
-    def encode(self, msg: dict[str, np.ndarray]) -> np.ndarray:
-        """Pack a batch of messages into bytes: uint8 array (B, size)."""
-        offsets, cols, kinds, offs = self._plan
+    @cached_property
+    def _cov3(self) -> int | None:
+        """Byte offset of the layout's cov3 field (-1: none) when :meth:`roundtrip` can take
+        it in one kernel call (scalar kinds and at most one cov3), else None."""
+        others = self._others
+        if len(others) > 1 or any(k != "cov3" for _, k, _ in others):
+            return None
+        return others[0][2] if others else -1
+
+    @cached_property
+    def columns(self) -> tuple[tuple[str, int | None], ...]:
+        """The scalar columns a kernel fills, in order: (field, component) (component 0 or
+        1 of a vec2 field, else None)."""
+        return tuple((c[0], c[1]) for c in self._plan[1])
+
+    def _values(self, msg: dict[str, np.ndarray]) -> tuple[int, np.ndarray]:
+        """The number of messages B and the scalar :attr:`columns` (F, B) of ``msg``
+        (``ValueError`` naming a missing field)."""
+        cols = self._plan[1]
         if not self.names <= msg.keys():
             fname = next(f for f, _ in self.fields if f not in msg)
             raise ValueError(f"message {self.name!r} is missing field {fname!r}")
         if not self.fields:
             raise ValueError(f"message {self.name!r} has no fields")
         B = np.shape(msg[self.fields[0][0]])[0]
+        values = np.empty((len(cols), B))
+        for i, (fname, comp, _, _) in enumerate(cols):
+            v = msg[fname]
+            values[i] = v if comp is None else np.asarray(v)[:, comp]
+        return B, values
+
+    def encode(self, msg: dict[str, np.ndarray]) -> np.ndarray:
+        """Pack a batch of messages into bytes: uint8 array (B, size)."""
+        offsets, cols, kinds, offs = self._plan
+        B, values = self._values(msg)
         out = np.empty((B, self.size), np.uint8)
         if cols:
-            values = np.empty((len(cols), B))
-            for i, (fname, comp, _, _) in enumerate(cols):
-                v = msg[fname]
-                values[i] = v if comp is None else np.asarray(v)[:, comp]
             f, b = _encode_scalars_kernel(values, kinds, offs, POS_RES, out)
             if f >= 0:
                 fname, comp = cols[f][0], cols[f][1]
@@ -335,6 +376,46 @@ class MessageLayout:
                     v.astype("<f2" if kind == "f16" else "<f4")[:, None].view(np.uint8)
         return out
 
+    def from_columns(self, vals: np.ndarray, others: dict[str, np.ndarray]
+                     ) -> dict[str, np.ndarray]:
+        """The message of scalar :attr:`columns` ``vals`` (F, B) (ids and flags as int64, a
+        vec2 as (B, 2)) and the other fields ``others``, in field order."""
+        out: dict[str, np.ndarray] = {}
+        for fname, how, c in self._recipe:
+            out[fname] = vals[c] if how == 0 else vals[c].astype(np.int64) if how == 1 else \
+                vals[c:c + 2].T if how == 2 else others[fname]
+        return out
+
+    @cached_property
+    def _recipe(self) -> tuple[tuple[str, int, int], ...]:
+        """Per field: (name, 0 a float column / 1 an integer one / 2 a vec2 / 3 other, its
+        first column)."""
+        out, c = [], 0
+        for fname, kind in self.fields:
+            how = 0 if kind in ("time", "pos", "angle") else 1 if kind in ("id", "flags") else \
+                2 if kind == "vec2" else 3
+            out.append((fname, how, c))
+            c += 1 if how < 2 else 2 if how == 2 else 0
+        return tuple(out)
+
+    def sources(self, names: tuple) -> np.ndarray:
+        """For a kernel that fills the scalar :attr:`columns`: column c's index in ``names``
+        (a field name, or (name, component) for a vec2), -1 for a column not in it."""
+        hit = self._sources.get(names)
+        if hit is None:
+            keys = [f if comp is None else (f, comp) for f, comp in self.columns]
+            hit = self._sources[names] = np.array(
+                [names.index(k) if k in names else -1 for k in keys], np.int64)
+        return hit
+
+    @cached_property
+    def _sources(self) -> dict[tuple, np.ndarray]:
+        return {}
+
+    @staticmethod
+    def _cov3_outputs(B: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return np.empty((B, 3, 3)), np.empty((B, 3)), np.empty(B, bool)
+
     def decode(self, data: np.ndarray) -> dict[str, np.ndarray]:
         """Unpack bytes (B, size) into float arrays (cov3 with quantization accounted)."""
         if data.ndim != 2 or data.shape[1] != self.size:
@@ -346,34 +427,54 @@ class MessageLayout:
         vals = np.empty((len(cols), B))
         if cols:
             _decode_scalars_kernel(data, kinds, offs, POS_RES, vals)
-        out: dict[str, np.ndarray] = {}
-        c = 0
-        for (fname, kind), off in zip(self.fields, offsets):
-            if kind in _SCALAR_KINDS:
-                out[fname] = vals[c].astype(np.int64) if kind in ("id", "flags") else vals[c]
-                c += 1
-            elif kind == "vec2":
-                out[fname] = vals[c:c + 2].T
-                c += 2
-            elif kind == "cov3":
-                P = np.empty((B, 3, 3))
-                sd = np.empty((B, 3))
-                need = np.empty(B, bool)
+        others: dict[str, np.ndarray] = {}
+        for fname, kind, off in self._others:
+            if kind == "cov3":
+                P, sd, need = self._cov3_outputs(B)
                 if _decode_cov_kernel(data, off, _HALF, POS_QVAR, ANGLE_QVAR, P, sd, need):
                     _finish_cov(P, sd, need, POS_QVAR, ANGLE_QVAR)
-                out[fname] = P
+                others[fname] = P
             elif kind == "cov2":
                 P = np.empty((B, 2, 2))
                 _decode_cov2_kernel(data, off, _HALF, P)
-                out[fname] = P
+                others[fname] = P
             else:
                 n = FIELD_BYTES[kind]
                 dt = "<f2" if kind == "f16" else "<f4"
-                out[fname] = data[:, off:off + n].copy().view(dt)[:, 0].astype(float)
-        return out
+                others[fname] = data[:, off:off + n].copy().view(dt)[:, 0].astype(float)
+        return self.from_columns(vals, others)
 
     def roundtrip(self, msg: dict[str, np.ndarray], quantize: bool = True) -> dict[str, np.ndarray]:
         """What the receiver gets: ``decode(encode(msg))``, or ``msg`` itself unquantized."""
         if not quantize:
             return {k: np.array(v, dtype=float, copy=True) for k, v in msg.items()}
-        return self.decode(self.encode(msg))
+        if self._cov3 is None:
+            return self.decode(self.encode(msg))
+        # scalars and one cov3 (every estimator's uplink and reply): one kernel call
+        B, values = self._values(msg)
+        cov = _NO_COV
+        if self._cov3 >= 0:
+            cov = f64(msg[self._others[0][0]])
+            if cov.shape != (B, 3, 3):
+                return self.decode(self.encode(msg))  # which names the field
+        out = self.roundtrip_columns(values, cov)
+        return self.decode(self.encode(msg)) if out is None else out  # None: encode names it
+
+    def roundtrip_columns(self, values: np.ndarray, cov: np.ndarray
+                          ) -> dict[str, np.ndarray] | None:
+        """:meth:`roundtrip` of a message given as its scalar :attr:`columns` ``values``
+        (F, B) and its cov3 field ``cov`` (B, 3, 3) (a layout with scalars and at most one
+        cov3): one kernel call. None when a value cannot be encoded (:meth:`encode` names
+        it)."""
+        cov_off = self._cov3
+        _, _, kinds, offs = self._plan
+        B = values.shape[1]
+        vals = np.empty_like(values)
+        P, sd, need = self._cov3_outputs(B)
+        pending = _roundtrip_kernel(values, kinds, offs, cov, cov_off, _HALF_POS, _HALF,
+                                    np.empty((B, self.size), np.uint8), vals, P, sd, need)
+        if pending < 0:
+            return None
+        if pending:
+            _finish_cov(P, sd, need, POS_QVAR, ANGLE_QVAR)
+        return self.from_columns(vals, {self._others[0][0]: P} if cov_off >= 0 else {})
