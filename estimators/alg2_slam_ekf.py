@@ -117,10 +117,11 @@ from coopnav_kernels import batch_kernel
 
 from .base import POSE_COV_REPLY, Estimator
 from .centralized_ekf import joint_propagate_run
+from .components import LinearRange
 from .centralized_fej import propagate_nullspace, team_nullspace
 from .ekf import block_diag, joseph_kernel, pose_fix, range_kernel
 from .events import GpsEvent, RangeEvent, TxEvent
-from .messages import MessageLayout
+from .messages import MessageLayout, roundtrip_kernel
 from .models import f64, rot, wrap, wrap1
 
 __all__ = ["Alg2SlamEKF", "ALG2_UPLINK", "FLAG_ABSOLUTE", "rotate_cov_into",
@@ -367,12 +368,15 @@ _UPLINK_NAMES = ("id", "time", "x", "y", "theta", ("jac", 0), ("jac", 1), "flags
 
 
 @njit(cache=True)
-def _uplink_kernel(mean, cov, rekf_P, rekf_d, absolute, s, time, src, values, mcov):
+def _uplink_kernel(mean, cov, rekf_P, rekf_d, absolute, s, time, src, values, mcov, quantize,
+                   kinds, offs, cov_off, half_pos, half, data, vals, P, sd, need):
     """Alg2's uplink of FAUV ``s[b]`` in every run, as a layout's scalar columns ``values``
     (F, B) (column c: entry ``src[c]`` of :data:`_UPLINK_NAMES`) and its ``cov`` field
     ``mcov`` (B, 3, 3): the FAUV's pose (heading wrapped), its REKF covariance and
     displacement, the flags; an absolute message (a GPS fix since its last observation)
-    carries its local covariance instead."""
+    carries its local covariance instead. With ``quantize``, then through the layout's
+    byte encoding (:func:`~estimators.messages.roundtrip_kernel`, whose value it returns;
+    else 0)."""
     for b in range(s.shape[0]):
         v = s[b]
         a = absolute[b, v]
@@ -394,6 +398,10 @@ def _uplink_kernel(mean, cov, rekf_P, rekf_d, absolute, s, time, src, values, mc
         for i in range(3):
             for j in range(3):
                 mcov[b, i, j] = src_cov[b, v, i, j]
+    if not quantize:
+        return 0
+    return roundtrip_kernel(values, kinds, offs, cov_off, half_pos, half, mcov, data, vals, P,
+                            sd, need)
 
 
 _sekf_predict_run = _sekf_predict_kernel.kernel  # the serial kernel, for the range event's
@@ -473,6 +481,7 @@ class Alg2SlamEKF(Estimator):
     window_covs = ("cov", "rekf_P")
     choices = ("window", "fej", "ranges")
     track_nullspace = False
+    _kernel_update = True  # the EKF's joint update (a subclass replacing it: False)
 
     # ------------------------------------------------------------------ state
     def _reset_extra(self) -> None:
@@ -496,30 +505,29 @@ class Alg2SlamEKF(Estimator):
         self.rekf_d = self.rekf_d + d
 
     # ------------------------------------------------------------------ messages
-    def _uplink(self, tx: TxEvent) -> tuple[np.ndarray, np.ndarray]:
-        """The uplink's scalar columns (F, B) and covariance (B, 3, 3) (:func:`_uplink_kernel`)."""
+    def _uplink(self, tx: TxEvent, quantize: bool) -> dict[str, np.ndarray]:
+        """The uplink (:func:`_uplink_kernel`), through its byte encoding if ``quantize``."""
         lay = self.uplink
         src = lay.sources(_UPLINK_NAMES)
         if (src < 0).any():
             raise ValueError(f"{self.name}: uplink {lay.name!r} has columns Alg2 does not fill "
                              f"(it fills {', '.join(map(str, _UPLINK_NAMES))} and cov)")
         values, mcov = np.empty((len(src), self.B)), np.empty((self.B, 3, 3))
-        _uplink_kernel(self.mean, self.cov, self.rekf_P, self.rekf_d, self.absolute,
-                       np.ascontiguousarray(tx.sender, np.int64), float(tx.time), src, values,
-                       mcov)
-        return values, mcov
+        data, vals, P, sd, need = bufs = lay.roundtrip_buffers(self.B)
+        pending = _uplink_kernel(self.mean, self.cov, self.rekf_P, self.rekf_d, self.absolute,
+                                 np.ascontiguousarray(tx.sender, np.int64), float(tx.time), src,
+                                 values, mcov, quantize, *lay.kernel_plan, *bufs)
+        if not quantize or pending < 0:  # (the encoding names a value it refuses)
+            msg = lay.from_columns(values, {"cov": mcov})
+            return lay.roundtrip(msg) if quantize else msg
+        lay.finish_cov(pending, P, sd, need)
+        return lay.from_columns(vals, {"cov": P})
 
     def make_message(self, tx: TxEvent) -> dict[str, np.ndarray]:
-        values, mcov = self._uplink(tx)
-        return self.uplink.from_columns(values, {"cov": mcov})
+        return self._uplink(tx, False)
 
     def uplink_message(self, tx: TxEvent) -> dict[str, np.ndarray]:
-        values, mcov = self._uplink(tx)
-        out = self.uplink.roundtrip_columns(values, mcov) if self.quantize else None
-        if out is None:  # unquantized, or a value the encoding refuses (roundtrip names it)
-            out = self.uplink.roundtrip(self.uplink.from_columns(values, {"cov": mcov}),
-                                        self.quantize)
-        return out
+        return self._uplink(tx, self.quantize)
 
     # ------------------------------------------------------------------ SEKF steps
     def _message_args(self, msg: dict[str, np.ndarray] | None) -> tuple:
@@ -634,12 +642,16 @@ class Alg2SlamEKF(Estimator):
         # vi) the CAUV
         self._commit_cauv(ok)
 
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        if "_joint_update" in vars(cls):  # another joint update: the range kernel stops before
+            cls._kernel_update = False
+
     @property
     def _fused_range(self) -> bool:
         """Whether the range event's kernel makes the update too: the EKF's range terms
-        and joint update (no subclass replaces them)."""
-        return self.ranges.name == "linear" and \
-            type(self)._joint_update is Estimator._joint_update
+        (:class:`~estimators.components.LinearRange`) and joint update."""
+        return self._kernel_update and type(self.ranges) is LinearRange
 
     # ------------------------------------------------------------------ GPS
     def on_gps(self, ev: GpsEvent) -> None:

@@ -38,8 +38,8 @@ from numba import njit
 from .components import RangeUpdater, WindowPredictor
 from .ekf import chi2_threshold, joseph_update, pose_fixes, symmetrize
 from .events import GpsEvent, RangeEvent, TxEvent
-from .messages import MessageLayout
-from .models import OdometryBlock, as_q, f64, vehicle_rows, wrap
+from .messages import MessageLayout, roundtrip_kernel
+from .models import OdometryBlock, as_q, f64, vehicle_rows, wrap, wrap1
 from .track import Track
 from .validation import check_events, integer, noise_diagonal, number
 from .variants import range_updater, variant_name, window_predictor
@@ -76,6 +76,47 @@ def _put_vehicle_kernel(ok, s, mean_src, cov_src, mean, cov):
                 mean[b, v, i] = mean_src[b, i]
                 for j in range(3):
                     cov[b, v, i, j] = cov_src[b, i, j]
+
+
+#: what :func:`_reply_kernel` can put in a downlink column (``MessageLayout.sources``)
+_REPLY_NAMES = ("id", "time", "flags", "x", "y", "theta")
+
+
+@njit(cache=True)
+def _reply_kernel(s, time, mean_tx, cov_tx, src, kinds, offs, cov_off, half_pos, half, values,
+                  data, vals, P, sd, need):
+    """The CAUV's reply in every run through its byte encoding, in place: the columns
+    ``values`` (column c: entry ``src[c]`` of :data:`_REPLY_NAMES`, from the sender ``s``,
+    ``time``, no flags and the pose ``mean_tx``, heading wrapped) and ``cov_tx`` through
+    :func:`~estimators.messages.roundtrip_kernel`, then the received x and y into
+    ``mean_tx`` and the received heading re-attached to its own with a wrapped difference.
+    Returns the round trip's value (-1: a value cannot be encoded)."""
+    B = s.shape[0]
+    for b in range(B):
+        for c in range(src.shape[0]):
+            k = src[c]
+            if k == 0:
+                values[c, b] = s[b]
+            elif k == 1:
+                values[c, b] = time
+            elif k == 2:
+                values[c, b] = 0.0
+            elif k == 5:
+                values[c, b] = wrap1(mean_tx[b, 2])
+            else:
+                values[c, b] = mean_tx[b, k - 3]
+    pending = roundtrip_kernel(values, kinds, offs, cov_off, half_pos, half, cov_tx, data, vals,
+                               P, sd, need)
+    if pending < 0:
+        return pending
+    for c in range(src.shape[0]):
+        k = src[c]
+        for b in range(B):
+            if k == 3 or k == 4:
+                mean_tx[b, k - 3] = vals[c, b]
+            elif k == 5:
+                mean_tx[b, 2] += wrap1(vals[c, b] - mean_tx[b, 2])
+    return pending
 
 
 #: attributes that are neither settings nor run state: the current block and its records
@@ -519,21 +560,7 @@ class Estimator:
         if self.downlink is not None:
             self.bytes_sent += ok * self.downlink.size
             if self.quantize and ok.any():
-                have = self.downlink.names
-                full_msg = {"id": s, "x": mean_tx[:, 0], "y": mean_tx[:, 1],
-                            "theta": wrap(mean_tx[:, 2]), "cov": cov_tx}
-                if "time" in have:
-                    full_msg["time"] = np.full(self.B, ev.time)
-                if "flags" in have:
-                    full_msg["flags"] = np.zeros(self.B, np.int64)
-                msg = self.downlink.roundtrip({k: full_msg[k] for k in have})
-                for i, f in enumerate(("x", "y")):
-                    if f in have:
-                        mean_tx[:, i] = msg[f]
-                if "theta" in have:
-                    mean_tx[:, 2] += wrap(msg["theta"] - mean_tx[:, 2])
-                if "cov" in have:
-                    cov_tx = msg["cov"]
+                cov_tx = self._reply_roundtrip(ev, s, mean_tx, cov_tx)
         # the sender only, from its transmit sub-step to now (OdometryBlock.window)
         B = self.B
         odo = self.odo
@@ -543,6 +570,25 @@ class Estimator:
             (f64(cov_tx).reshape(B, 1, 3, 3),), odo.vehicles(s))
         _put_vehicle_kernel(ok, s, new_mean[:, 0], newP[:, 0], self.mean, self.cov)
         return {"ok": ok, "mean_tx": mean_tx, "cov_tx": cov_tx, "d": d[:, 0], "S": S[:, 0]}
+
+    def _reply_roundtrip(self, ev: RangeEvent, s: np.ndarray, mean_tx: np.ndarray,
+                         cov_tx: np.ndarray) -> np.ndarray:
+        """:meth:`reply_to_sender`'s downlink through its byte encoding (:func:`_reply_kernel`;
+        ``mean_tx`` in place): returns the received covariance (``cov_tx`` if the layout
+        carries none)."""
+        lay = self.downlink
+        src = lay.sources(_REPLY_NAMES)
+        if (src < 0).any():
+            raise ValueError(f"{self.name}: downlink {lay.name!r} has fields a reply does not "
+                             f"fill (it fills {', '.join(_REPLY_NAMES)} and cov)")
+        values = np.empty((len(src), self.B))
+        data, vals, P, sd, need = bufs = lay.roundtrip_buffers(self.B)
+        pending = _reply_kernel(np.ascontiguousarray(s, np.int64), float(ev.time), mean_tx,
+                                cov_tx, src, *lay.kernel_plan, values, *bufs)
+        if pending < 0:  # the encoding names the field
+            lay.encode(lay.from_columns(values, {"cov": cov_tx}))
+        lay.finish_cov(pending, P, sd, need)
+        return P if lay.kernel_plan[2] >= 0 else cov_tx
 
     # ------------------------------------------------------------------ GPS
     def on_gps(self, ev: GpsEvent) -> None:

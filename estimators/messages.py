@@ -43,7 +43,7 @@ from numba import njit
 
 from .models import f64
 
-__all__ = ["MessageLayout", "FIELD_BYTES", "POS_RES", "ANGLE_RES"]
+__all__ = ["MessageLayout", "FIELD_BYTES", "POS_RES", "ANGLE_RES", "roundtrip_kernel"]
 
 FIELD_BYTES = {"id": 1, "time": 2, "flags": 1, "pos": 3, "angle": 2, "vec2": 6, "cov3": 9,
                "cov2": 5, "f16": 2, "f32": 4}
@@ -241,8 +241,8 @@ def _decode_cov2_kernel(data, off, half, out):
 
 
 @njit(cache=True)
-def _roundtrip_kernel(values, kinds, offs, cov, cov_off, half_pos, half, data, vals_out,
-                      cov_out, sd, need):
+def roundtrip_kernel(values, kinds, offs, cov_off, half_pos, half, cov, data, vals_out,
+                     cov_out, sd, need):
     """``decode(encode(.))`` of a layout's scalar columns ``values`` (F, B) and of its one
     cov3 field ``cov`` (B, 3, 3) at byte ``cov_off`` (-1: none), through the bytes ``data``
     (B, size), in one call: the kernels of :meth:`MessageLayout.encode` and
@@ -412,10 +412,6 @@ class MessageLayout:
     def _sources(self) -> dict[tuple, np.ndarray]:
         return {}
 
-    @staticmethod
-    def _cov3_outputs(B: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return np.empty((B, 3, 3)), np.empty((B, 3)), np.empty(B, bool)
-
     def decode(self, data: np.ndarray) -> dict[str, np.ndarray]:
         """Unpack bytes (B, size) into float arrays (cov3 with quantization accounted)."""
         if data.ndim != 2 or data.shape[1] != self.size:
@@ -430,7 +426,7 @@ class MessageLayout:
         others: dict[str, np.ndarray] = {}
         for fname, kind, off in self._others:
             if kind == "cov3":
-                P, sd, need = self._cov3_outputs(B)
+                P, sd, need = self.roundtrip_buffers(B)[2:]
                 if _decode_cov_kernel(data, off, _HALF, POS_QVAR, ANGLE_QVAR, P, sd, need):
                     _finish_cov(P, sd, need, POS_QVAR, ANGLE_QVAR)
                 others[fname] = P
@@ -466,15 +462,33 @@ class MessageLayout:
         (F, B) and its cov3 field ``cov`` (B, 3, 3) (a layout with scalars and at most one
         cov3): one kernel call. None when a value cannot be encoded (:meth:`encode` names
         it)."""
-        cov_off = self._cov3
-        _, _, kinds, offs = self._plan
-        B = values.shape[1]
-        vals = np.empty_like(values)
-        P, sd, need = self._cov3_outputs(B)
-        pending = _roundtrip_kernel(values, kinds, offs, cov, cov_off, _HALF_POS, _HALF,
-                                    np.empty((B, self.size), np.uint8), vals, P, sd, need)
+        data, vals, P, sd, need = bufs = self.roundtrip_buffers(values.shape[1])
+        pending = roundtrip_kernel(values, *self.kernel_plan, cov, *bufs)
         if pending < 0:
             return None
-        if pending:
+        self.finish_cov(pending, P, sd, need)
+        return self.from_columns(vals, {self._others[0][0]: P} if self._cov3 >= 0 else {})
+
+    @cached_property
+    def kernel_plan(self) -> tuple:
+        """:func:`roundtrip_kernel`'s arguments after ``values`` (kinds, byte offsets, the
+        cov3 field's offset or -1, then, after ``cov``, :meth:`roundtrip_buffers`): a layout
+        of scalars and at most one cov3 (else ``ValueError``)."""
+        if self._cov3 is None:
+            raise ValueError(f"message {self.name!r}: only scalar fields and at most one cov3 "
+                             "have a round-trip kernel")
+        _, _, kinds, offs = self._plan
+        return kinds, offs, self._cov3, _HALF_POS, _HALF
+
+    def roundtrip_buffers(self, B: int) -> tuple[np.ndarray, ...]:
+        """The outputs of :func:`roundtrip_kernel` for B messages: bytes, decoded columns,
+        the decoded cov3 and its work arrays."""
+        return (np.empty((B, self.size), np.uint8), np.empty((len(self._plan[1]), B)),
+                np.empty((B, 3, 3)), np.empty((B, 3)), np.empty(B, bool))
+
+    @staticmethod
+    def finish_cov(pending: int, P: np.ndarray, sd: np.ndarray, need: np.ndarray) -> None:
+        """After :func:`roundtrip_kernel` returned ``pending`` > 0: the decoded covariances
+        that need a diagonal load (in place)."""
+        if pending > 0:
             _finish_cov(P, sd, need, POS_QVAR, ANGLE_QVAR)
-        return self.from_columns(vals, {self._others[0][0]: P} if cov_off >= 0 else {})

@@ -53,17 +53,18 @@ def alg2_third_slot():
     est = estimator_from_config("alg2", cfg)
     est.reset(*world.reset())
     calls = []
-    orig = est._sekf_predict
+    orig = est.update_range
 
-    def spy(s, msg):
+    def spy(ev, valid):  # the range event's prediction (steps i-iii), from the same state
+        s, msg = ev.sender, ev.message
         before = {k: np.array(getattr(est, k), copy=True)
                   for k in ("x", "P", "anchor", "rekf_d", "rekf_P", "table", "mean")}
-        out = orig(s, msg)
+        out = est._sekf_predict(s, msg)
         calls.append((np.array(s), None if msg is None else {k: np.array(v) for k, v in
                                                             msg.items()}, before, out))
-        return out
+        return orig(ev, valid)
 
-    est._sekf_predict = spy
+    est.update_range = spy
     senders = []
     for _ in range(3):
         block = world.step_slot()
