@@ -117,8 +117,8 @@ from coopnav_kernels import batch_kernel
 
 from .base import POSE_COV_REPLY, Estimator
 from .centralized_ekf import joint_propagate_run
-from .components import LinearRange
 from .centralized_fej import propagate_nullspace, team_nullspace
+from .components import LinearRange
 from .ekf import block_diag, joseph_kernel, pose_fix, range_kernel
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout, roundtrip_kernel
