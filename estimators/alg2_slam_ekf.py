@@ -122,7 +122,8 @@ from .components import LinearRange
 from .ekf import block_diag, joseph_kernel, pose_fix, range_kernel
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout, roundtrip_kernel
-from .models import f64, rot, wrap, wrap1
+from .models import as_batch, f64, rot, wrap, wrap1
+from .window_kernels import displacement_kernel
 
 __all__ = ["Alg2SlamEKF", "ALG2_UPLINK", "FLAG_ABSOLUTE", "rotate_cov_into",
            "set_absolute_entry", "sekf_predict_reference"]
@@ -352,6 +353,15 @@ def _commit_cauv_kernel(ok, x, P, mean, cov, anchor, rekf_P, rekf_d):
 
 
 @njit(cache=True)
+def _restart_commit_kernel(got, s, mean_tx, d, S, ok, x, P, mean, cov, anchor, table, rekf_d,
+                           rekf_P, absolute):
+    """Steps v) (:func:`_restart_rekf_kernel`, where the reply arrived: ``got``) then vi)
+    (:func:`_commit_cauv_kernel`, where the update was applied: ``ok``), in one call."""
+    _restart_rekf_kernel(got, s, mean_tx, d, S, anchor, table, rekf_d, rekf_P, absolute)
+    _commit_cauv_kernel(ok, x, P, mean, cov, anchor, rekf_P, rekf_d)
+
+
+@njit(cache=True)
 def _range_row_kernel(Ha, Hb, s, H):
     """The SEKF range Jacobian row (B, 1, 3N): Ha on the CAUV's columns, Hb on FAUV s's."""
     for b in range(H.shape[0]):
@@ -407,14 +417,16 @@ def _uplink_kernel(mean, cov, rekf_P, rekf_d, absolute, s, time, src, values, mc
 _sekf_predict_run = _sekf_predict_kernel.kernel  # the serial kernel, for the range event's
 
 
-@batch_kernel("bbbbbbbb-bbbbbbb-bbbb---bbbbbbbbbbbbb",
+@batch_kernel("bbbbbbbb-bbbbbbb-bb--bbb---bbbbbbbbbbbbbbbb",
               work="x.size * x.shape[1] ** 2")
 @njit(cache=True, nogil=True)
 def _range_event_kernel(x, P, anchor, rekf_d, rekf_P, mean, table, s, has_msg, m_jac, m_theta,
-                        m_cov, m_abs, m_x, m_y, first, fej, lever, z, valid, own, r_var, gate,
-                        update, x_p, P_p, d_used, move, first_out, h, Ha, H, x_new, P_new,
-                        applied, sent, Ps):
-    """Algorithm 2's range event in every run, in one call: steps i)-iii)
+                        m_cov, m_abs, m_x, m_y, first, fej, raw, rx_lag, k, dt, z, valid, own,
+                        r_var, gate, update, lever, x_p, P_p, d_used, move, first_out, h, Ha, H,
+                        x_new, P_new, applied, sent, Ps, rejected, updates):
+    """Algorithm 2's range event in every run, in one call: the CAUV's ``lever`` arm from
+    its reception instant (``rx_lag`` before sub-step ``k``) to now
+    (:meth:`~estimators.base.Estimator.cauv_lever`, from the block's raw chain), steps i)-iii)
     (:func:`_sekf_predict_kernel`: ``x_p``, ``P_p`` and the step's ``d_used``, ``move``,
     ``first_out``), the range ``h`` and its Jacobian (``Ha`` on the CAUV, the SEKF row
     ``H``) from the predicted CAUV through its ``lever`` arm to the predicted FAUV s,
@@ -422,11 +434,15 @@ def _range_event_kernel(x, P, anchor, rekf_d, rekf_P, mean, table, s, has_msg, m
     the innovation ``z - h`` with noise ``r_var``, gated at ``gate``, in the runs ``valid``:
     ``x_new``, ``P_new``, ``applied``) and step iv) where applied
     (:func:`_sekf_accept_kernel`: x, P and the reply's ``sent``, ``Ps``). Without
-    ``update`` (another range updater or joint update) it stops after the Jacobian."""
+    ``update`` (another range updater or joint update) it stops after the Jacobian; with
+    it, the runs' counts of ``rejected`` and applied ``updates`` (in place)."""
     B = x.shape[0]
     heading0 = np.empty(B)
+    frac = np.empty(B)
     for b in range(B):
         heading0[b] = mean[b, 0, 2]
+        frac[b] = k - rx_lag[b] / dt
+    displacement_kernel(raw, frac, k, heading0, np.zeros(B, np.int64), lever)
     _sekf_predict_run(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_msg, m_jac,
                       m_theta, m_cov, m_abs, m_x, m_y, first, fej, x_p, P_p, d_used, move,
                       first_out)
@@ -447,6 +463,9 @@ def _range_event_kernel(x, P, anchor, rekf_d, rekf_P, mean, table, s, has_msg, m
     R = np.full((1, 1, 1), r_var)
     joseph_kernel(x_p, P_p, H, y, R, valid, gate, np.zeros(1, np.bool_), True, x_new, P_new,
                   applied, np.empty(B), np.empty((B, 1, 1)))
+    for b in range(B):
+        rejected[b] += valid[b] and not applied[b]
+        updates[b] += applied[b]
     _sekf_accept_kernel(applied, x_new, P_new, s, own, x, P, sent, Ps)
 
 
@@ -609,26 +628,27 @@ class Alg2SlamEKF(Estimator):
         updater or joint update takes the predicted SEKF from it and makes its own."""
         B, N = self.B, self.N
         s = np.ascontiguousarray(ev.sender, np.int64)
-        lever = self.cauv_lever(ev)
         x_p, P_p, d_used, move, first_out = self._step_outputs()
-        h, Ha, H = np.empty(B), np.empty((B, 3)), np.empty((B, 1, 3 * N))
+        lever, h, Ha, H = np.empty((B, 2)), np.empty(B), np.empty((B, 3)), np.empty((B, 1, 3 * N))
         x_new, P_new, ok = np.empty_like(self.x), np.empty_like(self.P), np.empty(B, bool)
         sent, Ps_post = np.empty((B, 3)), np.empty((B, 3, 3))
         fused = self._fused_range
         own = self._tx["mean"]
+        self.odo.check_window(0, self.k)
         _range_event_kernel(self.x, self.P, self.anchor, self.rekf_d, self.rekf_P, self.mean,
                             self.table, s, *self._message_args(ev.message), self.first,
-                            self.fej, lever, ev.z, valid, own, float(ev.r_var),
-                            math.inf if self.gate is None else float(self.gate), fused,
+                            self.fej, self.odo.raw, as_batch(ev.rx_lag, (B,)), self.k, self.dt,
+                            ev.z, valid, own, float(ev.r_var),
+                            math.inf if self.gate is None else float(self.gate), fused, lever,
                             x_p, P_p, d_used, move, first_out, h, Ha, H, x_new, P_new, ok,
-                            sent, Ps_post)
+                            sent, Ps_post, self.rejected, self.updates)
         if not fused:
             corr, R = self.ranges.terms(ev, P_p, s, h, Ha)
             y = (ev.z - h if corr is None else ev.z - h - corr)[:, None]
             x_new, P_new, res = self._joint_update(x_p, P_p, H, y, R, valid)
             ok = res.applied
-        self.rejected += valid & ~ok
-        self.updates += ok
+            self.rejected += valid & ~ok
+            self.updates += ok
         if not ok.any():
             return
         self._keep_first(ok, (first_out, d_used, move), ev, lever)
@@ -637,10 +657,10 @@ class Alg2SlamEKF(Estimator):
         if not fused:
             _sekf_accept_kernel(ok, x_new, P_new, s, own, self.x, self.P, sent, Ps_post)
         rep = self.reply_to_sender(ev, sent, Ps_post, ok)
-        _restart_rekf_kernel(rep["ok"], s, rep["mean_tx"], rep["d"], rep["S"], self.anchor,
-                             self.table, self.rekf_d, self.rekf_P, self.absolute)
-        # vi) the CAUV
-        self._commit_cauv(ok)
+        # and vi) the CAUV
+        _restart_commit_kernel(rep["ok"], s, rep["mean_tx"], rep["d"], rep["S"], ok, self.x,
+                               self.P, self.mean, self.cov, self.anchor, self.table, self.rekf_d,
+                               self.rekf_P, self.absolute)
 
     def __init_subclass__(cls, **kwargs) -> None:
         super().__init_subclass__(**kwargs)

@@ -78,6 +78,22 @@ def _put_vehicle_kernel(ok, s, mean_src, cov_src, mean, cov):
                     cov[b, v, i, j] = cov_src[b, i, j]
 
 
+@njit(cache=True)
+def _on_tx_kernel(s, active, size, mean, cov, fix_since_tx, bytes_sent, mean_tx, cov_tx):
+    """At a transmission, in every run: the sender's pose and covariance into ``mean_tx``,
+    ``cov_tx``, its fix-since-transmission flag cleared, ``size`` bytes counted where
+    ``active`` (in place)."""
+    for b in range(s.shape[0]):
+        v = s[b]
+        for i in range(3):
+            mean_tx[b, i] = mean[b, v, i]
+            for j in range(3):
+                cov_tx[b, i, j] = cov[b, v, i, j]
+        fix_since_tx[b, v] = False
+        if active[b]:
+            bytes_sent[b] += size
+
+
 #: what :func:`_reply_kernel` can put in a downlink column (``MessageLayout.sources``)
 _REPLY_NAMES = ("id", "time", "flags", "x", "y", "theta")
 
@@ -494,15 +510,12 @@ class Estimator:
 
     def on_tx(self, tx: TxEvent) -> None:
         """Remember what the sender knew at transmission (for the reply and delay handling)."""
-        s = tx.sender
-        self._tx = {"index": tx.index, "sender": s.copy(), "mean": vehicle_rows(self.mean, s),
-                    "cov": vehicle_rows(self.cov, s)}
-        if self.B == 1:
-            self._fix_since_tx[0, s.item()] = False
-        else:
-            self._fix_since_tx[self._b, s] = False
-        if self.uplink is not None:
-            self.bytes_sent += tx.active * self.uplink.size
+        s = np.ascontiguousarray(tx.sender, np.int64)
+        mean, cov = np.empty((self.B, 3)), np.empty((self.B, 3, 3))
+        _on_tx_kernel(s, np.ascontiguousarray(tx.active, bool),
+                      0 if self.uplink is None else self.uplink.size, self.mean, self.cov,
+                      self._fix_since_tx, self.bytes_sent, mean, cov)
+        self._tx = {"index": tx.index, "sender": s.copy(), "mean": mean, "cov": cov}
 
     def on_range(self, ev: RangeEvent) -> None:
         """A range reached the CAUV: :meth:`update_range` in the runs where it is valid, if
