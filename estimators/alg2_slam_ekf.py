@@ -453,7 +453,10 @@ def _range_event_kernel(x, P, anchor, rekf_d, rekf_P, mean, table, s, has_msg, m
         pa[b, 0], pa[b, 1] = x_p[b, 0], x_p[b, 1]
         pb[b, 0], pb[b, 1] = x_p[b, o], x_p[b, o + 1]
     Hb = np.empty((B, 3))
-    range_kernel(pa, lever, pb, np.zeros((0, 2)), True, False, h, Ha, Hb)
+    # (booleans known at run time: a literal True would compile the callee once more, for
+    # the literal's type, on every first run)
+    yes = B >= 0
+    range_kernel(pa, lever, pb, np.zeros((0, 2)), yes, not yes, h, Ha, Hb)
     _range_row_kernel(Ha, Hb, s, H)
     if not update:
         return
@@ -461,7 +464,7 @@ def _range_event_kernel(x, P, anchor, rekf_d, rekf_P, mean, table, s, has_msg, m
     for b in range(B):
         y[b, 0] = z[b] - h[b]
     R = np.full((1, 1, 1), r_var)
-    joseph_kernel(x_p, P_p, H, y, R, valid, gate, np.zeros(1, np.bool_), True, x_new, P_new,
+    joseph_kernel(x_p, P_p, H, y, R, valid, gate, np.zeros(1, np.bool_), yes, x_new, P_new,
                   applied, np.empty(B), np.empty((B, 1, 1)))
     for b in range(B):
         rejected[b] += valid[b] and not applied[b]
