@@ -531,7 +531,7 @@ class Alg2SlamEKF(Estimator):
         """The uplink (:func:`_uplink_kernel`), through its byte encoding if ``quantize``."""
         lay = self.uplink
         src = lay.sources(_UPLINK_NAMES)
-        if (src < 0).any():
+        if src.min() < 0:
             raise ValueError(f"{self.name}: uplink {lay.name!r} has columns Alg2 does not fill "
                              f"(it fills {', '.join(map(str, _UPLINK_NAMES))} and cov)")
         values, mcov = np.empty((len(src), self.B)), np.empty((self.B, 3, 3))

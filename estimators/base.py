@@ -94,6 +94,19 @@ def _on_tx_kernel(s, active, size, mean, cov, fix_since_tx, bytes_sent, mean_tx,
             bytes_sent[b] += size
 
 
+@njit(cache=True)
+def _reply_runs_kernel(ok, s, fix_since_tx, size, bytes_sent, got):
+    """The runs a reply reaches (``got``: ``ok`` and no GPS fix of the sender since its
+    transmission), ``size`` bytes counted in each (in place); returns how many."""
+    n = 0
+    for b in range(ok.shape[0]):
+        got[b] = ok[b] and not fix_since_tx[b, s[b]]
+        if got[b]:
+            bytes_sent[b] += size
+            n += 1
+    return n
+
+
 #: what :func:`_reply_kernel` can put in a downlink column (``MessageLayout.sources``)
 _REPLY_NAMES = ("id", "time", "flags", "x", "y", "theta")
 
@@ -566,14 +579,16 @@ class Estimator:
             accumulated process noise from the transmit sub-step to now, starting
             from the received pose (what an REKF restarted there holds).
         """
-        s = ev.sender
-        ok = ok & ~vehicle_rows(self._fix_since_tx, s)
+        s = np.ascontiguousarray(ev.sender, np.int64)
+        got = np.empty(self.B, bool)
+        n = _reply_runs_kernel(np.ascontiguousarray(ok, bool), s, self._fix_since_tx,
+                               0 if self.downlink is None else self.downlink.size,
+                               self.bytes_sent, got)
+        ok = got
         mean_tx = np.array(mean_tx, float, copy=True)
         cov_tx = np.array(cov_tx, float, copy=True)
-        if self.downlink is not None:
-            self.bytes_sent += ok * self.downlink.size
-            if self.quantize and ok.any():
-                cov_tx = self._reply_roundtrip(ev, s, mean_tx, cov_tx)
+        if self.downlink is not None and self.quantize and n:
+            cov_tx = self._reply_roundtrip(ev, s, mean_tx, cov_tx)
         # the sender only, from its transmit sub-step to now (OdometryBlock.window)
         B = self.B
         odo = self.odo
@@ -591,7 +606,7 @@ class Estimator:
         carries none)."""
         lay = self.downlink
         src = lay.sources(_REPLY_NAMES)
-        if (src < 0).any():
+        if src.min() < 0:
             raise ValueError(f"{self.name}: downlink {lay.name!r} has fields a reply does not "
                              f"fill (it fills {', '.join(_REPLY_NAMES)} and cov)")
         values = np.empty((len(src), self.B))
