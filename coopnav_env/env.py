@@ -473,7 +473,8 @@ class CoopNavParallelEnv(ParallelEnv):
                                               core.invalid_fauv[0].tolist(),
                                               ranged, core.surfaced[0].tolist(), std)}
         if self._masks_in_infos:
-            masks = [core.cauv_mask[0].copy(), *core.fauv_mask[0].copy()]
+            fm = core.fauv_mask[0].copy()  # (rows by index: cheaper than iterating)
+            masks = [core.cauv_mask[0].copy()] + [fm[i] for i in range(self.n_fauvs)]
             for info, m in zip(infos.values(), masks):
                 info["action_mask"] = m
         if self.truth_infos:

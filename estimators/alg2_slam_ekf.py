@@ -530,10 +530,7 @@ class Alg2SlamEKF(Estimator):
     def _uplink(self, tx: TxEvent, quantize: bool) -> dict[str, np.ndarray]:
         """The uplink (:func:`_uplink_kernel`), through its byte encoding if ``quantize``."""
         lay = self.uplink
-        src = lay.sources(_UPLINK_NAMES)
-        if src.min() < 0:
-            raise ValueError(f"{self.name}: uplink {lay.name!r} has columns Alg2 does not fill "
-                             f"(it fills {', '.join(map(str, _UPLINK_NAMES))} and cov)")
+        src = lay.sources(_UPLINK_NAMES, f"{self.name}'s uplink")
         values, mcov = np.empty((len(src), self.B)), np.empty((self.B, 3, 3))
         data, vals, P, sd, need = bufs = lay.roundtrip_buffers(self.B)
         pending = _uplink_kernel(self.mean, self.cov, self.rekf_P, self.rekf_d, self.absolute,

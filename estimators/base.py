@@ -605,10 +605,7 @@ class Estimator:
         ``mean_tx`` in place): returns the received covariance (``cov_tx`` if the layout
         carries none)."""
         lay = self.downlink
-        src = lay.sources(_REPLY_NAMES)
-        if src.min() < 0:
-            raise ValueError(f"{self.name}: downlink {lay.name!r} has fields a reply does not "
-                             f"fill (it fills {', '.join(_REPLY_NAMES)} and cov)")
+        src = lay.sources(_REPLY_NAMES, f"{self.name}'s reply")
         values = np.empty((len(src), self.B))
         data, vals, P, sd, need = bufs = lay.roundtrip_buffers(self.B)
         pending = _reply_kernel(np.ascontiguousarray(s, np.int64), float(ev.time), mean_tx,

@@ -398,14 +398,18 @@ class MessageLayout:
             c += 1 if how < 2 else 2 if how == 2 else 0
         return tuple(out)
 
-    def sources(self, names: tuple) -> np.ndarray:
-        """For a kernel that fills the scalar :attr:`columns`: column c's index in ``names``
-        (a field name, or (name, component) for a vec2), -1 for a column not in it."""
+    def sources(self, names: tuple, filler: str) -> np.ndarray:
+        """For a kernel (``filler``, named in the error) that fills the scalar
+        :attr:`columns` from ``names`` (field names, or (name, component) for a vec2):
+        column c's index in ``names``. ``ValueError`` if a column is not among them."""
         hit = self._sources.get(names)
         if hit is None:
             keys = [f if comp is None else (f, comp) for f, comp in self.columns]
-            hit = self._sources[names] = np.array(
-                [names.index(k) if k in names else -1 for k in keys], np.int64)
+            missing = [k for k in keys if k not in names]
+            if missing:
+                raise ValueError(f"{filler}: message {self.name!r} has fields it does not fill: "
+                                 f"{missing} (it fills {', '.join(map(str, names))})")
+            hit = self._sources[names] = np.array([names.index(k) for k in keys], np.int64)
         return hit
 
     @cached_property

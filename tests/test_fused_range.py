@@ -241,3 +241,12 @@ def test_a_value_the_encoding_refuses_is_named():
     with pytest.raises(ValueError, match="message field 'x' must be finite"):
         est.uplink_message(tx)
     assert np.isnan(f64(est.make_message(tx)["x"])).all()  # unquantized: delivered as given
+
+
+def test_a_layout_with_a_field_the_kernel_cannot_fill_is_refused_by_name():
+    from estimators.messages import MessageLayout
+
+    odd = MessageLayout("odd_reply", (("id", "id"), ("x", "pos"), ("speed", "pos")))
+    with pytest.raises(ValueError, match=r"alg1's reply: message 'odd_reply' has fields it "
+                                         r"does not fill: \['speed'\]"):
+        odd.sources(base._REPLY_NAMES, "alg1's reply")
