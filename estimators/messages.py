@@ -258,7 +258,6 @@ def roundtrip_kernel(values, kinds, offs, cov_off, half_pos, half, cov, data, va
     return _decode_cov_kernel(data, cov_off, half, POS_QVAR, ANGLE_QVAR, cov_out, sd, need)
 
 
-_NO_COV = np.zeros((0, 3, 3))
 _SCALAR_KINDS = {"id": 0, "flags": 0, "time": 1, "pos": 2, "angle": 3}
 
 
@@ -319,43 +318,21 @@ class MessageLayout:
         return tuple((f, k, o) for (f, k), o in zip(self.fields, offsets)
                      if k not in _SCALAR_KINDS and k != "vec2")
 
-    @cached_property
-    def _cov3(self) -> int | None:
-        """Byte offset of the layout's cov3 field (-1: none) when :meth:`roundtrip` can take
-        it in one kernel call (scalar kinds and at most one cov3), else None."""
-        others = self._others
-        if len(others) > 1 or any(k != "cov3" for _, k, _ in others):
-            return None
-        return others[0][2] if others else -1
-
-    @cached_property
-    def columns(self) -> tuple[tuple[str, int | None], ...]:
-        """The scalar columns a kernel fills, in order: (field, component) (component 0 or
-        1 of a vec2 field, else None)."""
-        return tuple((c[0], c[1]) for c in self._plan[1])
-
-    def _values(self, msg: dict[str, np.ndarray]) -> tuple[int, np.ndarray]:
-        """The number of messages B and the scalar :attr:`columns` (F, B) of ``msg``
-        (``ValueError`` naming a missing field)."""
-        cols = self._plan[1]
+    def encode(self, msg: dict[str, np.ndarray]) -> np.ndarray:
+        """Pack a batch of messages into bytes: uint8 array (B, size)."""
+        offsets, cols, kinds, offs = self._plan
         if not self.names <= msg.keys():
             fname = next(f for f, _ in self.fields if f not in msg)
             raise ValueError(f"message {self.name!r} is missing field {fname!r}")
         if not self.fields:
             raise ValueError(f"message {self.name!r} has no fields")
         B = np.shape(msg[self.fields[0][0]])[0]
-        values = np.empty((len(cols), B))
-        for i, (fname, comp, _, _) in enumerate(cols):
-            v = msg[fname]
-            values[i] = v if comp is None else np.asarray(v)[:, comp]
-        return B, values
-
-    def encode(self, msg: dict[str, np.ndarray]) -> np.ndarray:
-        """Pack a batch of messages into bytes: uint8 array (B, size)."""
-        offsets, cols, kinds, offs = self._plan
-        B, values = self._values(msg)
         out = np.empty((B, self.size), np.uint8)
         if cols:
+            values = np.empty((len(cols), B))
+            for i, (fname, comp, _, _) in enumerate(cols):
+                v = msg[fname]
+                values[i] = v if comp is None else np.asarray(v)[:, comp]
             f, b = _encode_scalars_kernel(values, kinds, offs, POS_RES, out)
             if f >= 0:
                 fname, comp = cols[f][0], cols[f][1]
@@ -378,8 +355,8 @@ class MessageLayout:
 
     def from_columns(self, vals: np.ndarray, others: dict[str, np.ndarray]
                      ) -> dict[str, np.ndarray]:
-        """The message of scalar :attr:`columns` ``vals`` (F, B) (ids and flags as int64, a
-        vec2 as (B, 2)) and the other fields ``others``, in field order."""
+        """The message of scalar columns ``vals`` (F, B) (:meth:`sources`; ids and flags as
+        int64, a vec2 as (B, 2)) and the other fields ``others``, in field order."""
         out: dict[str, np.ndarray] = {}
         for fname, how, c in self._recipe:
             out[fname] = vals[c] if how == 0 else vals[c].astype(np.int64) if how == 1 else \
@@ -399,12 +376,13 @@ class MessageLayout:
         return tuple(out)
 
     def sources(self, names: tuple, filler: str) -> np.ndarray:
-        """For a kernel (``filler``, named in the error) that fills the scalar
-        :attr:`columns` from ``names`` (field names, or (name, component) for a vec2):
-        column c's index in ``names``. ``ValueError`` if a column is not among them."""
+        """For a kernel (``filler``, named in the error) that fills the scalar columns (F, B)
+        (one per scalar field, two per vec2, in field order) from ``names`` (field names, or
+        (name, component) for a vec2): column c's index in ``names``. ``ValueError`` if a
+        column is not among them."""
         hit = self._sources.get(names)
         if hit is None:
-            keys = [f if comp is None else (f, comp) for f, comp in self.columns]
+            keys = [f if comp is None else (f, comp) for f, comp, _, _ in self._plan[1]]
             missing = [k for k in keys if k not in names]
             if missing:
                 raise ValueError(f"{filler}: message {self.name!r} has fields it does not fill: "
@@ -448,41 +426,19 @@ class MessageLayout:
         """What the receiver gets: ``decode(encode(msg))``, or ``msg`` itself unquantized."""
         if not quantize:
             return {k: np.array(v, dtype=float, copy=True) for k, v in msg.items()}
-        if self._cov3 is None:
-            return self.decode(self.encode(msg))
-        # scalars and one cov3 (every estimator's uplink and reply): one kernel call
-        B, values = self._values(msg)
-        cov = _NO_COV
-        if self._cov3 >= 0:
-            cov = f64(msg[self._others[0][0]])
-            if cov.shape != (B, 3, 3):
-                return self.decode(self.encode(msg))  # which names the field
-        out = self.roundtrip_columns(values, cov)
-        return self.decode(self.encode(msg)) if out is None else out  # None: encode names it
-
-    def roundtrip_columns(self, values: np.ndarray, cov: np.ndarray
-                          ) -> dict[str, np.ndarray] | None:
-        """:meth:`roundtrip` of a message given as its scalar :attr:`columns` ``values``
-        (F, B) and its cov3 field ``cov`` (B, 3, 3) (a layout with scalars and at most one
-        cov3): one kernel call. None when a value cannot be encoded (:meth:`encode` names
-        it)."""
-        data, vals, P, sd, need = bufs = self.roundtrip_buffers(values.shape[1])
-        pending = roundtrip_kernel(values, *self.kernel_plan, cov, *bufs)
-        if pending < 0:
-            return None
-        self.finish_cov(pending, P, sd, need)
-        return self.from_columns(vals, {self._others[0][0]: P} if self._cov3 >= 0 else {})
+        return self.decode(self.encode(msg))
 
     @cached_property
     def kernel_plan(self) -> tuple:
         """:func:`roundtrip_kernel`'s arguments after ``values`` (kinds, byte offsets, the
         cov3 field's offset or -1, then, after ``cov``, :meth:`roundtrip_buffers`): a layout
         of scalars and at most one cov3 (else ``ValueError``)."""
-        if self._cov3 is None:
+        others = self._others
+        if len(others) > 1 or any(k != "cov3" for _, k, _ in others):
             raise ValueError(f"message {self.name!r}: only scalar fields and at most one cov3 "
                              "have a round-trip kernel")
         _, _, kinds, offs = self._plan
-        return kinds, offs, self._cov3, _HALF_POS, _HALF
+        return kinds, offs, others[0][2] if others else -1, _HALF_POS, _HALF
 
     def roundtrip_buffers(self, B: int) -> tuple[np.ndarray, ...]:
         """The outputs of :func:`roundtrip_kernel` for B messages: bytes, decoded columns,
