@@ -175,7 +175,6 @@ def set_absolute_entry(x, P, o, mx, my, mtheta, mcov):
             P[o + r, o + q] = mcov[r, q]
 
 
-@batch_kernel("bbbbbbbb-bbbbbbb-bbbbb", work="x.size * x.shape[1] ** 2")
 @njit(cache=True, nogil=True)
 def _sekf_predict_kernel(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_msg, m_jac,
                          m_theta, m_cov, m_abs, m_x, m_y, first, fej, x_out, P_out, d_used,
@@ -414,9 +413,6 @@ def _uplink_kernel(mean, cov, rekf_P, rekf_d, absolute, s, time, src, values, mc
                             sd, need)
 
 
-_sekf_predict_run = _sekf_predict_kernel.kernel  # the serial kernel, for the range event's
-
-
 @batch_kernel("bbbbbbbb-bbbbbbb-bb--bbb---bbbbbbbbbbbbbbbb",
               work="x.size * x.shape[1] ** 2")
 @njit(cache=True, nogil=True)
@@ -443,9 +439,9 @@ def _range_event_kernel(x, P, anchor, rekf_d, rekf_P, mean, table, s, has_msg, m
         heading0[b] = mean[b, 0, 2]
         frac[b] = k - rx_lag[b] / dt
     displacement_kernel(raw, frac, k, heading0, np.zeros(B, np.int64), lever)
-    _sekf_predict_run(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_msg, m_jac,
-                      m_theta, m_cov, m_abs, m_x, m_y, first, fej, x_p, P_p, d_used, move,
-                      first_out)
+    _sekf_predict_kernel(x, P, anchor, rekf_d, rekf_P, heading0, table, s, has_msg, m_jac,
+                         m_theta, m_cov, m_abs, m_x, m_y, first, fej, x_p, P_p, d_used, move,
+                         first_out)
     pa = np.empty((B, 2))
     pb = np.empty((B, 2))
     for b in range(B):

@@ -1,6 +1,7 @@
 """The Joseph update and the SEKF predict kernels (FEJ included) agree with their numpy
-references (``joseph_reference``, ``sekf_predict_reference``), unsplit and split by run (parallel
-twins, thread pool), with shared and per-run Jacobians and noise, B = 1 included."""
+references (``joseph_reference``, ``sekf_predict_reference``): the Joseph kernel unsplit and
+split by run (parallel twins, thread pool), with shared and per-run Jacobians and noise, B = 1
+included; the SEKF predict kernel (serial: the range event kernel that calls it is split)."""
 
 from __future__ import annotations
 
@@ -75,8 +76,9 @@ def _sekf_args(rng, B, N, has_msg):
 @pytest.mark.parametrize("B", [1, 5])
 @pytest.mark.parametrize("has_msg", [False, True])
 @pytest.mark.parametrize("fej", [False, True])
-def test_sekf_predict_kernel_matches_its_reference(split, B, has_msg, fej):
-    """Alg2's SEKF prediction, with and without first-estimates Jacobians."""
+def test_sekf_predict_kernel_matches_its_reference(B, has_msg, fej):
+    """Alg2's SEKF prediction, with and without first-estimates Jacobians (a serial kernel:
+    the range event's kernel, which calls it, is the one split by run)."""
     rng = np.random.default_rng(B + 7 * has_msg + 13 * fej)
     for N in (2, 4):
         args = (*_sekf_args(rng, B, N, has_msg), fej)
@@ -99,8 +101,6 @@ def test_sekf_predict_kernel_matches_its_reference(split, B, has_msg, fej):
             np.testing.assert_allclose(d_used[:, 0], x_out[:, :2] - args[15][:, 0], **TOL)
         else:
             np.testing.assert_allclose(d_used[:, 0], x_out[:, :2] - args[0][:, :2], **TOL)
-    if split == "twins" and B > 1 and threads.twins_ready():
-        assert _sekf_predict_kernel.twin.signatures  # the generated twin did the work
 
 
 def test_a_layout_names_every_argument():
