@@ -528,6 +528,15 @@ class Alg2SlamEKF(Estimator):
         self._commit_cauv(ok)
 
     # ------------------------------------------------------------------ GPS
+    def _gps_extras(self, mask: np.ndarray) -> tuple[str | None, str | None] | None:
+        """FAUV fixes only: the windows feed ``rekf_d``, a fix sets ``absolute`` (a CAUV
+        fix takes the per-event hooks: the SEKF step)."""
+        cls = type(self)
+        if cls.on_gps is Alg2SlamEKF.on_gps and cls._propagate is Alg2SlamEKF._propagate \
+                and not mask[:, :, 0].any():
+            return "rekf_d", "absolute"
+        return None
+
     def on_gps(self, ev: GpsEvent) -> None:
         """FAUV fixes: local update + absolute flag (an absolute message replaces the
         entry and its first estimate at the next range). CAUV fix: SEKF i), pose update,

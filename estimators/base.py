@@ -27,6 +27,7 @@ first when the events come from elsewhere).
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -34,14 +35,17 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from .components import RangeUpdater, WindowPredictor
-from .ekf import chi2_threshold, joseph_update, pose_fixes, symmetrize
+from coopnav_kernels import batch_kernel
+
+from .components import FirstOrderWindow, RangeUpdater, WindowPredictor
+from .ekf import chi2_threshold, joseph_run, joseph_scratch, joseph_update, pose_fixes, symmetrize
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout
-from .models import OdometryBlock, as_q, f64, vehicle_rows, wrap
+from .models import OdometryBlock, as_q, f64, vehicle_rows, wrap, wrap1
 from .track import Track
 from .validation import check_events, integer, noise_diagonal, number
 from .variants import range_updater, variant_name, window_predictor
+from .window_kernels import aniso_run, window_runs_kernel, window_sums_run
 
 __all__ = ["Estimator", "FilterRuns", "Track", "drive_block", "POSE_COV_UPLINK", "POSE_COV_REPLY",
            "message_pose"]
@@ -75,6 +79,93 @@ def _put_vehicle_kernel(ok, s, mean_src, cov_src, mean, cov):
                 mean[b, v, i] = mean_src[b, i]
                 for j in range(3):
                     cov[b, v, i, j] = cov_src[b, i, j]
+
+
+#: the serial window kernel, called run by run inside :func:`_gps_fixes_kernel`
+_window_runs = window_runs_kernel.kernel
+#: no (B, N, 2) accumulator / (B, N) flags for :func:`_gps_fixes_kernel`
+_NO_ACC = np.zeros((0, 1, 2))
+_NO_FLAGS = np.zeros((0, 1), bool)
+
+
+@batch_kernel("b---bbbb-tabbbb", work="200 * mask.size")
+@njit(cache=True, nogil=True)
+def _gps_fixes_kernel(raw, qterms, index, R, mask, z, pos, states, ncov, covs, acc_d, flags,
+                      fix_since, js, ks):
+    """E consecutive GPS events (:meth:`Estimator.gps_fixes`), run by run: event e at
+    sub-step ``index[e]`` carries a run with a fix (``mask`` (B, E, N)) from its sub-step
+    (``pos``) there, as :meth:`Estimator.advance` with ``runs`` does (the window kernel of
+    :meth:`~estimators.models.OdometryBlock.window_runs`; the displacements added to
+    ``acc_d`` when it has runs), then updates the fixed vehicles' local filters (the pose
+    fix of :func:`~estimators.ekf.pose_fixes`: ``states`` means, ``covs[0]`` covariances)
+    and sets ``fix_since`` and ``flags`` (when it has runs) there.
+
+    ``states`` (B, E + 1, N, 3): the means at the start, in ``[:, 0]``; writes the means
+    after event e in ``[:, e + 1]``, the windows' sub-steps in ``js``, ``ks`` (B, E) and
+    carries the first ``ncov`` of ``covs`` (B, N, 3, 3) in place."""
+    B, E, N = mask.shape
+    aniso = False
+    for r in range(qterms.shape[0]):
+        if qterms[r, 1] != 0.0:
+            aniso = True
+    c1 = np.zeros((1, N, 2))
+    c2 = np.zeros((1, N, 3))
+    an = np.zeros((1, N, 2)) if aniso else c1
+    d = np.empty((1, N, 2))
+    S = np.empty((1, N, 3, 3))
+    eye = np.eye(3)
+    y = np.empty(3)
+    S_fix = np.empty((3, 3))
+    scratch = joseph_scratch(3, 3)
+    has_acc = acc_d.shape[0] > 0
+    has_flags = flags.shape[0] > 0
+    P = covs[0]
+    for b in range(B):
+        p = pos[b]
+        raw_b = raw[b:b + 1]
+        covs_b = (covs[0][b:b + 1], covs[1][b:b + 1])
+        for e in range(E):
+            k = index[e]
+            fix = False
+            for v in range(N):
+                fix = fix or mask[b, e, v]
+            js[b, e] = p
+            move = fix and p < k
+            if move:
+                window_sums_run(raw_b, 0, p, k, c1, c2)
+                if aniso:
+                    aniso_run(raw_b, 0, p, k, an)
+                p = k
+            ks[b, e] = p
+            # an empty window copies the state
+            _window_runs(raw_b, c1, c2, an, states[b, e:e + 1], js[b, e:e + 1],
+                         ks[b, e:e + 1], qterms, ncov, covs_b, states[b, e + 1:e + 2], d, S,
+                         covs_b)
+            if move and has_acc:
+                for v in range(N):
+                    acc_d[b, v, 0] = acc_d[b, v, 0] + d[0, v, 0]
+                    acc_d[b, v, 1] = acc_d[b, v, 1] + d[0, v, 1]
+            if not fix:
+                continue
+            for v in range(N):
+                if mask[b, e, v]:
+                    x = states[b, e + 1, v]
+                    for i in range(3):
+                        y[i] = z[b, e, v, i] - x[i]
+                    y[2] = wrap1(y[2])
+                    joseph_run(x, P[b, v], eye, y, R[e], True, math.inf, x, P[b, v], S_fix,
+                               scratch)
+                    fix_since[b, v] = True
+                    if has_flags:
+                        flags[b, v] = True
+
+
+def _by_run(arrays: list[np.ndarray], dtype) -> np.ndarray:
+    """(B, ...) arrays of E events as one C-contiguous (B, E, ...) array."""
+    a = np.array(arrays, dtype)
+    if a.shape[1] == 1:
+        return a.reshape((1,) + a.shape[:1] + a.shape[2:])
+    return np.ascontiguousarray(a.swapaxes(0, 1))
 
 
 #: attributes that are neither settings nor run state: the current block and its records
@@ -539,6 +630,80 @@ class Estimator:
         return {"ok": ok, "mean_tx": mean_tx, "cov_tx": cov_tx, "d": d[:, 0], "S": S[:, 0]}
 
     # ------------------------------------------------------------------ GPS
+    def gps_fixes(self, events: list[GpsEvent]) -> None:
+        """Consecutive GPS events of the block, in order: for each, :meth:`advance` to its
+        sub-step in the runs with a fix, :meth:`on_gps` and :meth:`mark`.
+
+        Where the filter's fix is the default local pose fix (or says what else it
+        updates: :meth:`_gps_extras`) and its windows are first-order, all the events
+        go through one compiled call, with the floating-point operations of the
+        per-event hooks in the same order; otherwise the hooks run event by event.
+        """
+        E = len(events)
+        index = [ev.index for ev in events]
+        mask = _by_run([ev.mask for ev in events], bool) if E else None
+        names = self.window_covs
+        extras = None if (not E or self.record_cov or type(self.window) is not FirstOrderWindow
+                          or names[:1] != ("cov",) or len(names) > 2 or self.odo is None
+                          or not self.k <= index[0] or index[-1] > self.odo.T
+                          or any(a > b for a, b in zip(index, index[1:]))) \
+            else self._gps_extras(mask)
+        if extras is None:
+            for ev in events:
+                self.advance(ev.index, runs=ev.mask.any(axis=1))
+                self.on_gps(ev)
+                self.mark()
+            return
+        B, N = self.B, self.N
+        acc_name, flags_name = extras
+        ks_at = np.array(index, np.int64)
+        states = np.empty((B, E + 1, N, 3))
+        states[:, 0] = self.mean
+        covs = [getattr(self, n).copy() for n in names]
+        acc = _NO_ACC if acc_name is None else getattr(self, acc_name).copy()
+        js = np.empty((B, E), np.int64)
+        ks = np.empty((B, E), np.int64)
+        _gps_fixes_kernel(self.odo.raw, self.odo.q_terms(self.q)[0], ks_at,
+                          np.array([ev.R for ev in events], np.float64), mask,
+                          _by_run([ev.z for ev in events], np.float64),
+                          np.full(B, self.k, np.int64) if self._lag is None else self._lag,
+                          states, len(covs), (covs[0], covs[-1]), acc,
+                          _NO_FLAGS if flags_name is None else getattr(self, flags_name),
+                          self._fix_since_tx, js, ks)
+        self.mean = np.ascontiguousarray(states[:, E])
+        for name, P in zip(names, covs):
+            setattr(self, name, P)
+        if acc_name is not None:
+            setattr(self, acc_name, acc)
+        self.k = index[-1]
+        self._lag = None if (ks[:, -1] == self.k).all() else ks[:, -1].copy()
+        # the windows and marks in the track, as the per-event hooks record them
+        moved = ks > js
+        any_moved, all_moved = moved.any(axis=0).tolist(), moved.all(axis=0).tolist()
+        same_j = (js == js[:1]).all(axis=0).tolist()
+        at = ks == ks_at
+        all_at = at.all(axis=0).tolist()
+        track = self.track
+        for e, k in enumerate(index):
+            if any_moved[e]:
+                if all_moved[e] and same_j[e]:
+                    track.add(int(js[0, e]), k, states[:, e])
+                else:
+                    track.add(js[:, e], ks[:, e], states[:, e])
+            if k > 0:
+                track.mark(k, states[:, e + 1], None if all_at[e] else at[:, e], copy=False)
+
+    def _gps_extras(self, mask: np.ndarray) -> tuple[str | None, str | None] | None:
+        """What :meth:`gps_fixes`' compiled call updates beside the local pose fixes of the
+        events' ``mask`` (B, E, N): the names of a (B, N, 2) array the windows'
+        displacements are added to and of a (B, N) bool array set where a vehicle has a
+        fix (None: none), or None for the per-event hooks. Default: nothing more, for a
+        filter whose :meth:`on_gps` and ``_propagate`` are this class's."""
+        cls = type(self)
+        if cls.on_gps is Estimator.on_gps and cls._propagate is Estimator._propagate:
+            return None, None
+        return None
+
     def on_gps(self, ev: GpsEvent) -> None:
         """Default: each surfaced vehicle's local filter takes a pose update (H = I).
 
@@ -589,14 +754,17 @@ def drive_block(est: Estimator, odo: OdometryBlock, events,
     tx_state, uplink = est.uses_tx_state, est.uplink
     send = uplink is not None and not est.drop_messages
     pending: dict[str, np.ndarray] | None = None
+    fixes: list[GpsEvent] = []  # GPS events in a row: handed over together
     for ev in events:
         cls = type(ev)
         if cls is GpsEvent:
-            # only the runs with a fix split their window here (batch independence)
-            est.advance(ev.index, runs=ev.mask.any(axis=1))
-            est.on_gps(ev)
-            est.mark()
-        elif cls is TxEvent:
+            fixes.append(ev)
+            continue
+        if fixes:
+            # only the runs with a fix split their window there (batch independence)
+            est.gps_fixes(fixes)
+            fixes = []
+        if cls is TxEvent:
             if tx_state:
                 est.advance(ev.index)
                 est.on_tx(ev)
@@ -614,6 +782,8 @@ def drive_block(est: Estimator, odo: OdometryBlock, events,
             est.mark()
         else:
             raise TypeError(f"unknown event type {type(ev).__name__}")
+    if fixes:
+        est.gps_fixes(fixes)
     est.advance(odo.T)
     return est.track if lazy else est.track.array
 

@@ -23,11 +23,11 @@ from numba import njit
 
 from coopnav_kernels import batch_kernel
 
-from .models import as_batch, f64, wrap
+from .models import as_batch, f64, wrap, wrap1
 
 __all__ = ["symmetrize", "symmetrize_run", "joseph_update", "joseph_reference",
            "range_measurement", "chi2_threshold", "nees", "UpdateResult", "block_diag",
-           "diag_blocks", "range_row", "pose_fix"]
+           "diag_blocks", "range_row", "pose_fix", "pose_fixes", "joseph_run", "joseph_scratch"]
 
 #: 0.99 quantiles of the chi-square distribution (dof 1..6), for innovation gating.
 _CHI2_99 = {1: 6.634896601021214, 2: 9.210340371976182, 3: 11.344866730144373,
@@ -118,29 +118,125 @@ def _invert_small(S, out, A):
                         out[r, q] -= f * out[c, q]
 
 
+@njit(cache=True)
+def joseph_scratch(n, m):
+    """The work arrays of :func:`joseph_run` for a state of n rows and m measurements."""
+    return (np.empty((n, m)), np.empty((m, n)), np.empty((m, m)), np.empty((m, m)),
+            np.empty((n, m)), np.empty((n, n)), np.empty((n, m)), np.empty((n, m)),
+            np.empty((m, m)))
+
+
+@njit(cache=True)
+def joseph_run(x, P, H, y, R, mask, gate, x_out, P_out, S_out, scratch):
+    """One filter's gain, NIS, gate and Joseph update (:func:`joseph_update`): x (n,),
+    P (n, n), H (m, n), y (m,) (angles already wrapped), R (m, m); writes x_out, P_out
+    (either may be x, P: updated in place) and S_out (m, m); returns (applied, NIS).
+    ``scratch``: :func:`joseph_scratch` (n, m)."""
+    PHt, HP, S, Sinv, K, M, MHt, KR, work = scratch
+    n = x.shape[0]
+    m = y.shape[0]
+    # S = H P H^T + R (symmetrized), K = P H^T S^-1
+    for i in range(n):
+        for r in range(m):
+            acc = 0.0
+            for j in range(n):
+                acc += P[i, j] * H[r, j]
+            PHt[i, r] = acc
+    for r in range(m):
+        for c in range(m):
+            acc = 0.0
+            for j in range(n):
+                acc += H[r, j] * PHt[j, c]
+            S[r, c] = acc + R[r, c]
+    symmetrize_run(S)
+    _invert_small(S, Sinv, work)
+    q = 0.0
+    for r in range(m):
+        for c in range(m):
+            q += y[r] * Sinv[r, c] * y[c]
+    for r in range(m):
+        for c in range(m):
+            S_out[r, c] = S[r, c]
+    ok = mask and math.isfinite(q) and q <= gate
+    if not ok:
+        for i in range(n):
+            x_out[i] = x[i]
+            for j in range(n):
+                P_out[i, j] = P[i, j]
+        return False, q
+    # K = P H^T S^-1, x+ = x + K y
+    for i in range(n):
+        for c in range(m):
+            acc = 0.0
+            for r in range(m):
+                acc += PHt[i, r] * Sinv[r, c]
+            K[i, c] = acc
+    for i in range(n):
+        acc = 0.0
+        for r in range(m):
+            acc += K[i, r] * y[r]
+        x_out[i] = x[i] + acc
+    # Joseph form P+ = A P A^T + K R K^T with A = I - K H, applied as two rank-m
+    # corrections: M = A P = P - K (H P), then M A^T = M - (M H^T) K^T
+    # (loops run along rows; zero entries of H, e.g. of vehicles not ranged, are skipped;
+    # every entry of P is read before P_out is written)
+    for r in range(m):
+        for j in range(n):
+            HP[r, j] = 0.0
+        for i in range(n):
+            h = H[r, i]
+            if h != 0.0:
+                for j in range(n):
+                    HP[r, j] += h * P[i, j]
+    for i in range(n):
+        for j in range(n):
+            M[i, j] = P[i, j]
+        for r in range(m):
+            k = K[i, r]
+            for j in range(n):
+                M[i, j] -= k * HP[r, j]
+    for i in range(n):
+        for r in range(m):
+            acc = 0.0
+            for j in range(n):
+                acc += M[i, j] * H[r, j]
+            MHt[i, r] = acc
+    for i in range(n):
+        for c in range(m):
+            acc = 0.0
+            for r in range(m):
+                acc += K[i, r] * R[r, c]
+            KR[i, c] = acc
+    for i in range(n):
+        for j in range(n):
+            P_out[i, j] = M[i, j]
+        for r in range(m):
+            a = MHt[i, r]
+            for j in range(n):
+                P_out[i, j] -= a * K[j, r]
+        for r in range(m):
+            kr = KR[i, r]
+            for j in range(n):
+                P_out[i, j] += kr * K[j, r]
+    symmetrize_run(P_out)
+    return True, q
+
+
 @batch_kernel("bbabab---bbbbb", work="P.size * (x.shape[1] + y.shape[1])", probe=True)
 @njit(cache=True, nogil=True)
 def _joseph_kernel(x, P, H, y, R, mask, gate, angle, all_runs, x_out, P_out, applied, nis,
                    S_out):
-    """Per run b: gain, NIS, gate and the Joseph update (:func:`joseph_update`; the same
-    equations in numpy: :func:`joseph_reference`).
+    """Per run b: :func:`joseph_run` (:func:`joseph_update`; the same equations in numpy:
+    :func:`joseph_reference`), the ``angle`` rows of ``y`` wrapped first.
 
     ``all_runs`` False: masked-out runs are only copied (their NIS and S are NaN)."""
     B, n = x.shape
     m = y.shape[1]
-    PHt = np.empty((n, m))
-    HP = np.empty((m, n))
-    S = np.empty((m, m))
-    Sinv = np.empty((m, m))
-    K = np.empty((n, m))
-    M = np.empty((n, n))
-    MHt = np.empty((n, m))
-    KR = np.empty((n, m))
-    work = np.empty((m, m))
+    scratch = joseph_scratch(n, m)
     for b in range(B):
         for r in range(m):
             if angle[r]:
-                y[b, r] = (y[b, r] + math.pi) % (2.0 * math.pi) - math.pi
+                y[b, r] = wrap1(y[b, r])
         if not (all_runs or mask[b]):
             applied[b] = False
             nis[b] = math.nan
@@ -152,93 +248,9 @@ def _joseph_kernel(x, P, H, y, R, mask, gate, angle, all_runs, x_out, P_out, app
                 for j in range(n):
                     P_out[b, i, j] = P[b, i, j]
             continue
-        Rb = R[b] if R.shape[0] > 1 else R[0]
-        Hb = H[b] if H.shape[0] > 1 else H[0]
-        # S = H P H^T + R (symmetrized), K = P H^T S^-1
-        for i in range(n):
-            for r in range(m):
-                acc = 0.0
-                for j in range(n):
-                    acc += P[b, i, j] * Hb[r, j]
-                PHt[i, r] = acc
-        for r in range(m):
-            for c in range(m):
-                acc = 0.0
-                for j in range(n):
-                    acc += Hb[r, j] * PHt[j, c]
-                S[r, c] = acc + Rb[r, c]
-        symmetrize_run(S)
-        _invert_small(S, Sinv, work)
-        q = 0.0
-        for r in range(m):
-            for c in range(m):
-                q += y[b, r] * Sinv[r, c] * y[b, c]
-        nis[b] = q
-        for r in range(m):
-            for c in range(m):
-                S_out[b, r, c] = S[r, c]
-        ok = mask[b] and math.isfinite(q) and q <= gate
-        applied[b] = ok
-        if not ok:
-            for i in range(n):
-                x_out[b, i] = x[b, i]
-                for j in range(n):
-                    P_out[b, i, j] = P[b, i, j]
-            continue
-        # K = P H^T S^-1, x+ = x + K y
-        for i in range(n):
-            for c in range(m):
-                acc = 0.0
-                for r in range(m):
-                    acc += PHt[i, r] * Sinv[r, c]
-                K[i, c] = acc
-        for i in range(n):
-            acc = 0.0
-            for r in range(m):
-                acc += K[i, r] * y[b, r]
-            x_out[b, i] = x[b, i] + acc
-        # Joseph form P+ = A P A^T + K R K^T with A = I - K H, applied as two rank-m
-        # corrections: M = A P = P - K (H P), then M A^T = M - (M H^T) K^T
-        # (loops run along rows; zero entries of H, e.g. of vehicles not ranged, are skipped)
-        for r in range(m):
-            for j in range(n):
-                HP[r, j] = 0.0
-            for i in range(n):
-                h = Hb[r, i]
-                if h != 0.0:
-                    for j in range(n):
-                        HP[r, j] += h * P[b, i, j]
-        for i in range(n):
-            for j in range(n):
-                M[i, j] = P[b, i, j]
-            for r in range(m):
-                k = K[i, r]
-                for j in range(n):
-                    M[i, j] -= k * HP[r, j]
-        for i in range(n):
-            for r in range(m):
-                acc = 0.0
-                for j in range(n):
-                    acc += M[i, j] * Hb[r, j]
-                MHt[i, r] = acc
-        for i in range(n):
-            for c in range(m):
-                acc = 0.0
-                for r in range(m):
-                    acc += K[i, r] * Rb[r, c]
-                KR[i, c] = acc
-        for i in range(n):
-            for j in range(n):
-                P_out[b, i, j] = M[i, j]
-            for r in range(m):
-                a = MHt[i, r]
-                for j in range(n):
-                    P_out[b, i, j] -= a * K[j, r]
-            for r in range(m):
-                kr = KR[i, r]
-                for j in range(n):
-                    P_out[b, i, j] += kr * K[j, r]
-        symmetrize_run(P_out[b])
+        applied[b], nis[b] = joseph_run(x[b], P[b], H[b] if H.shape[0] > 1 else H[0], y[b],
+                                        R[b] if R.shape[0] > 1 else R[0], mask[b], gate,
+                                        x_out[b], P_out[b], S_out[b], scratch)
 
 
 def block_diag(blocks: np.ndarray) -> np.ndarray:

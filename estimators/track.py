@@ -68,8 +68,10 @@ class Track:
             out[:, i, 1] = k
         return out
 
-    def mark(self, k: int, mean: np.ndarray, ok: np.ndarray | None = None) -> None:
-        """The posterior means at sub-step k, in the runs ``ok`` (B,) (default: all)."""
+    def mark(self, k: int, mean: np.ndarray, ok: np.ndarray | None = None,
+             copy: bool = True) -> None:
+        """The posterior means at sub-step k, in the runs ``ok`` (B,) (default: all);
+        ``copy=False``: keep ``mean`` itself (an array nobody changes later)."""
         if ok is not None and ok.all():
             ok = None
         prev = self.marks.get(k)
@@ -79,7 +81,7 @@ class Track:
             ok = None if old_ok is None else ok | old_ok
             if ok is not None and ok.all():
                 ok = None
-        self.marks[k] = mean.copy()
+        self.marks[k] = mean.copy() if copy else mean
         self.mark_ok[k] = None if ok is None else ok.copy()
 
     @property

@@ -13,11 +13,11 @@ from .motion import phi_entry
 
 __all__ = ["window_sums_kernel", "aniso_kernel", "noise_kernel", "advance_kernel", "window_kernel",
            "window_runs_kernel", "shared_window", "window_sums_runs_kernel", "aniso_runs_kernel",
-           "mean_traj_kernel", "displacement_kernel"]
+           "mean_traj_kernel", "displacement_kernel", "window_sums_run", "aniso_run"]
 
 
 @njit(cache=True, nogil=True)
-def _window_sums_run(raw, b, j, k, c1, c2):
+def window_sums_run(raw, b, j, k, c1, c2):
     """The window sums of run b over sub-steps j .. k-1, every vehicle (see below)."""
     for n in range(raw.shape[2]):
         sx = 0.0
@@ -44,11 +44,11 @@ def _window_sums_run(raw, b, j, k, c1, c2):
 def window_sums_kernel(raw, j, k, c1, c2):
     """c1 = sum_{i=j}^{k-1} P_{i+1}, c2 = (xx, xy, yy) sums of P_{i+1} P_{i+1}^T."""
     for b in range(raw.shape[0]):
-        _window_sums_run(raw, b, j, k, c1, c2)
+        window_sums_run(raw, b, j, k, c1, c2)
 
 
 @njit(cache=True)
-def _aniso_run(raw, b, j, k, out):
+def aniso_run(raw, b, j, k, out):
     """The anisotropy sums of run b over sub-steps j .. k-1, every vehicle (see below)."""
     for n in range(raw.shape[2]):
         sc = 0.0
@@ -64,7 +64,7 @@ def _aniso_run(raw, b, j, k, out):
 def aniso_kernel(raw, j, k, out):
     """Sums over i = j..k-1 of cos(2 Theta_i) and sin(2 Theta_i), (B, N, 2)."""
     for b in range(raw.shape[0]):
-        _aniso_run(raw, b, j, k, out)
+        aniso_run(raw, b, j, k, out)
 
 
 @njit(cache=True)
@@ -260,14 +260,14 @@ def window_sums_runs_kernel(raw, js, ks, c1, c2):
     """:func:`window_sums_kernel` with a window (js[b], ks[b]) of its own in each run
     (the same sums, in the same order, as the shared window gives)."""
     for b in range(raw.shape[0]):
-        _window_sums_run(raw, b, js[b], ks[b], c1, c2)
+        window_sums_run(raw, b, js[b], ks[b], c1, c2)
 
 
 @njit(cache=True)
 def aniso_runs_kernel(raw, js, ks, out):
     """:func:`aniso_kernel` with a window (js[b], ks[b]) of its own in each run."""
     for b in range(raw.shape[0]):
-        _aniso_run(raw, b, js[b], ks[b], out)
+        aniso_run(raw, b, js[b], ks[b], out)
 
 
 @njit(cache=True)
