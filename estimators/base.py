@@ -93,7 +93,8 @@ _NO_FLAGS = np.zeros((0, 1), bool)
 def _gps_fixes_kernel(raw, qterms, index, R, mask, z, pos, states, ncov, covs, acc_d, flags,
                       fix_since, js, ks):
     """E consecutive GPS events (:meth:`Estimator.gps_fixes`), run by run: event e at
-    sub-step ``index[e]`` carries a run with a fix (``mask`` (B, E, N)) from its sub-step
+    sub-step ``index[e]`` (noise ``R[e]``, or ``R[0]`` for all) carries a run with a fix
+    (``mask`` (B, E, N)) from its sub-step
     (``pos``) there, as :meth:`Estimator.advance` with ``runs`` does (the window kernel of
     :meth:`~estimators.models.OdometryBlock.window_runs`; the displacements added to
     ``acc_d`` when it has runs), then updates the fixed vehicles' local filters (the pose
@@ -130,34 +131,54 @@ def _gps_fixes_kernel(raw, qterms, index, R, mask, z, pos, states, ncov, covs, a
             for v in range(N):
                 fix = fix or mask[b, e, v]
             js[b, e] = p
-            move = fix and p < k
-            if move:
+            if not (fix and p < k):  # an empty window: the state stays as it is
+                ks[b, e] = p
+                for v in range(N):
+                    for i in range(3):
+                        states[b, e + 1, v, i] = states[b, e, v, i]
+                if not fix:
+                    continue
+            else:
                 window_sums_run(raw_b, 0, p, k, c1, c2)
                 if aniso:
                     aniso_run(raw_b, 0, p, k, an)
-                p = k
-            ks[b, e] = p
-            # an empty window copies the state
-            _window_runs(raw_b, c1, c2, an, states[b, e:e + 1], js[b, e:e + 1],
-                         ks[b, e:e + 1], qterms, ncov, covs_b, states[b, e + 1:e + 2], d, S,
-                         covs_b)
-            if move and has_acc:
-                for v in range(N):
-                    acc_d[b, v, 0] = acc_d[b, v, 0] + d[0, v, 0]
-                    acc_d[b, v, 1] = acc_d[b, v, 1] + d[0, v, 1]
-            if not fix:
-                continue
+                ks[b, e] = p = k
+                _window_runs(raw_b, c1, c2, an, states[b, e:e + 1], js[b, e:e + 1],
+                             ks[b, e:e + 1], qterms, ncov, covs_b, states[b, e + 1:e + 2], d, S,
+                             covs_b)
+                if has_acc:
+                    for v in range(N):
+                        acc_d[b, v, 0] = acc_d[b, v, 0] + d[0, v, 0]
+                        acc_d[b, v, 1] = acc_d[b, v, 1] + d[0, v, 1]
             for v in range(N):
                 if mask[b, e, v]:
                     x = states[b, e + 1, v]
                     for i in range(3):
                         y[i] = z[b, e, v, i] - x[i]
                     y[2] = wrap1(y[2])
-                    joseph_run(x, P[b, v], eye, y, R[e], True, math.inf, x, P[b, v], S_fix,
-                               scratch)
+                    joseph_run(x, P[b, v], eye, y, R[e if R.shape[0] > 1 else 0], True,
+                               math.inf, x, P[b, v], S_fix, scratch)
                     fix_since[b, v] = True
                     if has_flags:
                         flags[b, v] = True
+
+
+@njit(cache=True)
+def _gps_track_plan(js, ks, index, plan):
+    """How the track records event e of :func:`_gps_fixes_kernel` (its windows ``js`` to
+    ``ks`` (B, E)): ``plan[e]`` = 0 (no run moved), 1 (every run moved from one sub-step:
+    int bounds) or 2 (per-run bounds), plus 4 when every run is at ``index[e]`` (the mark
+    applies to all)."""
+    B, E = js.shape
+    for e in range(E):
+        some, every, same, at = False, True, True, True
+        for b in range(B):
+            moved = ks[b, e] > js[b, e]
+            some = some or moved
+            every = every and moved
+            same = same and js[b, e] == js[0, e]
+            at = at and ks[b, e] == index[e]
+        plan[e] = (0 if not some else 1 if every and same else 2) + (4 if at else 0)
 
 
 def _by_run(arrays: list[np.ndarray], dtype) -> np.ndarray:
@@ -657,14 +678,16 @@ class Estimator:
         B, N = self.B, self.N
         acc_name, flags_name = extras
         ks_at = np.array(index, np.int64)
+        R = events[0].R
+        R = f64(R).reshape(1, 3, 3) if all(ev.R is R for ev in events) else \
+            np.array([ev.R for ev in events], np.float64)
         states = np.empty((B, E + 1, N, 3))
         states[:, 0] = self.mean
         covs = [getattr(self, n).copy() for n in names]
         acc = _NO_ACC if acc_name is None else getattr(self, acc_name).copy()
         js = np.empty((B, E), np.int64)
         ks = np.empty((B, E), np.int64)
-        _gps_fixes_kernel(self.odo.raw, self.odo.q_terms(self.q)[0], ks_at,
-                          np.array([ev.R for ev in events], np.float64), mask,
+        _gps_fixes_kernel(self.odo.raw, self.odo.q_terms(self.q)[0], ks_at, R, mask,
                           _by_run([ev.z for ev in events], np.float64),
                           np.full(B, self.k, np.int64) if self._lag is None else self._lag,
                           states, len(covs), (covs[0], covs[-1]), acc,
@@ -675,23 +698,20 @@ class Estimator:
             setattr(self, name, P)
         if acc_name is not None:
             setattr(self, acc_name, acc)
-        self.k = index[-1]
-        self._lag = None if (ks[:, -1] == self.k).all() else ks[:, -1].copy()
         # the windows and marks in the track, as the per-event hooks record them
-        moved = ks > js
-        any_moved, all_moved = moved.any(axis=0).tolist(), moved.all(axis=0).tolist()
-        same_j = (js == js[:1]).all(axis=0).tolist()
-        at = ks == ks_at
-        all_at = at.all(axis=0).tolist()
+        plan = np.empty(E, np.int64)
+        _gps_track_plan(js, ks, ks_at, plan)
+        plan = plan.tolist()
         track = self.track
-        for e, k in enumerate(index):
-            if any_moved[e]:
-                if all_moved[e] and same_j[e]:
-                    track.add(int(js[0, e]), k, states[:, e])
-                else:
-                    track.add(js[:, e], ks[:, e], states[:, e])
+        for e, (k, how) in enumerate(zip(index, plan)):
+            if how & 3 == 1:
+                track.add(int(js[0, e]), k, states[:, e])
+            elif how & 3:
+                track.add(js[:, e], ks[:, e], states[:, e])
             if k > 0:
-                track.mark(k, states[:, e + 1], None if all_at[e] else at[:, e], copy=False)
+                track.mark(k, states[:, e + 1], None if how & 4 else ks[:, e] == k, copy=False)
+        self.k = index[-1]
+        self._lag = None if plan[-1] & 4 else ks[:, -1].copy()
 
     def _gps_extras(self, mask: np.ndarray) -> tuple[str | None, str | None] | None:
         """What :meth:`gps_fixes`' compiled call updates beside the local pose fixes of the
