@@ -190,7 +190,7 @@ def _by_run(arrays: list[np.ndarray], dtype) -> np.ndarray:
 
 
 #: attributes that are neither settings nor run state: the current block and its records
-_NOT_STATE = frozenset(("odo", "track", "cov_traj", "_settings"))
+_NOT_STATE = frozenset(("odo", "track", "cov_traj", "_settings", "_gps_compiled"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -365,6 +365,7 @@ class Estimator:
         self.k = 0
         self._lag: np.ndarray | None = None
         self.odo: OdometryBlock | None = None
+        self._gps_compiled = False  # set by begin_block
         self.bytes_sent = np.zeros(self.B, np.int64)
         self.updates = np.zeros(self.B, np.int64)
         self.rejected = np.zeros(self.B, np.int64)
@@ -414,6 +415,7 @@ class Estimator:
         self.B = len(runs)
         self._b = np.arange(self.B)
         self.odo = None
+        self._gps_compiled = False
 
     def _record_settings(self) -> None:
         """Name what the constructor set (before any run exists: the settings, never part
@@ -436,6 +438,11 @@ class Estimator:
         self.k = 0
         self._lag = None
         self.track = Track(odo)
+        names = self.window_covs
+        #: whether :meth:`gps_fixes` may take the compiled path (first-order windows carrying
+        #: the local covariances ``cov`` and at most one more, no per-step record)
+        self._gps_compiled = not self.record_cov and type(self.window) is FirstOrderWindow \
+            and names[:1] == ("cov",) and len(names) <= 2
         if self.record_cov:
             self.cov_traj = np.empty((self.B, odo.T, self.N, 3, 3))
 
@@ -664,11 +671,9 @@ class Estimator:
         index = [ev.index for ev in events]
         mask = _by_run([ev.mask for ev in events], bool) if E else None
         names = self.window_covs
-        extras = None if (not E or self.record_cov or type(self.window) is not FirstOrderWindow
-                          or names[:1] != ("cov",) or len(names) > 2 or self.odo is None
-                          or not self.k <= index[0] or index[-1] > self.odo.T
-                          or any(a > b for a, b in zip(index, index[1:]))) \
-            else self._gps_extras(mask)
+        # (the hooks raise where the sub-steps are not in order, inside the block)
+        extras = self._gps_extras(mask) if E and self._gps_compiled and self.k <= index[0] \
+            and index[-1] <= self.odo.T and (E == 1 or index == sorted(index)) else None
         if extras is None:
             for ev in events:
                 self.advance(ev.index, runs=ev.mask.any(axis=1))
