@@ -127,6 +127,17 @@ def joseph_scratch(n, m):
 
 
 @njit(cache=True)
+def _times(A, B, out):
+    """out = A B, each entry summed along the inner axis in order."""
+    for i in range(A.shape[0]):
+        for c in range(B.shape[1]):
+            acc = 0.0
+            for r in range(A.shape[1]):
+                acc += A[i, r] * B[r, c]
+            out[i, c] = acc
+
+
+@njit(cache=True)
 def joseph_run(x, P, H, y, R, mask, gate, x_out, P_out, S_out, scratch):
     """One filter's gain, NIS, gate and Joseph update (:func:`joseph_update`): x (n,),
     P (n, n), H (m, n), y (m,) (angles already wrapped), R (m, m); writes x_out, P_out
@@ -136,12 +147,7 @@ def joseph_run(x, P, H, y, R, mask, gate, x_out, P_out, S_out, scratch):
     n = x.shape[0]
     m = y.shape[0]
     # S = H P H^T + R (symmetrized), K = P H^T S^-1
-    for i in range(n):
-        for r in range(m):
-            acc = 0.0
-            for j in range(n):
-                acc += P[i, j] * H[r, j]
-            PHt[i, r] = acc
+    _times(P, H.T, PHt)
     for r in range(m):
         for c in range(m):
             acc = 0.0
@@ -165,12 +171,7 @@ def joseph_run(x, P, H, y, R, mask, gate, x_out, P_out, S_out, scratch):
                 P_out[i, j] = P[i, j]
         return False, q
     # K = P H^T S^-1, x+ = x + K y
-    for i in range(n):
-        for c in range(m):
-            acc = 0.0
-            for r in range(m):
-                acc += PHt[i, r] * Sinv[r, c]
-            K[i, c] = acc
+    _times(PHt, Sinv, K)
     for i in range(n):
         acc = 0.0
         for r in range(m):
@@ -195,18 +196,8 @@ def joseph_run(x, P, H, y, R, mask, gate, x_out, P_out, S_out, scratch):
             k = K[i, r]
             for j in range(n):
                 M[i, j] -= k * HP[r, j]
-    for i in range(n):
-        for r in range(m):
-            acc = 0.0
-            for j in range(n):
-                acc += M[i, j] * H[r, j]
-            MHt[i, r] = acc
-    for i in range(n):
-        for c in range(m):
-            acc = 0.0
-            for r in range(m):
-                acc += K[i, r] * R[r, c]
-            KR[i, c] = acc
+    _times(M, H.T, MHt)
+    _times(K, R, KR)
     for i in range(n):
         for j in range(n):
             P_out[i, j] = M[i, j]
