@@ -138,3 +138,24 @@ def test_drive_block_hands_consecutive_fixes_over_together(monkeypatch):
     monkeypatch.setattr(est, "gps_fixes", lambda evs: (calls.append(len(evs)), gps_fixes(evs)))
     drive_block(est, odo, events)
     assert calls == [len(events)]
+
+
+def test_fixes_cut_into_slices_of_runs_give_the_same_numbers():
+    """A batch large enough to be split over threads (the pool) equals the unsplit call."""
+    import coopnav_kernels as ck
+
+    out = []
+    try:
+        for threads in (1, 2):
+            ck.set_threads(threads)
+            ck.set_twin_mode("never")
+            est, odo, _, rng = _start("alg2", 64, Q_PER_VEHICLE, 3)
+            est.begin_block(odo)
+            est.gps_fixes(_events(rng, 64, False))
+            est.advance(T)
+            out.append((_state(est), est.track.array.copy()))
+    finally:
+        ck.set_threads(None)
+        ck.set_twin_mode(None)
+    _assert_same(out[0][0], out[1][0])
+    assert np.array_equal(out[0][1], out[1][1])
