@@ -333,6 +333,7 @@ class Estimator:
         self.cov: np.ndarray | None = None
         #: keep the covariance at every sub-step in ``cov_traj`` (slower; figures)
         self.record_cov = False
+        self._gps_compiled = False  # set by begin_block
 
     def _choose(self, window, fej, ranges, fej_arg: str) -> None:
         """Check and set the variant's choices (``ValueError`` naming the argument)."""
@@ -365,7 +366,7 @@ class Estimator:
         self.k = 0
         self._lag: np.ndarray | None = None
         self.odo: OdometryBlock | None = None
-        self._gps_compiled = False  # set by begin_block
+        self._gps_compiled = False
         self.bytes_sent = np.zeros(self.B, np.int64)
         self.updates = np.zeros(self.B, np.int64)
         self.rejected = np.zeros(self.B, np.int64)
