@@ -28,6 +28,7 @@ first when the events come from elsewhere).
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -35,14 +36,17 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from .components import RangeUpdater, WindowPredictor
-from .ekf import chi2_threshold, joseph_update, pose_fixes, symmetrize
+from coopnav_kernels import batch_kernel
+
+from .components import FirstOrderWindow, RangeUpdater, WindowPredictor
+from .ekf import chi2_threshold, joseph_run, joseph_scratch, joseph_update, pose_fixes, symmetrize
 from .events import GpsEvent, RangeEvent, TxEvent
 from .messages import MessageLayout, roundtrip_kernel
 from .models import OdometryBlock, as_q, f64, vehicle_rows, wrap, wrap1
 from .track import Track
 from .validation import check_events, integer, noise_diagonal, number
 from .variants import range_updater, variant_name, window_predictor
+from .window_kernels import aniso_run, window_runs_kernel, window_sums_run
 
 __all__ = ["Estimator", "FilterRuns", "Track", "drive_block", "POSE_COV_UPLINK", "POSE_COV_REPLY",
            "message_pose"]
@@ -146,10 +150,116 @@ def _reply_kernel(s, time, mean_tx, cov_tx, src, kinds, offs, cov_off, half_pos,
             elif k == 5:
                 mean_tx[b, 2] += wrap1(vals[c, b] - mean_tx[b, 2])
     return pending
+#: the serial window kernel, called run by run inside :func:`_gps_fixes_kernel`
+_window_runs = window_runs_kernel.kernel
+#: no (B, N, 2) accumulator / (B, N) flags for :func:`_gps_fixes_kernel`
+_NO_ACC = np.zeros((0, 1, 2))
+_NO_FLAGS = np.zeros((0, 1), bool)
+
+
+@batch_kernel("b---bbbb-tabbbb", work="200 * mask.size")
+@njit(cache=True, nogil=True)
+def _gps_fixes_kernel(raw, qterms, index, R, mask, z, pos, states, ncov, covs, acc_d, flags,
+                      fix_since, js, ks):
+    """E consecutive GPS events (:meth:`Estimator.gps_fixes`), run by run: event e at
+    sub-step ``index[e]`` (noise ``R[e]``, or ``R[0]`` for all) carries a run with a fix
+    (``mask`` (B, E, N)) from its sub-step
+    (``pos``) there, as :meth:`Estimator.advance` with ``runs`` does (the window kernel of
+    :meth:`~estimators.models.OdometryBlock.window_runs`; the displacements added to
+    ``acc_d`` when it has runs), then updates the fixed vehicles' local filters (the pose
+    fix of :func:`~estimators.ekf.pose_fixes`: ``states`` means, ``covs[0]`` covariances)
+    and sets ``fix_since`` and ``flags`` (when it has runs) there.
+
+    ``states`` (B, E + 1, N, 3): the means at the start, in ``[:, 0]``; writes the means
+    after event e in ``[:, e + 1]``, the windows' sub-steps in ``js``, ``ks`` (B, E) and
+    carries the first ``ncov`` of ``covs`` (B, N, 3, 3) in place."""
+    B, E, N = mask.shape
+    aniso = False
+    for r in range(qterms.shape[0]):
+        if qterms[r, 1] != 0.0:
+            aniso = True
+    c1 = np.zeros((1, N, 2))
+    c2 = np.zeros((1, N, 3))
+    an = np.zeros((1, N, 2)) if aniso else c1
+    d = np.empty((1, N, 2))
+    S = np.empty((1, N, 3, 3))
+    eye = np.eye(3)
+    y = np.empty(3)
+    S_fix = np.empty((3, 3))
+    scratch = joseph_scratch(3, 3)
+    has_acc = acc_d.shape[0] > 0
+    has_flags = flags.shape[0] > 0
+    P = covs[0]
+    for b in range(B):
+        p = pos[b]
+        raw_b = raw[b:b + 1]
+        covs_b = (covs[0][b:b + 1], covs[1][b:b + 1])
+        for e in range(E):
+            k = index[e]
+            fix = False
+            for v in range(N):
+                fix = fix or mask[b, e, v]
+            js[b, e] = p
+            if not (fix and p < k):  # an empty window: the state stays as it is
+                ks[b, e] = p
+                for v in range(N):
+                    for i in range(3):
+                        states[b, e + 1, v, i] = states[b, e, v, i]
+                if not fix:
+                    continue
+            else:
+                window_sums_run(raw_b, 0, p, k, c1, c2)
+                if aniso:
+                    aniso_run(raw_b, 0, p, k, an)
+                ks[b, e] = p = k
+                _window_runs(raw_b, c1, c2, an, states[b, e:e + 1], js[b, e:e + 1],
+                             ks[b, e:e + 1], qterms, ncov, covs_b, states[b, e + 1:e + 2], d, S,
+                             covs_b)
+                if has_acc:
+                    for v in range(N):
+                        acc_d[b, v, 0] = acc_d[b, v, 0] + d[0, v, 0]
+                        acc_d[b, v, 1] = acc_d[b, v, 1] + d[0, v, 1]
+            for v in range(N):
+                if mask[b, e, v]:
+                    x = states[b, e + 1, v]
+                    for i in range(3):
+                        y[i] = z[b, e, v, i] - x[i]
+                    y[2] = wrap1(y[2])
+                    joseph_run(x, P[b, v], eye, y, R[e if R.shape[0] > 1 else 0], True,
+                               math.inf, x, P[b, v], S_fix, scratch)
+                    fix_since[b, v] = True
+                    if has_flags:
+                        flags[b, v] = True
+
+
+@njit(cache=True)
+def _gps_track_plan(js, ks, index, plan):
+    """How the track records event e of :func:`_gps_fixes_kernel` (its windows ``js`` to
+    ``ks`` (B, E)): ``plan[e]`` = 0 (no run moved), 1 (every run moved from one sub-step:
+    int bounds) or 2 (per-run bounds), plus 4 when every run is at ``index[e]`` (the mark
+    applies to all)."""
+    B, E = js.shape
+    for e in range(E):
+        some, every, same, at = False, True, True, True
+        for b in range(B):
+            moved = ks[b, e] > js[b, e]
+            some = some or moved
+            every = every and moved
+            same = same and js[b, e] == js[0, e]
+            at = at and ks[b, e] == index[e]
+        plan[e] = (0 if not some else 1 if every and same else 2) + (4 if at else 0)
+
+
+def _by_run(arrays: list[np.ndarray], dtype) -> np.ndarray:
+    """(B, ...) arrays of E events as one C-contiguous (B, E, ...) array."""
+    a = np.array(arrays, dtype)
+    if a.shape[1] == 1:
+        return a.reshape((1,) + a.shape[:1] + a.shape[2:])
+    return np.ascontiguousarray(a.swapaxes(0, 1))
 
 
 #: attributes that are neither settings nor run state: the current block and its records
-_NOT_STATE = frozenset(("odo", "track", "cov_traj", "_settings"))
+_NOT_STATE = frozenset(("odo", "track", "cov_traj", "_settings", "_gps_compiled"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -292,6 +402,7 @@ class Estimator:
         self.cov: np.ndarray | None = None
         #: keep the covariance at every sub-step in ``cov_traj`` (slower; figures)
         self.record_cov = False
+        self._gps_compiled = False  # set by begin_block
 
     def _choose(self, window, fej, ranges, fej_arg: str) -> None:
         """Check and set the variant's choices (``ValueError`` naming the argument)."""
@@ -324,6 +435,7 @@ class Estimator:
         self.k = 0
         self._lag: np.ndarray | None = None
         self.odo: OdometryBlock | None = None
+        self._gps_compiled = False
         self.bytes_sent = np.zeros(self.B, np.int64)
         self.updates = np.zeros(self.B, np.int64)
         self.rejected = np.zeros(self.B, np.int64)
@@ -373,6 +485,7 @@ class Estimator:
         self.B = len(runs)
         self._b = np.arange(self.B)
         self.odo = None
+        self._gps_compiled = False
 
     def _record_settings(self) -> None:
         """Name what the constructor set (before any run exists: the settings, never part
@@ -395,6 +508,11 @@ class Estimator:
         self.k = 0
         self._lag = None
         self.track = Track(odo)
+        names = self.window_covs
+        #: whether :meth:`gps_fixes` may take the compiled path (first-order windows carrying
+        #: the local covariances ``cov`` and at most one more, no per-step record)
+        self._gps_compiled = not self.record_cov and type(self.window) is FirstOrderWindow \
+            and names[:1] == ("cov",) and len(names) <= 2
         if self.record_cov:
             self.cov_traj = np.empty((self.B, odo.T, self.N, 3, 3))
 
@@ -616,6 +734,77 @@ class Estimator:
         return P if lay.kernel_plan[2] >= 0 else cov_tx
 
     # ------------------------------------------------------------------ GPS
+    def gps_fixes(self, events: list[GpsEvent]) -> None:
+        """Consecutive GPS events of the block, in order: for each, :meth:`advance` to its
+        sub-step in the runs with a fix, :meth:`on_gps` and :meth:`mark`.
+
+        Where the filter's fix is the default local pose fix (or says what else it
+        updates: :meth:`_gps_extras`) and its windows are first-order, all the events
+        go through one compiled call, with the floating-point operations of the
+        per-event hooks in the same order; otherwise the hooks run event by event.
+        """
+        E = len(events)
+        index = [ev.index for ev in events]
+        mask = _by_run([ev.mask for ev in events], bool) if E else None
+        names = self.window_covs
+        # (the hooks raise where the sub-steps are not in order, inside the block)
+        extras = self._gps_extras(mask) if E and self._gps_compiled and self.k <= index[0] \
+            and index[-1] <= self.odo.T and (E == 1 or index == sorted(index)) else None
+        if extras is None:
+            for ev in events:
+                self.advance(ev.index, runs=ev.mask.any(axis=1))
+                self.on_gps(ev)
+                self.mark()
+            return
+        B, N = self.B, self.N
+        acc_name, flags_name = extras
+        ks_at = np.array(index, np.int64)
+        R = events[0].R
+        R = f64(R).reshape(1, 3, 3) if all(ev.R is R for ev in events) else \
+            np.array([ev.R for ev in events], np.float64)
+        states = np.empty((B, E + 1, N, 3))
+        states[:, 0] = self.mean
+        covs = [getattr(self, n).copy() for n in names]
+        acc = _NO_ACC if acc_name is None else getattr(self, acc_name).copy()
+        js = np.empty((B, E), np.int64)
+        ks = np.empty((B, E), np.int64)
+        _gps_fixes_kernel(self.odo.raw, self.odo.q_terms(self.q)[0], ks_at, R, mask,
+                          _by_run([ev.z for ev in events], np.float64),
+                          np.full(B, self.k, np.int64) if self._lag is None else self._lag,
+                          states, len(covs), (covs[0], covs[-1]), acc,
+                          _NO_FLAGS if flags_name is None else getattr(self, flags_name),
+                          self._fix_since_tx, js, ks)
+        self.mean = np.ascontiguousarray(states[:, E])
+        for name, P in zip(names, covs):
+            setattr(self, name, P)
+        if acc_name is not None:
+            setattr(self, acc_name, acc)
+        # the windows and marks in the track, as the per-event hooks record them
+        plan = np.empty(E, np.int64)
+        _gps_track_plan(js, ks, ks_at, plan)
+        plan = plan.tolist()
+        track = self.track
+        for e, (k, how) in enumerate(zip(index, plan)):
+            if how & 3 == 1:
+                track.add(int(js[0, e]), k, states[:, e])
+            elif how & 3:
+                track.add(js[:, e], ks[:, e], states[:, e])
+            if k > 0:
+                track.mark(k, states[:, e + 1], None if how & 4 else ks[:, e] == k, copy=False)
+        self.k = index[-1]
+        self._lag = None if plan[-1] & 4 else ks[:, -1].copy()
+
+    def _gps_extras(self, mask: np.ndarray) -> tuple[str | None, str | None] | None:
+        """What :meth:`gps_fixes`' compiled call updates beside the local pose fixes of the
+        events' ``mask`` (B, E, N): the names of a (B, N, 2) array the windows'
+        displacements are added to and of a (B, N) bool array set where a vehicle has a
+        fix (None: none), or None for the per-event hooks. Default: nothing more, for a
+        filter whose :meth:`on_gps` and ``_propagate`` are this class's."""
+        cls = type(self)
+        if cls.on_gps is Estimator.on_gps and cls._propagate is Estimator._propagate:
+            return None, None
+        return None
+
     def on_gps(self, ev: GpsEvent) -> None:
         """Default: each surfaced vehicle's local filter takes a pose update (H = I).
 
@@ -666,14 +855,17 @@ def drive_block(est: Estimator, odo: OdometryBlock, events,
     tx_state, uplink = est.uses_tx_state, est.uplink
     send = uplink is not None and not est.drop_messages
     pending: dict[str, np.ndarray] | None = None
+    fixes: list[GpsEvent] = []  # GPS events in a row: handed over together
     for ev in events:
         cls = type(ev)
         if cls is GpsEvent:
-            # only the runs with a fix split their window here (batch independence)
-            est.advance(ev.index, runs=ev.mask.any(axis=1))
-            est.on_gps(ev)
-            est.mark()
-        elif cls is TxEvent:
+            fixes.append(ev)
+            continue
+        if fixes:
+            # only the runs with a fix split their window there (batch independence)
+            est.gps_fixes(fixes)
+            fixes = []
+        if cls is TxEvent:
             if tx_state:
                 est.advance(ev.index)
                 est.on_tx(ev)
@@ -690,6 +882,8 @@ def drive_block(est: Estimator, odo: OdometryBlock, events,
             est.mark()
         else:
             raise TypeError(f"unknown event type {type(ev).__name__}")
+    if fixes:
+        est.gps_fixes(fixes)
     est.advance(odo.T)
     return est.track if lazy else est.track.array
 
