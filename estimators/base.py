@@ -12,6 +12,7 @@ Hooks (the CoLo-AT pattern: every algorithm implements the same few)::
     begin_block(odo)             a new block of odometry
     advance(k)                   predict every local filter to sub-step k
     make_message(tx)  -> dict    the FAUV's uplink payload (its own knowledge)
+    uplink_message(tx) -> dict   what the CAUV decodes of it (through its byte encoding)
     on_range(ev)                 a range and the decoded message reached the CAUV
                                  (update_range(ev, valid) in the runs where it is valid)
     on_gps(ev)                   pose fixes of surfaced vehicles
@@ -27,6 +28,7 @@ first when the events come from elsewhere).
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -34,14 +36,17 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from .components import RangeUpdater, WindowPredictor
-from .ekf import chi2_threshold, joseph_update, pose_fixes, symmetrize
+from coopnav_kernels import batch_kernel
+
+from .components import FirstOrderWindow, RangeUpdater, WindowPredictor
+from .ekf import chi2_threshold, joseph_run, joseph_scratch, joseph_update, pose_fixes, symmetrize
 from .events import GpsEvent, RangeEvent, TxEvent
-from .messages import MessageLayout
-from .models import OdometryBlock, as_q, f64, vehicle_rows, wrap
+from .messages import MessageLayout, roundtrip_kernel
+from .models import OdometryBlock, as_q, f64, vehicle_rows, wrap, wrap1
 from .track import Track
 from .validation import check_events, integer, noise_diagonal, number
 from .variants import range_updater, variant_name, window_predictor
+from .window_kernels import aniso_run, window_runs_kernel, window_sums_run
 
 __all__ = ["Estimator", "FilterRuns", "Track", "drive_block", "POSE_COV_UPLINK", "POSE_COV_REPLY",
            "message_pose"]
@@ -77,8 +82,184 @@ def _put_vehicle_kernel(ok, s, mean_src, cov_src, mean, cov):
                     cov[b, v, i, j] = cov_src[b, i, j]
 
 
+@njit(cache=True)
+def _on_tx_kernel(s, active, size, mean, cov, fix_since_tx, bytes_sent, mean_tx, cov_tx):
+    """At a transmission, in every run: the sender's pose and covariance into ``mean_tx``,
+    ``cov_tx``, its fix-since-transmission flag cleared, ``size`` bytes counted where
+    ``active`` (in place)."""
+    for b in range(s.shape[0]):
+        v = s[b]
+        for i in range(3):
+            mean_tx[b, i] = mean[b, v, i]
+            for j in range(3):
+                cov_tx[b, i, j] = cov[b, v, i, j]
+        fix_since_tx[b, v] = False
+        if active[b]:
+            bytes_sent[b] += size
+
+
+@njit(cache=True)
+def _reply_runs_kernel(ok, s, fix_since_tx, size, bytes_sent, got):
+    """The runs a reply reaches (``got``: ``ok`` and no GPS fix of the sender since its
+    transmission), ``size`` bytes counted in each (in place); returns how many."""
+    n = 0
+    for b in range(ok.shape[0]):
+        got[b] = ok[b] and not fix_since_tx[b, s[b]]
+        if got[b]:
+            bytes_sent[b] += size
+            n += 1
+    return n
+
+
+#: what :func:`_reply_kernel` can put in a downlink column (``MessageLayout.sources``)
+_REPLY_NAMES = ("id", "time", "flags", "x", "y", "theta")
+
+
+@njit(cache=True)
+def _reply_kernel(s, time, mean_tx, cov_tx, src, kinds, offs, cov_off, half_pos, half, values,
+                  data, vals, P, sd, need):
+    """The CAUV's reply in every run through its byte encoding, in place: the columns
+    ``values`` (column c: entry ``src[c]`` of :data:`_REPLY_NAMES`, from the sender ``s``,
+    ``time``, no flags and the pose ``mean_tx``, heading wrapped) and ``cov_tx`` through
+    :func:`~estimators.messages.roundtrip_kernel`, then the received x and y into
+    ``mean_tx`` and the received heading re-attached to its own with a wrapped difference.
+    Returns the round trip's value (-1: a value cannot be encoded)."""
+    B = s.shape[0]
+    for b in range(B):
+        for c in range(src.shape[0]):
+            k = src[c]
+            if k == 0:
+                values[c, b] = s[b]
+            elif k == 1:
+                values[c, b] = time
+            elif k == 2:
+                values[c, b] = 0.0
+            elif k == 5:
+                values[c, b] = wrap1(mean_tx[b, 2])
+            else:
+                values[c, b] = mean_tx[b, k - 3]
+    pending = roundtrip_kernel(values, kinds, offs, cov_off, half_pos, half, cov_tx, data, vals,
+                               P, sd, need)
+    if pending < 0:
+        return pending
+    for c in range(src.shape[0]):
+        k = src[c]
+        for b in range(B):
+            if k == 3 or k == 4:
+                mean_tx[b, k - 3] = vals[c, b]
+            elif k == 5:
+                mean_tx[b, 2] += wrap1(vals[c, b] - mean_tx[b, 2])
+    return pending
+#: the serial window kernel, called run by run inside :func:`_gps_fixes_kernel`
+_window_runs = window_runs_kernel.kernel
+#: no (B, N, 2) accumulator / (B, N) flags for :func:`_gps_fixes_kernel`
+_NO_ACC = np.zeros((0, 1, 2))
+_NO_FLAGS = np.zeros((0, 1), bool)
+
+
+@batch_kernel("b---bbbb-tabbbb", work="200 * mask.size")
+@njit(cache=True, nogil=True)
+def _gps_fixes_kernel(raw, qterms, index, R, mask, z, pos, states, ncov, covs, acc_d, flags,
+                      fix_since, js, ks):
+    """E consecutive GPS events (:meth:`Estimator.gps_fixes`), run by run: event e at
+    sub-step ``index[e]`` (noise ``R[e]``, or ``R[0]`` for all) carries a run with a fix
+    (``mask`` (B, E, N)) from its sub-step
+    (``pos``) there, as :meth:`Estimator.advance` with ``runs`` does (the window kernel of
+    :meth:`~estimators.models.OdometryBlock.window_runs`; the displacements added to
+    ``acc_d`` when it has runs), then updates the fixed vehicles' local filters (the pose
+    fix of :func:`~estimators.ekf.pose_fixes`: ``states`` means, ``covs[0]`` covariances)
+    and sets ``fix_since`` and ``flags`` (when it has runs) there.
+
+    ``states`` (B, E + 1, N, 3): the means at the start, in ``[:, 0]``; writes the means
+    after event e in ``[:, e + 1]``, the windows' sub-steps in ``js``, ``ks`` (B, E) and
+    carries the first ``ncov`` of ``covs`` (B, N, 3, 3) in place."""
+    B, E, N = mask.shape
+    aniso = False
+    for r in range(qterms.shape[0]):
+        if qterms[r, 1] != 0.0:
+            aniso = True
+    c1 = np.zeros((1, N, 2))
+    c2 = np.zeros((1, N, 3))
+    an = np.zeros((1, N, 2)) if aniso else c1
+    d = np.empty((1, N, 2))
+    S = np.empty((1, N, 3, 3))
+    eye = np.eye(3)
+    y = np.empty(3)
+    S_fix = np.empty((3, 3))
+    scratch = joseph_scratch(3, 3)
+    has_acc = acc_d.shape[0] > 0
+    has_flags = flags.shape[0] > 0
+    P = covs[0]
+    for b in range(B):
+        p = pos[b]
+        raw_b = raw[b:b + 1]
+        covs_b = (covs[0][b:b + 1], covs[1][b:b + 1])
+        for e in range(E):
+            k = index[e]
+            fix = False
+            for v in range(N):
+                fix = fix or mask[b, e, v]
+            js[b, e] = p
+            if not (fix and p < k):  # an empty window: the state stays as it is
+                ks[b, e] = p
+                for v in range(N):
+                    for i in range(3):
+                        states[b, e + 1, v, i] = states[b, e, v, i]
+                if not fix:
+                    continue
+            else:
+                window_sums_run(raw_b, 0, p, k, c1, c2)
+                if aniso:
+                    aniso_run(raw_b, 0, p, k, an)
+                ks[b, e] = p = k
+                _window_runs(raw_b, c1, c2, an, states[b, e:e + 1], js[b, e:e + 1],
+                             ks[b, e:e + 1], qterms, ncov, covs_b, states[b, e + 1:e + 2], d, S,
+                             covs_b)
+                if has_acc:
+                    for v in range(N):
+                        acc_d[b, v, 0] = acc_d[b, v, 0] + d[0, v, 0]
+                        acc_d[b, v, 1] = acc_d[b, v, 1] + d[0, v, 1]
+            for v in range(N):
+                if mask[b, e, v]:
+                    x = states[b, e + 1, v]
+                    for i in range(3):
+                        y[i] = z[b, e, v, i] - x[i]
+                    y[2] = wrap1(y[2])
+                    joseph_run(x, P[b, v], eye, y, R[e if R.shape[0] > 1 else 0], True,
+                               math.inf, x, P[b, v], S_fix, scratch)
+                    fix_since[b, v] = True
+                    if has_flags:
+                        flags[b, v] = True
+
+
+@njit(cache=True)
+def _gps_track_plan(js, ks, index, plan):
+    """How the track records event e of :func:`_gps_fixes_kernel` (its windows ``js`` to
+    ``ks`` (B, E)): ``plan[e]`` = 0 (no run moved), 1 (every run moved from one sub-step:
+    int bounds) or 2 (per-run bounds), plus 4 when every run is at ``index[e]`` (the mark
+    applies to all)."""
+    B, E = js.shape
+    for e in range(E):
+        some, every, same, at = False, True, True, True
+        for b in range(B):
+            moved = ks[b, e] > js[b, e]
+            some = some or moved
+            every = every and moved
+            same = same and js[b, e] == js[0, e]
+            at = at and ks[b, e] == index[e]
+        plan[e] = (0 if not some else 1 if every and same else 2) + (4 if at else 0)
+
+
+def _by_run(arrays: list[np.ndarray], dtype) -> np.ndarray:
+    """(B, ...) arrays of E events as one C-contiguous (B, E, ...) array."""
+    a = np.array(arrays, dtype)
+    if a.shape[1] == 1:
+        return a.reshape((1,) + a.shape[:1] + a.shape[2:])
+    return np.ascontiguousarray(a.swapaxes(0, 1))
+
+
 #: attributes that are neither settings nor run state: the current block and its records
-_NOT_STATE = frozenset(("odo", "track", "cov_traj", "_settings"))
+_NOT_STATE = frozenset(("odo", "track", "cov_traj", "_settings", "_gps_compiled"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -221,6 +402,7 @@ class Estimator:
         self.cov: np.ndarray | None = None
         #: keep the covariance at every sub-step in ``cov_traj`` (slower; figures)
         self.record_cov = False
+        self._gps_compiled = False  # set by begin_block
 
     def _choose(self, window, fej, ranges, fej_arg: str) -> None:
         """Check and set the variant's choices (``ValueError`` naming the argument)."""
@@ -253,6 +435,7 @@ class Estimator:
         self.k = 0
         self._lag: np.ndarray | None = None
         self.odo: OdometryBlock | None = None
+        self._gps_compiled = False
         self.bytes_sent = np.zeros(self.B, np.int64)
         self.updates = np.zeros(self.B, np.int64)
         self.rejected = np.zeros(self.B, np.int64)
@@ -302,6 +485,7 @@ class Estimator:
         self.B = len(runs)
         self._b = np.arange(self.B)
         self.odo = None
+        self._gps_compiled = False
 
     def _record_settings(self) -> None:
         """Name what the constructor set (before any run exists: the settings, never part
@@ -324,6 +508,11 @@ class Estimator:
         self.k = 0
         self._lag = None
         self.track = Track(odo)
+        names = self.window_covs
+        #: whether :meth:`gps_fixes` may take the compiled path (first-order windows carrying
+        #: the local covariances ``cov`` and at most one more, no per-step record)
+        self._gps_compiled = not self.record_cov and type(self.window) is FirstOrderWindow \
+            and names[:1] == ("cov",) and len(names) <= 2
         if self.record_cov:
             self.cov_traj = np.empty((self.B, odo.T, self.N, 3, 3))
 
@@ -445,17 +634,19 @@ class Estimator:
         return {"id": tx.sender, "time": np.full(self.B, tx.time), "x": m[:, 0], "y": m[:, 1],
                 "theta": wrap(m[:, 2]), "cov": vehicle_rows(self.cov, tx.sender)}
 
+    def uplink_message(self, tx: TxEvent) -> dict[str, np.ndarray]:
+        """What the CAUV decodes of the sender's uplink: :meth:`make_message` through the
+        layout's byte encoding (``quantize``), or exactly."""
+        return self.uplink.roundtrip(self.make_message(tx), self.quantize)
+
     def on_tx(self, tx: TxEvent) -> None:
         """Remember what the sender knew at transmission (for the reply and delay handling)."""
-        s = tx.sender
-        self._tx = {"index": tx.index, "sender": s.copy(), "mean": vehicle_rows(self.mean, s),
-                    "cov": vehicle_rows(self.cov, s)}
-        if self.B == 1:
-            self._fix_since_tx[0, s.item()] = False
-        else:
-            self._fix_since_tx[self._b, s] = False
-        if self.uplink is not None:
-            self.bytes_sent += tx.active * self.uplink.size
+        s = np.ascontiguousarray(tx.sender, np.int64)
+        mean, cov = np.empty((self.B, 3)), np.empty((self.B, 3, 3))
+        _on_tx_kernel(s, np.ascontiguousarray(tx.active, bool),
+                      0 if self.uplink is None else self.uplink.size, self.mean, self.cov,
+                      self._fix_since_tx, self.bytes_sent, mean, cov)
+        self._tx = {"index": tx.index, "sender": s.copy(), "mean": mean, "cov": cov}
 
     def on_range(self, ev: RangeEvent) -> None:
         """A range reached the CAUV: :meth:`update_range` in the runs where it is valid, if
@@ -506,28 +697,16 @@ class Estimator:
             accumulated process noise from the transmit sub-step to now, starting
             from the received pose (what an REKF restarted there holds).
         """
-        s = ev.sender
-        ok = ok & ~vehicle_rows(self._fix_since_tx, s)
+        s = np.ascontiguousarray(ev.sender, np.int64)
+        got = np.empty(self.B, bool)
+        n = _reply_runs_kernel(np.ascontiguousarray(ok, bool), s, self._fix_since_tx,
+                               0 if self.downlink is None else self.downlink.size,
+                               self.bytes_sent, got)
+        ok = got
         mean_tx = np.array(mean_tx, float, copy=True)
         cov_tx = np.array(cov_tx, float, copy=True)
-        if self.downlink is not None:
-            self.bytes_sent += ok * self.downlink.size
-            if self.quantize and ok.any():
-                have = self.downlink.names
-                full_msg = {"id": s, "x": mean_tx[:, 0], "y": mean_tx[:, 1],
-                            "theta": wrap(mean_tx[:, 2]), "cov": cov_tx}
-                if "time" in have:
-                    full_msg["time"] = np.full(self.B, ev.time)
-                if "flags" in have:
-                    full_msg["flags"] = np.zeros(self.B, np.int64)
-                msg = self.downlink.roundtrip({k: full_msg[k] for k in have})
-                for i, f in enumerate(("x", "y")):
-                    if f in have:
-                        mean_tx[:, i] = msg[f]
-                if "theta" in have:
-                    mean_tx[:, 2] += wrap(msg["theta"] - mean_tx[:, 2])
-                if "cov" in have:
-                    cov_tx = msg["cov"]
+        if self.downlink is not None and self.quantize and n:
+            cov_tx = self._reply_roundtrip(ev, s, mean_tx, cov_tx)
         # the sender only, from its transmit sub-step to now (OdometryBlock.window)
         B = self.B
         odo = self.odo
@@ -538,7 +717,94 @@ class Estimator:
         _put_vehicle_kernel(ok, s, new_mean[:, 0], newP[:, 0], self.mean, self.cov)
         return {"ok": ok, "mean_tx": mean_tx, "cov_tx": cov_tx, "d": d[:, 0], "S": S[:, 0]}
 
+    def _reply_roundtrip(self, ev: RangeEvent, s: np.ndarray, mean_tx: np.ndarray,
+                         cov_tx: np.ndarray) -> np.ndarray:
+        """:meth:`reply_to_sender`'s downlink through its byte encoding (:func:`_reply_kernel`;
+        ``mean_tx`` in place): returns the received covariance (``cov_tx`` if the layout
+        carries none)."""
+        lay = self.downlink
+        src = lay.sources(_REPLY_NAMES, f"{self.name}'s reply")
+        values = np.empty((len(src), self.B))
+        data, vals, P, sd, need = bufs = lay.roundtrip_buffers(self.B)
+        pending = _reply_kernel(np.ascontiguousarray(s, np.int64), float(ev.time), mean_tx,
+                                cov_tx, src, *lay.kernel_plan, values, *bufs)
+        if pending < 0:  # the encoding names the field
+            lay.encode(lay.from_columns(values, {"cov": cov_tx}))
+        lay.finish_cov(pending, P, sd, need)
+        return P if lay.kernel_plan[2] >= 0 else cov_tx
+
     # ------------------------------------------------------------------ GPS
+    def gps_fixes(self, events: list[GpsEvent]) -> None:
+        """Consecutive GPS events of the block, in order: for each, :meth:`advance` to its
+        sub-step in the runs with a fix, :meth:`on_gps` and :meth:`mark`.
+
+        Where the filter's fix is the default local pose fix (or says what else it
+        updates: :meth:`_gps_extras`) and its windows are first-order, all the events
+        go through one compiled call, with the floating-point operations of the
+        per-event hooks in the same order; otherwise the hooks run event by event.
+        """
+        E = len(events)
+        index = [ev.index for ev in events]
+        mask = _by_run([ev.mask for ev in events], bool) if E else None
+        names = self.window_covs
+        # (the hooks raise where the sub-steps are not in order, inside the block)
+        extras = self._gps_extras(mask) if E and self._gps_compiled and self.k <= index[0] \
+            and index[-1] <= self.odo.T and (E == 1 or index == sorted(index)) else None
+        if extras is None:
+            for ev in events:
+                self.advance(ev.index, runs=ev.mask.any(axis=1))
+                self.on_gps(ev)
+                self.mark()
+            return
+        B, N = self.B, self.N
+        acc_name, flags_name = extras
+        ks_at = np.array(index, np.int64)
+        R = events[0].R
+        R = f64(R).reshape(1, 3, 3) if all(ev.R is R for ev in events) else \
+            np.array([ev.R for ev in events], np.float64)
+        states = np.empty((B, E + 1, N, 3))
+        states[:, 0] = self.mean
+        covs = [getattr(self, n).copy() for n in names]
+        acc = _NO_ACC if acc_name is None else getattr(self, acc_name).copy()
+        js = np.empty((B, E), np.int64)
+        ks = np.empty((B, E), np.int64)
+        _gps_fixes_kernel(self.odo.raw, self.odo.q_terms(self.q)[0], ks_at, R, mask,
+                          _by_run([ev.z for ev in events], np.float64),
+                          np.full(B, self.k, np.int64) if self._lag is None else self._lag,
+                          states, len(covs), (covs[0], covs[-1]), acc,
+                          _NO_FLAGS if flags_name is None else getattr(self, flags_name),
+                          self._fix_since_tx, js, ks)
+        self.mean = np.ascontiguousarray(states[:, E])
+        for name, P in zip(names, covs):
+            setattr(self, name, P)
+        if acc_name is not None:
+            setattr(self, acc_name, acc)
+        # the windows and marks in the track, as the per-event hooks record them
+        plan = np.empty(E, np.int64)
+        _gps_track_plan(js, ks, ks_at, plan)
+        plan = plan.tolist()
+        track = self.track
+        for e, (k, how) in enumerate(zip(index, plan)):
+            if how & 3 == 1:
+                track.add(int(js[0, e]), k, states[:, e])
+            elif how & 3:
+                track.add(js[:, e], ks[:, e], states[:, e])
+            if k > 0:
+                track.mark(k, states[:, e + 1], None if how & 4 else ks[:, e] == k, copy=False)
+        self.k = index[-1]
+        self._lag = None if plan[-1] & 4 else ks[:, -1].copy()
+
+    def _gps_extras(self, mask: np.ndarray) -> tuple[str | None, str | None] | None:
+        """What :meth:`gps_fixes`' compiled call updates beside the local pose fixes of the
+        events' ``mask`` (B, E, N): the names of a (B, N, 2) array the windows'
+        displacements are added to and of a (B, N) bool array set where a vehicle has a
+        fix (None: none), or None for the per-event hooks. Default: nothing more, for a
+        filter whose :meth:`on_gps` and ``_propagate`` are this class's."""
+        cls = type(self)
+        if cls.on_gps is Estimator.on_gps and cls._propagate is Estimator._propagate:
+            return None, None
+        return None
+
     def on_gps(self, ev: GpsEvent) -> None:
         """Default: each surfaced vehicle's local filter takes a pose update (H = I).
 
@@ -589,19 +855,21 @@ def drive_block(est: Estimator, odo: OdometryBlock, events,
     tx_state, uplink = est.uses_tx_state, est.uplink
     send = uplink is not None and not est.drop_messages
     pending: dict[str, np.ndarray] | None = None
+    fixes: list[GpsEvent] = []  # GPS events in a row: handed over together
     for ev in events:
         cls = type(ev)
         if cls is GpsEvent:
-            # only the runs with a fix split their window here (batch independence)
-            est.advance(ev.index, runs=ev.mask.any(axis=1))
-            est.on_gps(ev)
-            est.mark()
-        elif cls is TxEvent:
+            fixes.append(ev)
+            continue
+        if fixes:
+            # only the runs with a fix split their window there (batch independence)
+            est.gps_fixes(fixes)
+            fixes = []
+        if cls is TxEvent:
             if tx_state:
                 est.advance(ev.index)
                 est.on_tx(ev)
-                pending = uplink.roundtrip(est.make_message(ev), est.quantize) \
-                    if send and ev.active.any() else None
+                pending = est.uplink_message(ev) if send and ev.active.any() else None
         elif cls is RangeEvent:
             est.advance(ev.index)
             # nothing usable arrived when no message went out (silence, dropped or
@@ -614,6 +882,8 @@ def drive_block(est: Estimator, odo: OdometryBlock, events,
             est.mark()
         else:
             raise TypeError(f"unknown event type {type(ev).__name__}")
+    if fixes:
+        est.gps_fixes(fixes)
     est.advance(odo.T)
     return est.track if lazy else est.track.array
 

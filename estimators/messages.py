@@ -43,7 +43,7 @@ from numba import njit
 
 from .models import f64
 
-__all__ = ["MessageLayout", "FIELD_BYTES", "POS_RES", "ANGLE_RES"]
+__all__ = ["MessageLayout", "FIELD_BYTES", "POS_RES", "ANGLE_RES", "roundtrip_kernel"]
 
 FIELD_BYTES = {"id": 1, "time": 2, "flags": 1, "pos": 3, "angle": 2, "vec2": 6, "cov3": 9,
                "cov2": 5, "f16": 2, "f32": 4}
@@ -240,6 +240,24 @@ def _decode_cov2_kernel(data, off, half, out):
         out[b, 1, 0] = r * s0 * s1
 
 
+@njit(cache=True)
+def roundtrip_kernel(values, kinds, offs, cov_off, half_pos, half, cov, data, vals_out,
+                     cov_out, sd, need):
+    """``decode(encode(.))`` of a layout's scalar columns ``values`` (F, B) and of its one
+    cov3 field ``cov`` (B, 3, 3) at byte ``cov_off`` (-1: none), through the bytes ``data``
+    (B, size), in one call: the kernels of :meth:`MessageLayout.encode` and
+    :meth:`MessageLayout.decode` in their order. Returns -1 if a value cannot be encoded
+    (the caller lets ``encode`` name it), else the number of runs :func:`_finish_cov` must
+    finish."""
+    f, _ = _encode_scalars_kernel(values, kinds, offs, POS_RES, data)
+    if f >= 0 or (cov_off >= 0 and not _encode_cov_kernel(cov, half_pos, data, cov_off)):
+        return -1
+    _decode_scalars_kernel(data, kinds, offs, POS_RES, vals_out)
+    if cov_off < 0:
+        return 0
+    return _decode_cov_kernel(data, cov_off, half, POS_QVAR, ANGLE_QVAR, cov_out, sd, need)
+
+
 _SCALAR_KINDS = {"id": 0, "flags": 0, "time": 1, "pos": 2, "angle": 3}
 
 
@@ -335,6 +353,47 @@ class MessageLayout:
                     v.astype("<f2" if kind == "f16" else "<f4")[:, None].view(np.uint8)
         return out
 
+    def from_columns(self, vals: np.ndarray, others: dict[str, np.ndarray]
+                     ) -> dict[str, np.ndarray]:
+        """The message of scalar columns ``vals`` (F, B) (:meth:`sources`; ids and flags as
+        int64, a vec2 as (B, 2)) and the other fields ``others``, in field order."""
+        out: dict[str, np.ndarray] = {}
+        for fname, how, c in self._recipe:
+            out[fname] = vals[c] if how == 0 else vals[c].astype(np.int64) if how == 1 else \
+                vals[c:c + 2].T if how == 2 else others[fname]
+        return out
+
+    @cached_property
+    def _recipe(self) -> tuple[tuple[str, int, int], ...]:
+        """Per field: (name, 0 a float column / 1 an integer one / 2 a vec2 / 3 other, its
+        first column)."""
+        out, c = [], 0
+        for fname, kind in self.fields:
+            how = 0 if kind in ("time", "pos", "angle") else 1 if kind in ("id", "flags") else \
+                2 if kind == "vec2" else 3
+            out.append((fname, how, c))
+            c += 1 if how < 2 else 2 if how == 2 else 0
+        return tuple(out)
+
+    def sources(self, names: tuple, filler: str) -> np.ndarray:
+        """For a kernel (``filler``, named in the error) that fills the scalar columns (F, B)
+        (one per scalar field, two per vec2, in field order) from ``names`` (field names, or
+        (name, component) for a vec2): column c's index in ``names``. ``ValueError`` if a
+        column is not among them."""
+        hit = self._sources.get(names)
+        if hit is None:
+            keys = [f if comp is None else (f, comp) for f, comp, _, _ in self._plan[1]]
+            missing = [k for k in keys if k not in names]
+            if missing:
+                raise ValueError(f"{filler}: message {self.name!r} has fields it does not fill: "
+                                 f"{missing} (it fills {', '.join(map(str, names))})")
+            hit = self._sources[names] = np.array([names.index(k) for k in keys], np.int64)
+        return hit
+
+    @cached_property
+    def _sources(self) -> dict[tuple, np.ndarray]:
+        return {}
+
     def decode(self, data: np.ndarray) -> dict[str, np.ndarray]:
         """Unpack bytes (B, size) into float arrays (cov3 with quantization accounted)."""
         if data.ndim != 2 or data.shape[1] != self.size:
@@ -346,34 +405,50 @@ class MessageLayout:
         vals = np.empty((len(cols), B))
         if cols:
             _decode_scalars_kernel(data, kinds, offs, POS_RES, vals)
-        out: dict[str, np.ndarray] = {}
-        c = 0
-        for (fname, kind), off in zip(self.fields, offsets):
-            if kind in _SCALAR_KINDS:
-                out[fname] = vals[c].astype(np.int64) if kind in ("id", "flags") else vals[c]
-                c += 1
-            elif kind == "vec2":
-                out[fname] = vals[c:c + 2].T
-                c += 2
-            elif kind == "cov3":
-                P = np.empty((B, 3, 3))
-                sd = np.empty((B, 3))
-                need = np.empty(B, bool)
+        others: dict[str, np.ndarray] = {}
+        for fname, kind, off in self._others:
+            if kind == "cov3":
+                P, sd, need = self.roundtrip_buffers(B)[2:]
                 if _decode_cov_kernel(data, off, _HALF, POS_QVAR, ANGLE_QVAR, P, sd, need):
                     _finish_cov(P, sd, need, POS_QVAR, ANGLE_QVAR)
-                out[fname] = P
+                others[fname] = P
             elif kind == "cov2":
                 P = np.empty((B, 2, 2))
                 _decode_cov2_kernel(data, off, _HALF, P)
-                out[fname] = P
+                others[fname] = P
             else:
                 n = FIELD_BYTES[kind]
                 dt = "<f2" if kind == "f16" else "<f4"
-                out[fname] = data[:, off:off + n].copy().view(dt)[:, 0].astype(float)
-        return out
+                others[fname] = data[:, off:off + n].copy().view(dt)[:, 0].astype(float)
+        return self.from_columns(vals, others)
 
     def roundtrip(self, msg: dict[str, np.ndarray], quantize: bool = True) -> dict[str, np.ndarray]:
         """What the receiver gets: ``decode(encode(msg))``, or ``msg`` itself unquantized."""
         if not quantize:
             return {k: np.array(v, dtype=float, copy=True) for k, v in msg.items()}
         return self.decode(self.encode(msg))
+
+    @cached_property
+    def kernel_plan(self) -> tuple:
+        """:func:`roundtrip_kernel`'s arguments after ``values`` (kinds, byte offsets, the
+        cov3 field's offset or -1, then, after ``cov``, :meth:`roundtrip_buffers`): a layout
+        of scalars and at most one cov3 (else ``ValueError``)."""
+        others = self._others
+        if len(others) > 1 or any(k != "cov3" for _, k, _ in others):
+            raise ValueError(f"message {self.name!r}: only scalar fields and at most one cov3 "
+                             "have a round-trip kernel")
+        _, _, kinds, offs = self._plan
+        return kinds, offs, others[0][2] if others else -1, _HALF_POS, _HALF
+
+    def roundtrip_buffers(self, B: int) -> tuple[np.ndarray, ...]:
+        """The outputs of :func:`roundtrip_kernel` for B messages: bytes, decoded columns,
+        the decoded cov3 and its work arrays."""
+        return (np.empty((B, self.size), np.uint8), np.empty((len(self._plan[1]), B)),
+                np.empty((B, 3, 3)), np.empty((B, 3)), np.empty(B, bool))
+
+    @staticmethod
+    def finish_cov(pending: int, P: np.ndarray, sd: np.ndarray, need: np.ndarray) -> None:
+        """After :func:`roundtrip_kernel` returned ``pending`` > 0: the decoded covariances
+        that need a diagonal load (in place)."""
+        if pending > 0:
+            _finish_cov(P, sd, need, POS_QVAR, ANGLE_QVAR)
