@@ -159,6 +159,13 @@ class TrainConfig:
                                       choices=("action", "value"))
     distill_temperature: float = opt(1.0, help="distill: soft labels' temperature, in medians "
                                      "of the score gaps", kind="float", lo=0.0, lo_open=True)
+    distill_branch_points: int = opt(0, help="distill: episodes branched per iteration at "
+                                     "slots where the planner weighs starting an event, each "
+                                     "taking another surfacing choice there (0: none)",
+                                     kind="int", lo=0)
+    distill_branch_slots: int = opt(12, help="distill: slots a branched episode runs past its "
+                                    "branch slot (the planner labels its decision slots)",
+                                    kind="int", lo=1)
     actions: str | None = opt(None, help="how the model is meant to act when evaluated "
                               "(recorded in model.json; coopnav evaluate --actions overrides "
                               "it): mode (each component's most likely value) or sample (a "
@@ -204,6 +211,12 @@ class TrainConfig:
                 raise ValueError(f"{label('distill_surface_labels')} 'value' needs "
                                  f"distill_teacher 'planner' (the scores it learns from), got "
                                  f"{self.distill_teacher!r}")
+            if self.distill_branch_points and (self.distill_teacher != "planner"
+                                               or not self.events):
+                raise ValueError(f"{label('distill_branch_points')} needs distill_teacher "
+                                 f"'planner' and events = true (the planner's decision slots "
+                                 f"and event holds), got {self.distill_teacher!r} and events "
+                                 f"= {str(self.events).lower()}")
         elif self.timesteps < 1:
             raise ValueError(f"{label('timesteps')} must be an integer >= 1 with method 'ppo', "
                              f"got {self.timesteps!r}")

@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 from pathlib import Path
@@ -27,6 +28,7 @@ from coopnav_env.schedules import event_holds
 from ..base import Policy
 from ..greedy import GeometricGreedy
 from ..planner import LookaheadPlanner
+from .branch import BranchPoints, branch_labels, decision_starts
 from .env import TrainingVectorEnv
 from .pipeline import decode, network_logits
 
@@ -240,6 +242,7 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
             first_episodes: int, episodes: int, beta: float, epochs: int, lr: float,
             batch: int, weight_cap: float, surface_slots: str = "all",
             surface_labels: str = "action", temperature: float = 1.0,
+            branch_points: int = 0, branch_slots: int = 12,
             progress: bool = False, on_iteration: Any = None) -> dict[str, Any]:
     """DAgger distillation of ``teacher`` (the look-ahead planner) into ``model``'s actor.
 
@@ -263,6 +266,10 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     ``tau`` ``temperature`` times the median ``|dV|`` of the data; a start worth little
     is then a coin toss rather than a certainty, so the student deviates from "none"
     only where the teacher's scores say it pays.
+    With ``branch_points > 0`` (the planner as teacher, events on) each iteration also
+    branches that many of its episodes at their decision slots and adds the planner's
+    labels of the decision slots in the ``branch_slots`` slots after each branch
+    (:mod:`agents.learned.branch`; ``decision_labels`` and ``branch_labels`` count them).
     ``on_iteration(k, env_steps, info)`` is called after each fit (checkpoints).
     The critic is not trained.
 
@@ -286,6 +293,10 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     if values and not isinstance(teacher, LookaheadPlanner):
         raise ValueError(f"surface_labels='value' needs a teacher with start values (the "
                          f"planner), got {teacher.name!r}")
+    if branch_points and not (isinstance(teacher, LookaheadPlanner) and venv.events is not None):
+        raise ValueError("branch_points needs the planner as the teacher and surfacing events "
+                         "(its decision slots and event holds)")
+    brancher = copy.deepcopy(teacher) if branch_points else None
     history = []
     env_steps = 0
     teacher.reset()
@@ -293,8 +304,12 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     for k in range(iterations + 1):
         p_teacher = 1.0 if k == 0 else float(beta) ** k
         t_teacher = t_env = t_student = 0.0
-        agree = []
+        agree, record = [], []
+        n_decisions = 0
         for _ in range(first_episodes if k == 0 else episodes):
+            ep = {"seeds": np.asarray(venv.seeds.last_seeds), **{key: [] for key in (
+                "actions", "weights", "obs", "starts")}}
+            record.append(ep)
             for _ in range(steps):
                 raw = venv.raw_obs if venv.advisor is not None else obs
                 t0 = time.perf_counter()
@@ -315,6 +330,13 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                     a = np.where(use_t[:, None], a_t, a_s)
                 else:
                     a = a_t
+                if isinstance(teacher, LookaheadPlanner):
+                    starts = decision_starts(teacher.last_decision(), B, venv.n_fauvs)
+                    n_decisions += int(starts.any(axis=1).sum())
+                    if brancher is not None:
+                        for key, x in zip(("actions", "weights", "obs", "starts"),
+                                          (a, teacher.w.copy(), obs.copy(), starts)):
+                            ep[key].append(x)
                 t2 = time.perf_counter()
                 obs, _, _, _, _ = venv.step(a)
                 t3 = time.perf_counter()
@@ -326,6 +348,19 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                 t_env += t3 - t2
                 env_steps += B
                 bar.update(B)
+        n_branch, t_branch = 0, time.perf_counter()
+        points = None if brancher is None else BranchPoints.draw(
+            [{key: np.asarray(v) for key, v in ep.items()} for ep in record], branch_points,
+            venv.train_seed, k)
+        if points is not None:
+            lab = branch_labels(model, venv, brancher, points, branch_slots, surface_slots,
+                                values)
+            for key in data:
+                data[key] += lab[key]
+            n_branch = len(lab["where"])
+            t_teacher += lab["teacher_seconds"]
+            t_env += lab["env_seconds"]
+        t_branch = time.perf_counter() - t_branch
         t_fit = time.perf_counter()
         loss, tau = _fit(pol, opt, g, data, epochs, batch, weight_cap,
                          temperature if values else None)
@@ -335,7 +370,8 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                "agreement_before_fit": float(np.concatenate(agree).mean()) if agree else None,
                "teacher_seconds": t_teacher, "env_seconds": t_env,
                "student_seconds": t_student, "fit_seconds": time.perf_counter() - t_fit,
-               "final_loss": loss, "temperature_scale": tau}
+               "final_loss": loss, "temperature_scale": tau, "decision_labels": n_decisions,
+               "branch_labels": n_branch, "branch_seconds": t_branch}
         history.append(rec)
         if on_iteration is not None:
             on_iteration(k, env_steps, rec)
@@ -387,7 +423,9 @@ def train_distill(plan: Any, progress: bool = True) -> Any:
                    batch=cfg.distill_batch, weight_cap=cfg.distill_weight_cap,
                    surface_slots=cfg.distill_surface_slots,
                    surface_labels=cfg.distill_surface_labels,
-                   temperature=cfg.distill_temperature, progress=progress,
+                   temperature=cfg.distill_temperature,
+                   branch_points=cfg.distill_branch_points,
+                   branch_slots=cfg.distill_branch_slots, progress=progress,
                    on_iteration=checkpoint)
     wall, cpu = time.perf_counter() - t_start, time.process_time() - c_start
     steps = info["env_steps"]

@@ -218,6 +218,11 @@ class TrainingVectorEnv(VectorWrapper):
                  events: bool = True, reference: str | None = None, advice: bool = False,
                  advice_kwargs: dict[str, Any] | None = None, advice_candidates: bool = False,
                  **config: Any) -> None:
+        #: the constructor's arguments (another env like this one: a distillation's branches)
+        self.arguments = dict(num_envs=num_envs, train_seed=train_seed, shield=shield,
+                              events=events, reference=reference, advice=advice,
+                              advice_kwargs=advice_kwargs,
+                              advice_candidates=advice_candidates, **config)
         base = CoopNavVectorEnv(num_envs=num_envs, **config)
         spec = spec_of(base.config)
         self.pipeline = ActionPipeline(spec, shield=shield, events=events, advice=advice,
