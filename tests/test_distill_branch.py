@@ -140,9 +140,47 @@ def test_branch_config_and_a_tiny_branched_distillation(tmp_path):
                  "--distill-surface-slots", "teacher", "--distill-first-episodes", "1",
                  "--distill-iterations", "1", "--distill-episodes", "1",
                  "--distill-epochs", "1", "--distill-branch-points", "4",
-                 "--distill-branch-slots", "8", "--quiet"])
+                 "--distill-branch-slots", "8", "--surface-stride", "4", "--quiet"])
     assert code == 0
-    its = json.loads((out / "model.json").read_text())["distill"]["iterations"]
+    meta = json.loads((out / "model.json").read_text())
+    assert meta["surface_stride"] == 4
+    from agents.learned.artifacts import load_policy
+
+    assert load_policy(out / "model.zip").pipeline.surface_stride == 4  # acts as trained
+    its = meta["distill"]["iterations"]
     assert all(it["decision_labels"] > 0 for it in its)
     assert sum(it["branch_labels"] for it in its) > 0
     assert its[-1]["samples"] == 2 * 6 * 45 + sum(it["branch_labels"] for it in its)
+
+
+def test_surface_stride_drops_event_starts_off_the_planners_slots(tmp_path):
+    """surface_stride = k: a wish to surface starts an event only in slots k, 2k, ... of the
+    episode (where the planner weighs one), in slot 0 as without it; a model trained so
+    records k in model.json and loads with it (the tiny distillation above)."""
+    from agents.base import spec_of
+    from agents.learned.pipeline import ActionPipeline
+
+    env = TrainingVectorEnv(num_envs=4, train_seed=1, task=TASK, mission_time=900.0)
+    spec = spec_of(env.config)
+    free = ActionPipeline(spec, events=True)
+    gated = ActionPipeline(spec, events=True, surface_stride=4)
+    planner = teacher_policy("planner", env.config)
+    assert planner.surface_stride == 4
+    obs, _ = env.reset()
+    n = env.n_fauvs
+    started = []
+    for t in range(30):
+        wish = np.ones((4, 1 + n), np.int64)  # every FAUV wants up in every slot
+        before = gated.events.holds_left.copy() if t else np.zeros((4, n), np.int64)
+        a_g, a_f = gated.apply(obs, wish), free.apply(obs, wish)
+        if t == 0:  # a stride slot: the same starts as without the stride
+            np.testing.assert_array_equal(a_g, a_f)
+        new = (gated.events.holds_left > 0) & (before == 0)
+        started += [t] * int(new.sum())
+        obs = env.step(a_g)[0]
+    assert started and all(t % 4 == 0 for t in started)
+    with pytest.raises(ValueError, match="surface_stride needs events"):
+        ActionPipeline(spec, events=False, surface_stride=4)
+    with pytest.raises(ValueError, match="surface_stride needs events = true"):
+        TrainConfig(timesteps=0, out=str(tmp_path), task=TASK, method="distill",
+                    events=False, surface_stride=4).validate()

@@ -138,7 +138,7 @@ def run_metadata(cfg: Any, venv: Any, env_kw: dict[str, Any], advice_kwargs: dic
             "scheduler": cfg.scheduler, "command": cfg.command,
             "policy_spec": venv.policy_spec.to_dict(), "env_arguments": env_kw,
             "obs_fingerprint": obs_fingerprint(venv.policy_spec),
-            "shield": cfg.shield, "events": cfg.events,
+            "shield": cfg.shield, "events": cfg.events, "surface_stride": cfg.surface_stride,
             "reference": cfg.reference if cfg.method == "ppo" else None,
             "advice": cfg.advice, "advice_candidates": cfg.advice_candidates,
             "advice_kwargs": advice_kwargs, "actions": cfg.actions, "train_seed": cfg.seed,
@@ -263,6 +263,7 @@ def load_policy(path: str | Path, env: Any = None, actions: str | None = None,
                       meta=meta, advice=bool(meta.get("advice", False)),
                       advice_candidates=bool(meta.get("advice_candidates", False)),
                       advice_kwargs=meta.get("advice_kwargs") or {},
+                      surface_stride=int(meta.get("surface_stride", 0)),
                       actions=intended_actions(meta) if actions is None else actions,
                       seed=seed)
     pol.name = str(path)

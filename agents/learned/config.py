@@ -159,6 +159,10 @@ class TrainConfig:
                                       choices=("action", "value"))
     distill_temperature: float = opt(1.0, help="distill: soft labels' temperature, in medians "
                                      "of the score gaps", kind="float", lo=0.0, lo_open=True)
+    surface_stride: int = opt(0, help="surfacing events start only in every k-th slot of an "
+                              "episode, where the look-ahead planner weighs them (its "
+                              "surface_stride; needs events); 0: in any slot", kind="int",
+                              lo=0)
     distill_branch_points: int = opt(0, help="distill: episodes branched per iteration at "
                                      "slots where the planner weighs starting an event, each "
                                      "taking another surfacing choice there (0: none)",
@@ -220,6 +224,9 @@ class TrainConfig:
         elif self.timesteps < 1:
             raise ValueError(f"{label('timesteps')} must be an integer >= 1 with method 'ppo', "
                              f"got {self.timesteps!r}")
+        if self.surface_stride > 1 and not self.events:
+            raise ValueError(f"{label('surface_stride')} needs events = true (a dropped wish "
+                             f"must not end a FAUV's time at the surface)")
         if self.advice_candidates and not self.advice:
             raise ValueError("advice_candidates needs advice = true (the candidates follow "
                              "the greedy's proposal in the policy's input)")

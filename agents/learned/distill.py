@@ -403,7 +403,8 @@ def train_distill(plan: Any, progress: bool = True) -> Any:
     venv = TrainingVectorEnv(num_envs=cfg.n_envs, train_seed=cfg.seed, shield=cfg.shield,
                              events=cfg.events, reference=None, advice=cfg.advice,
                              advice_candidates=cfg.advice_candidates,
-                             advice_kwargs=dict(cfg.teacher_kwargs), **plan.env_kw)
+                             advice_kwargs=dict(cfg.teacher_kwargs),
+                             surface_stride=cfg.surface_stride, **plan.env_kw)
     sb3env = VecMonitor(SB3VecEnv(vector_env=venv))
     saved_config(plan, dict(cfg.teacher_kwargs))
     set_random_seed(cfg.seed)

@@ -207,6 +207,8 @@ class TrainingVectorEnv(VectorWrapper):
         The heuristic's parameters (:class:`agents.planner.GeometricGreedy`).
     advice_candidates : bool
         With ``advice``: the planner's candidates too.
+    surface_stride : int
+        Events start only every ``surface_stride`` slots (:class:`ActionPipeline`).
     **config
         Env arguments (:func:`coopnav_env.env.parallel_env`).
 
@@ -217,17 +219,19 @@ class TrainingVectorEnv(VectorWrapper):
     def __init__(self, num_envs: int = 1, train_seed: int = 0, shield: bool = True,
                  events: bool = True, reference: str | None = None, advice: bool = False,
                  advice_kwargs: dict[str, Any] | None = None, advice_candidates: bool = False,
-                 **config: Any) -> None:
+                 surface_stride: int = 0, **config: Any) -> None:
         #: the constructor's arguments (another env like this one: a distillation's branches)
         self.arguments = dict(num_envs=num_envs, train_seed=train_seed, shield=shield,
                               events=events, reference=reference, advice=advice,
                               advice_kwargs=advice_kwargs,
-                              advice_candidates=advice_candidates, **config)
+                              advice_candidates=advice_candidates,
+                              surface_stride=surface_stride, **config)
         base = CoopNavVectorEnv(num_envs=num_envs, **config)
         spec = spec_of(base.config)
         self.pipeline = ActionPipeline(spec, shield=shield, events=events, advice=advice,
                                        advice_kwargs=advice_kwargs,
-                                       advice_candidates=advice_candidates)
+                                       advice_candidates=advice_candidates,
+                                       surface_stride=surface_stride)
         self.seeds = env = TrainingSeeds(base, train_seed)
         if reference is not None:
             env = DifferenceReward(env, self.seeds, reference)

@@ -120,11 +120,15 @@ class ActionPipeline:
         The heuristic's parameters.
     advice_candidates : bool
         With ``advice``: the planner's candidates too (4 n + 1 features instead of 2 n + 1).
+    surface_stride : int
+        With ``events``: an event starts only in the slots ``k`` of an episode with
+        ``k % surface_stride == 0``, where the look-ahead planner weighs starting one (0 or
+        1: any slot); a wish in another slot is dropped (a running event holds anyway).
     """
 
     def __init__(self, spec: PolicySpec, *, shield: bool = True, events: bool = False,
                  advice: bool = False, advice_kwargs: dict[str, Any] | None = None,
-                 advice_candidates: bool = False) -> None:
+                 advice_candidates: bool = False, surface_stride: int = 0) -> None:
         from ..registry import make_policy
         from .features import advice_size
 
@@ -137,6 +141,10 @@ class ActionPipeline:
         self.extra = advice_size(spec.n_fauvs, self.advice_candidates) if advice else 0
         self.shield = bool(shield)
         self.events = SurfacingEvents(spec) if events else None
+        self.surface_stride = int(surface_stride)
+        if self.surface_stride > 1 and not events:
+            raise ValueError("surface_stride needs events=True (a dropped wish must not end "
+                             "a FAUV's time at the surface)")
 
     def augment(self, obs: np.ndarray) -> np.ndarray:
         """(B, D + extra) the network's input for observations ``obs`` (B, D)."""
@@ -150,6 +158,9 @@ class ActionPipeline:
     def apply(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """The actions the env receives for the scheduler's ``actions`` in ``obs``."""
         if self.events is not None:
+            if self.surface_stride > 1:
+                actions = np.array(actions, copy=True)
+                actions[self.spec.layout.slot_index(obs) % self.surface_stride != 0, 1:] = 0
             return self.events(obs, actions)
         return shield_surfacing(obs, actions, self.spec) if self.shield else actions
 

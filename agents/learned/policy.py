@@ -45,7 +45,7 @@ class ModelPolicy(Policy):
                  meta: dict[str, Any] | None = None, advice: bool = False,
                  advice_kwargs: dict[str, Any] | None = None,
                  advice_candidates: bool = False, actions: str = "mode",
-                 seed: int | None = 0) -> None:
+                 seed: int | None = 0, surface_stride: int = 0) -> None:
         super().__init__(env)
         self.actions = one_of("actions", actions, ACTIONS)
         self.seed = integer("seed", 0 if seed is None else seed, 0)
@@ -56,7 +56,8 @@ class ModelPolicy(Policy):
         self.model = model
         self.pipeline = ActionPipeline(self.spec, shield=shield, events=events, advice=advice,
                                        advice_kwargs=advice_kwargs,
-                                       advice_candidates=advice_candidates)
+                                       advice_candidates=advice_candidates,
+                                       surface_stride=surface_stride)
         self.meta = meta or {}
         n = self.spec.n_fauvs
         want = [n + 1] + [2] * n

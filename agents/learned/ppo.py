@@ -147,7 +147,8 @@ def train_ppo(plan: Plan, progress: bool = True) -> TrainResult:
     venv = TrainingVectorEnv(num_envs=cfg.n_envs, train_seed=cfg.seed, shield=cfg.shield,
                              events=cfg.events, reference=cfg.reference, advice=cfg.advice,
                              advice_candidates=cfg.advice_candidates,
-                             advice_kwargs=teacher_kw, **plan.env_kw)
+                             advice_kwargs=teacher_kw,
+                             surface_stride=cfg.surface_stride, **plan.env_kw)
     venv.episode_batches = search_batches
     # VecMonitor adds SB3's "episode" infos, so rollout/ep_rew_mean and ep_len_mean are logged
     sb3env = VecMonitor(SB3VecEnv(vector_env=venv))
