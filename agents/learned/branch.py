@@ -1,5 +1,9 @@
 """Branched episodes for the distillation: the planner's labels where the students lose.
 
+Also the distillation's two per-slot helpers that the branches share with it:
+:func:`student_actions` (the student's deterministic actions) and :func:`relevant` (which
+action components a label teaches).
+
 A surfacing decision (a slot where the planner weighs starting an event: some FAUV may
 start one, in a slot of its ``surface_stride``) is about 1 in 60 of a distillation's
 labelled slots, and it is where distilled students fall behind the planner. With
@@ -33,7 +37,41 @@ import numpy as np
 from coopnav_env.schedules import event_holds
 from coopnav_env.views import BeliefView
 
-__all__ = ["decision_starts", "BranchPoints", "branch_labels"]
+from ..base import Policy
+from ..planner import LookaheadPlanner
+from .env import TrainingVectorEnv
+from .pipeline import decode, network_logits
+
+__all__ = ["student_actions", "relevant", "decision_starts", "BranchPoints", "branch_labels"]
+
+
+def student_actions(model: Any, venv: TrainingVectorEnv, obs: np.ndarray) -> np.ndarray:
+    """The deterministic actions of ``model`` for the policy inputs ``obs`` (B, D) of
+    ``venv``, decoded as the loaded model's (:class:`ActionPipeline`), before the env's
+    events and shield."""
+    raw = venv.raw_obs if venv.advisor is not None else obs
+    return decode(network_logits(model, obs), raw, venv.policy_spec)
+
+
+def relevant(venv: TrainingVectorEnv, raw: np.ndarray, teacher: Policy | None = None
+             ) -> np.ndarray:
+    """(B, 1 + n) which action components decide anything in this slot: the CAUV's range
+    target always; FAUV i's command only while it is at depth and not in an event (the
+    events adapter holds the command during an event and ignores it in transit), and,
+    given a look-ahead planner ``teacher`` that has just decided this slot, only in the
+    copies whose slot it weighed surfacing in (its
+    :meth:`~agents.planner.LookaheadPlanner.last_decision`)."""
+    lay = venv.policy_spec.layout
+    m = np.ones((raw.shape[0], 1 + venv.n_fauvs), bool)
+    away = lay.in_transit(raw) | lay.surfaced(raw)
+    if venv.events is not None:
+        # the adapter's holds (stale at slot 0 of a new episode: it clears them there)
+        away = away | (event_holds(venv.events.holds_left, lay.slot_index(raw),
+                                   venv.n_fauvs) > 0)
+    m[:, 1:] = ~away
+    if isinstance(teacher, LookaheadPlanner) and teacher.last_decision() is not None:
+        m[:, 1:] &= teacher.last_decision().weighs_surfacing[:, None]
+    return m
 
 
 def decision_starts(decision: Any, B: int, n: int) -> np.ndarray:
@@ -110,9 +148,6 @@ def branch_labels(model: Any, venv: Any, teacher: Any, points: BranchPoints, slo
     RuntimeError
         If a replay does not reach the recorded input at its branch slot.
     """
-    from .distill import relevant, student_actions
-    from .env import TrainingVectorEnv
-
     P = len(points.seeds)
     benv = TrainingVectorEnv(**{**venv.arguments, "num_envs": P, "reference": None})
     obs, _ = benv.reset(seed=[int(s) for s in points.seeds])

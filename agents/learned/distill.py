@@ -23,14 +23,12 @@ import numpy as np
 
 from coopnav_env import runner
 from coopnav_env.io import atomic_write
-from coopnav_env.schedules import event_holds
 
 from ..base import Policy
 from ..greedy import GeometricGreedy
 from ..planner import LookaheadPlanner
-from .branch import BranchPoints, branch_labels, decision_starts
+from .branch import BranchPoints, branch_labels, decision_starts, relevant, student_actions
 from .env import TrainingVectorEnv
-from .pipeline import decode, network_logits
 
 __all__ = ["teacher_data", "surfacing_weights", "warm_start", "student_actions", "relevant",
            "distill", "train_distill"]
@@ -163,35 +161,6 @@ def warm_start(model: Any, venv: TrainingVectorEnv, teacher: Policy, episodes: i
         vloss = ((values.flatten() - R) ** 2).mean().item()
     return {"nll": float(-logp.mean()), "value_mse": vloss, "return_var": R.var().item(),
             "agreement": agreement(), "agreement_before": before, "samples": int(n)}
-
-
-def student_actions(model: Any, venv: TrainingVectorEnv, obs: np.ndarray) -> np.ndarray:
-    """The deterministic actions of ``model`` for the policy inputs ``obs`` (B, D) of
-    ``venv``, decoded as the loaded model's (:class:`ActionPipeline`), before the env's
-    events and shield."""
-    raw = venv.raw_obs if venv.advisor is not None else obs
-    return decode(network_logits(model, obs), raw, venv.policy_spec)
-
-
-def relevant(venv: TrainingVectorEnv, raw: np.ndarray, teacher: Policy | None = None
-             ) -> np.ndarray:
-    """(B, 1 + n) which action components decide anything in this slot: the CAUV's range
-    target always; FAUV i's command only while it is at depth and not in an event (the
-    events adapter holds the command during an event and ignores it in transit), and,
-    given a look-ahead planner ``teacher`` that has just decided this slot, only in the
-    copies whose slot it weighed surfacing in (its
-    :meth:`~agents.planner.LookaheadPlanner.last_decision`)."""
-    lay = venv.policy_spec.layout
-    m = np.ones((raw.shape[0], 1 + venv.n_fauvs), bool)
-    away = lay.in_transit(raw) | lay.surfaced(raw)
-    if venv.events is not None:
-        # the adapter's holds (stale at slot 0 of a new episode: it clears them there)
-        away = away | (event_holds(venv.events.holds_left, lay.slot_index(raw),
-                                   venv.n_fauvs) > 0)
-    m[:, 1:] = ~away
-    if isinstance(teacher, LookaheadPlanner) and teacher.last_decision() is not None:
-        m[:, 1:] &= teacher.last_decision().weighs_surfacing[:, None]
-    return m
 
 
 def _fit(pol: Any, opt: Any, g: Any, data: dict[str, Any], epochs: int, batch: int,
