@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 from pathlib import Path
@@ -22,13 +23,12 @@ import numpy as np
 
 from coopnav_env import runner
 from coopnav_env.io import atomic_write
-from coopnav_env.schedules import event_holds
 
 from ..base import Policy
 from ..greedy import GeometricGreedy
 from ..planner import LookaheadPlanner
+from .branch import BranchPoints, branch_labels, decision_starts, relevant, student_actions
 from .env import TrainingVectorEnv
-from .pipeline import decode, network_logits
 
 __all__ = ["teacher_data", "surfacing_weights", "warm_start", "student_actions", "relevant",
            "distill", "train_distill"]
@@ -163,35 +163,6 @@ def warm_start(model: Any, venv: TrainingVectorEnv, teacher: Policy, episodes: i
             "agreement": agreement(), "agreement_before": before, "samples": int(n)}
 
 
-def student_actions(model: Any, venv: TrainingVectorEnv, obs: np.ndarray) -> np.ndarray:
-    """The deterministic actions of ``model`` for the policy inputs ``obs`` (B, D) of
-    ``venv``, decoded as the loaded model's (:class:`ActionPipeline`), before the env's
-    events and shield."""
-    raw = venv.raw_obs if venv.advisor is not None else obs
-    return decode(network_logits(model, obs), raw, venv.policy_spec)
-
-
-def relevant(venv: TrainingVectorEnv, raw: np.ndarray, teacher: Policy | None = None
-             ) -> np.ndarray:
-    """(B, 1 + n) which action components decide anything in this slot: the CAUV's range
-    target always; FAUV i's command only while it is at depth and not in an event (the
-    events adapter holds the command during an event and ignores it in transit), and,
-    given a look-ahead planner ``teacher`` that has just decided this slot, only in the
-    copies whose slot it weighed surfacing in (its
-    :meth:`~agents.planner.LookaheadPlanner.last_decision`)."""
-    lay = venv.policy_spec.layout
-    m = np.ones((raw.shape[0], 1 + venv.n_fauvs), bool)
-    away = lay.in_transit(raw) | lay.surfaced(raw)
-    if venv.events is not None:
-        # the adapter's holds (stale at slot 0 of a new episode: it clears them there)
-        away = away | (event_holds(venv.events.holds_left, lay.slot_index(raw),
-                                   venv.n_fauvs) > 0)
-    m[:, 1:] = ~away
-    if isinstance(teacher, LookaheadPlanner) and teacher.last_decision() is not None:
-        m[:, 1:] &= teacher.last_decision().weighs_surfacing[:, None]
-    return m
-
-
 def _fit(pol: Any, opt: Any, g: Any, data: dict[str, Any], epochs: int, batch: int,
          weight_cap: float, temperature: float | None) -> tuple[float, float | None]:
     """The actor's fit of the aggregated DAgger data; returns the last loss and the soft
@@ -240,6 +211,7 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
             first_episodes: int, episodes: int, beta: float, epochs: int, lr: float,
             batch: int, weight_cap: float, surface_slots: str = "all",
             surface_labels: str = "action", temperature: float = 1.0,
+            branch_points: int = 0, branch_slots: int = 12,
             progress: bool = False, on_iteration: Any = None) -> dict[str, Any]:
     """DAgger distillation of ``teacher`` (the look-ahead planner) into ``model``'s actor.
 
@@ -263,6 +235,10 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     ``tau`` ``temperature`` times the median ``|dV|`` of the data; a start worth little
     is then a coin toss rather than a certainty, so the student deviates from "none"
     only where the teacher's scores say it pays.
+    With ``branch_points > 0`` (the planner as teacher, events on) each iteration also
+    branches that many of its episodes at their decision slots and adds the planner's
+    labels of the decision slots in the ``branch_slots`` slots after each branch
+    (:mod:`agents.learned.branch`; ``decision_labels`` and ``branch_labels`` count them).
     ``on_iteration(k, env_steps, info)`` is called after each fit (checkpoints).
     The critic is not trained.
 
@@ -286,6 +262,10 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     if values and not isinstance(teacher, LookaheadPlanner):
         raise ValueError(f"surface_labels='value' needs a teacher with start values (the "
                          f"planner), got {teacher.name!r}")
+    if branch_points and not (isinstance(teacher, LookaheadPlanner) and venv.events is not None):
+        raise ValueError("branch_points needs the planner as the teacher and surfacing events "
+                         "(its decision slots and event holds)")
+    brancher = copy.deepcopy(teacher) if branch_points else None
     history = []
     env_steps = 0
     teacher.reset()
@@ -293,8 +273,12 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
     for k in range(iterations + 1):
         p_teacher = 1.0 if k == 0 else float(beta) ** k
         t_teacher = t_env = t_student = 0.0
-        agree = []
+        agree, record = [], []
+        n_decisions = 0
         for _ in range(first_episodes if k == 0 else episodes):
+            ep = {"seeds": np.asarray(venv.seeds.last_seeds), **{key: [] for key in (
+                "actions", "weights", "obs", "starts")}}
+            record.append(ep)
             for _ in range(steps):
                 raw = venv.raw_obs if venv.advisor is not None else obs
                 t0 = time.perf_counter()
@@ -315,6 +299,13 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                     a = np.where(use_t[:, None], a_t, a_s)
                 else:
                     a = a_t
+                if isinstance(teacher, LookaheadPlanner):
+                    starts = decision_starts(teacher.last_decision(), B, venv.n_fauvs)
+                    n_decisions += int(starts.any(axis=1).sum())
+                    if brancher is not None:
+                        for key, x in zip(("actions", "weights", "obs", "starts"),
+                                          (a, teacher.w.copy(), obs.copy(), starts)):
+                            ep[key].append(x)
                 t2 = time.perf_counter()
                 obs, _, _, _, _ = venv.step(a)
                 t3 = time.perf_counter()
@@ -326,6 +317,19 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                 t_env += t3 - t2
                 env_steps += B
                 bar.update(B)
+        n_branch, t_branch = 0, time.perf_counter()
+        points = None if brancher is None else BranchPoints.draw(
+            [{key: np.asarray(v) for key, v in ep.items()} for ep in record], branch_points,
+            venv.train_seed, k)
+        if points is not None:
+            lab = branch_labels(model, venv, brancher, points, branch_slots, surface_slots,
+                                values)
+            for key in data:
+                data[key] += lab[key]
+            n_branch = len(lab["where"])
+            t_teacher += lab["teacher_seconds"]
+            t_env += lab["env_seconds"]
+        t_branch = time.perf_counter() - t_branch
         t_fit = time.perf_counter()
         loss, tau = _fit(pol, opt, g, data, epochs, batch, weight_cap,
                          temperature if values else None)
@@ -335,7 +339,8 @@ def distill(model: Any, venv: TrainingVectorEnv, teacher: Policy, *, iterations:
                "agreement_before_fit": float(np.concatenate(agree).mean()) if agree else None,
                "teacher_seconds": t_teacher, "env_seconds": t_env,
                "student_seconds": t_student, "fit_seconds": time.perf_counter() - t_fit,
-               "final_loss": loss, "temperature_scale": tau}
+               "final_loss": loss, "temperature_scale": tau, "decision_labels": n_decisions,
+               "branch_labels": n_branch, "branch_seconds": t_branch}
         history.append(rec)
         if on_iteration is not None:
             on_iteration(k, env_steps, rec)
@@ -367,7 +372,8 @@ def train_distill(plan: Any, progress: bool = True) -> Any:
     venv = TrainingVectorEnv(num_envs=cfg.n_envs, train_seed=cfg.seed, shield=cfg.shield,
                              events=cfg.events, reference=None, advice=cfg.advice,
                              advice_candidates=cfg.advice_candidates,
-                             advice_kwargs=dict(cfg.teacher_kwargs), **plan.env_kw)
+                             advice_kwargs=dict(cfg.teacher_kwargs),
+                             surface_stride=cfg.surface_stride, **plan.env_kw)
     sb3env = VecMonitor(SB3VecEnv(vector_env=venv))
     saved_config(plan, dict(cfg.teacher_kwargs))
     set_random_seed(cfg.seed)
@@ -387,7 +393,9 @@ def train_distill(plan: Any, progress: bool = True) -> Any:
                    batch=cfg.distill_batch, weight_cap=cfg.distill_weight_cap,
                    surface_slots=cfg.distill_surface_slots,
                    surface_labels=cfg.distill_surface_labels,
-                   temperature=cfg.distill_temperature, progress=progress,
+                   temperature=cfg.distill_temperature,
+                   branch_points=cfg.distill_branch_points,
+                   branch_slots=cfg.distill_branch_slots, progress=progress,
                    on_iteration=checkpoint)
     wall, cpu = time.perf_counter() - t_start, time.process_time() - c_start
     steps = info["env_steps"]
