@@ -28,25 +28,22 @@ first when the events come from elsewhere).
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
-
-from coopnav_kernels import batch_kernel
 
 from .components import FirstOrderWindow, RangeUpdater, WindowPredictor
-from .ekf import chi2_threshold, joseph_run, joseph_scratch, joseph_update, pose_fixes, symmetrize
+from .ekf import chi2_threshold, joseph_update, pose_fixes, symmetrize
 from .events import GpsEvent, RangeEvent, TxEvent
-from .messages import MessageLayout, roundtrip_kernel
-from .models import OdometryBlock, as_q, f64, vehicle_rows, wrap, wrap1
+from .exchange import on_tx_kernel, put_vehicle_kernel, reply_roundtrip, reply_runs_kernel
+from .gps_path import by_run, compiled_fixes
+from .messages import MessageLayout
+from .models import OdometryBlock, as_q, f64, vehicle_rows, wrap
 from .track import Track
 from .validation import check_events, integer, noise_diagonal, number
 from .variants import range_updater, variant_name, window_predictor
-from .window_kernels import aniso_run, window_runs_kernel, window_sums_run
 
 __all__ = ["Estimator", "FilterRuns", "Track", "drive_block", "POSE_COV_UPLINK", "POSE_COV_REPLY",
            "message_pose"]
@@ -68,198 +65,8 @@ def message_pose(msg: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return pose, np.asarray(msg["cov"], float)
 
 
-
-
-@njit(cache=True)
-def _put_vehicle_kernel(ok, s, mean_src, cov_src, mean, cov):
-    """mean[b, s[b]] = mean_src[b] and cov[b, s[b]] = cov_src[b] where ok[b] (in place)."""
-    for b in range(ok.shape[0]):
-        if ok[b]:
-            v = s[b]
-            for i in range(3):
-                mean[b, v, i] = mean_src[b, i]
-                for j in range(3):
-                    cov[b, v, i, j] = cov_src[b, i, j]
-
-
-@njit(cache=True)
-def _on_tx_kernel(s, active, size, mean, cov, fix_since_tx, bytes_sent, mean_tx, cov_tx):
-    """At a transmission, in every run: the sender's pose and covariance into ``mean_tx``,
-    ``cov_tx``, its fix-since-transmission flag cleared, ``size`` bytes counted where
-    ``active`` (in place)."""
-    for b in range(s.shape[0]):
-        v = s[b]
-        for i in range(3):
-            mean_tx[b, i] = mean[b, v, i]
-            for j in range(3):
-                cov_tx[b, i, j] = cov[b, v, i, j]
-        fix_since_tx[b, v] = False
-        if active[b]:
-            bytes_sent[b] += size
-
-
-@njit(cache=True)
-def _reply_runs_kernel(ok, s, fix_since_tx, size, bytes_sent, got):
-    """The runs a reply reaches (``got``: ``ok`` and no GPS fix of the sender since its
-    transmission), ``size`` bytes counted in each (in place); returns how many."""
-    n = 0
-    for b in range(ok.shape[0]):
-        got[b] = ok[b] and not fix_since_tx[b, s[b]]
-        if got[b]:
-            bytes_sent[b] += size
-            n += 1
-    return n
-
-
-#: what :func:`_reply_kernel` can put in a downlink column (``MessageLayout.sources``)
-_REPLY_NAMES = ("id", "time", "flags", "x", "y", "theta")
-
-
-@njit(cache=True)
-def _reply_kernel(s, time, mean_tx, cov_tx, src, kinds, offs, cov_off, half_pos, half, values,
-                  data, vals, P, sd, need):
-    """The CAUV's reply in every run through its byte encoding, in place: the columns
-    ``values`` (column c: entry ``src[c]`` of :data:`_REPLY_NAMES`, from the sender ``s``,
-    ``time``, no flags and the pose ``mean_tx``, heading wrapped) and ``cov_tx`` through
-    :func:`~estimators.messages.roundtrip_kernel`, then the received x and y into
-    ``mean_tx`` and the received heading re-attached to its own with a wrapped difference.
-    Returns the round trip's value (-1: a value cannot be encoded)."""
-    B = s.shape[0]
-    for b in range(B):
-        for c in range(src.shape[0]):
-            k = src[c]
-            if k == 0:
-                values[c, b] = s[b]
-            elif k == 1:
-                values[c, b] = time
-            elif k == 2:
-                values[c, b] = 0.0
-            elif k == 5:
-                values[c, b] = wrap1(mean_tx[b, 2])
-            else:
-                values[c, b] = mean_tx[b, k - 3]
-    pending = roundtrip_kernel(values, kinds, offs, cov_off, half_pos, half, cov_tx, data, vals,
-                               P, sd, need)
-    if pending < 0:
-        return pending
-    for c in range(src.shape[0]):
-        k = src[c]
-        for b in range(B):
-            if k == 3 or k == 4:
-                mean_tx[b, k - 3] = vals[c, b]
-            elif k == 5:
-                mean_tx[b, 2] += wrap1(vals[c, b] - mean_tx[b, 2])
-    return pending
-#: the serial window kernel, called run by run inside :func:`_gps_fixes_kernel`
-_window_runs = window_runs_kernel.kernel
-#: no (B, N, 2) accumulator / (B, N) flags for :func:`_gps_fixes_kernel`
-_NO_ACC = np.zeros((0, 1, 2))
-_NO_FLAGS = np.zeros((0, 1), bool)
-
-
-@batch_kernel("b---bbbb-tabbbb", work="200 * mask.size")
-@njit(cache=True, nogil=True)
-def _gps_fixes_kernel(raw, qterms, index, R, mask, z, pos, states, ncov, covs, acc_d, flags,
-                      fix_since, js, ks):
-    """E consecutive GPS events (:meth:`Estimator.gps_fixes`), run by run: event e at
-    sub-step ``index[e]`` (noise ``R[e]``, or ``R[0]`` for all) carries a run with a fix
-    (``mask`` (B, E, N)) from its sub-step
-    (``pos``) there, as :meth:`Estimator.advance` with ``runs`` does (the window kernel of
-    :meth:`~estimators.models.OdometryBlock.window_runs`; the displacements added to
-    ``acc_d`` when it has runs), then updates the fixed vehicles' local filters (the pose
-    fix of :func:`~estimators.ekf.pose_fixes`: ``states`` means, ``covs[0]`` covariances)
-    and sets ``fix_since`` and ``flags`` (when it has runs) there.
-
-    ``states`` (B, E + 1, N, 3): the means at the start, in ``[:, 0]``; writes the means
-    after event e in ``[:, e + 1]``, the windows' sub-steps in ``js``, ``ks`` (B, E) and
-    carries the first ``ncov`` of ``covs`` (B, N, 3, 3) in place."""
-    B, E, N = mask.shape
-    aniso = False
-    for r in range(qterms.shape[0]):
-        if qterms[r, 1] != 0.0:
-            aniso = True
-    c1 = np.zeros((1, N, 2))
-    c2 = np.zeros((1, N, 3))
-    an = np.zeros((1, N, 2)) if aniso else c1
-    d = np.empty((1, N, 2))
-    S = np.empty((1, N, 3, 3))
-    eye = np.eye(3)
-    y = np.empty(3)
-    S_fix = np.empty((3, 3))
-    scratch = joseph_scratch(3, 3)
-    has_acc = acc_d.shape[0] > 0
-    has_flags = flags.shape[0] > 0
-    P = covs[0]
-    for b in range(B):
-        p = pos[b]
-        raw_b = raw[b:b + 1]
-        covs_b = (covs[0][b:b + 1], covs[1][b:b + 1])
-        for e in range(E):
-            k = index[e]
-            fix = False
-            for v in range(N):
-                fix = fix or mask[b, e, v]
-            js[b, e] = p
-            if not (fix and p < k):  # an empty window: the state stays as it is
-                ks[b, e] = p
-                for v in range(N):
-                    for i in range(3):
-                        states[b, e + 1, v, i] = states[b, e, v, i]
-                if not fix:
-                    continue
-            else:
-                window_sums_run(raw_b, 0, p, k, c1, c2)
-                if aniso:
-                    aniso_run(raw_b, 0, p, k, an)
-                ks[b, e] = p = k
-                _window_runs(raw_b, c1, c2, an, states[b, e:e + 1], js[b, e:e + 1],
-                             ks[b, e:e + 1], qterms, ncov, covs_b, states[b, e + 1:e + 2], d, S,
-                             covs_b)
-                if has_acc:
-                    for v in range(N):
-                        acc_d[b, v, 0] = acc_d[b, v, 0] + d[0, v, 0]
-                        acc_d[b, v, 1] = acc_d[b, v, 1] + d[0, v, 1]
-            for v in range(N):
-                if mask[b, e, v]:
-                    x = states[b, e + 1, v]
-                    for i in range(3):
-                        y[i] = z[b, e, v, i] - x[i]
-                    y[2] = wrap1(y[2])
-                    joseph_run(x, P[b, v], eye, y, R[e if R.shape[0] > 1 else 0], True,
-                               math.inf, x, P[b, v], S_fix, scratch)
-                    fix_since[b, v] = True
-                    if has_flags:
-                        flags[b, v] = True
-
-
-@njit(cache=True)
-def _gps_track_plan(js, ks, index, plan):
-    """How the track records event e of :func:`_gps_fixes_kernel` (its windows ``js`` to
-    ``ks`` (B, E)): ``plan[e]`` = 0 (no run moved), 1 (every run moved from one sub-step:
-    int bounds) or 2 (per-run bounds), plus 4 when every run is at ``index[e]`` (the mark
-    applies to all)."""
-    B, E = js.shape
-    for e in range(E):
-        some, every, same, at = False, True, True, True
-        for b in range(B):
-            moved = ks[b, e] > js[b, e]
-            some = some or moved
-            every = every and moved
-            same = same and js[b, e] == js[0, e]
-            at = at and ks[b, e] == index[e]
-        plan[e] = (0 if not some else 1 if every and same else 2) + (4 if at else 0)
-
-
-def _by_run(arrays: list[np.ndarray], dtype) -> np.ndarray:
-    """(B, ...) arrays of E events as one C-contiguous (B, E, ...) array."""
-    a = np.array(arrays, dtype)
-    if a.shape[1] == 1:
-        return a.reshape((1,) + a.shape[:1] + a.shape[2:])
-    return np.ascontiguousarray(a.swapaxes(0, 1))
-
-
 #: attributes that are neither settings nor run state: the current block and its records
-_NOT_STATE = frozenset(("odo", "track", "cov_traj", "_settings", "_gps_compiled"))
+_NOT_STATE = frozenset(("odo", "track", "cov_traj", "_settings"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -402,7 +209,6 @@ class Estimator:
         self.cov: np.ndarray | None = None
         #: keep the covariance at every sub-step in ``cov_traj`` (slower; figures)
         self.record_cov = False
-        self._gps_compiled = False  # set by begin_block
 
     def _choose(self, window, fej, ranges, fej_arg: str) -> None:
         """Check and set the variant's choices (``ValueError`` naming the argument)."""
@@ -435,7 +241,6 @@ class Estimator:
         self.k = 0
         self._lag: np.ndarray | None = None
         self.odo: OdometryBlock | None = None
-        self._gps_compiled = False
         self.bytes_sent = np.zeros(self.B, np.int64)
         self.updates = np.zeros(self.B, np.int64)
         self.rejected = np.zeros(self.B, np.int64)
@@ -485,7 +290,6 @@ class Estimator:
         self.B = len(runs)
         self._b = np.arange(self.B)
         self.odo = None
-        self._gps_compiled = False
 
     def _record_settings(self) -> None:
         """Name what the constructor set (before any run exists: the settings, never part
@@ -508,11 +312,6 @@ class Estimator:
         self.k = 0
         self._lag = None
         self.track = Track(odo)
-        names = self.window_covs
-        #: whether :meth:`gps_fixes` may take the compiled path (first-order windows carrying
-        #: the local covariances ``cov`` and at most one more, no per-step record)
-        self._gps_compiled = not self.record_cov and type(self.window) is FirstOrderWindow \
-            and names[:1] == ("cov",) and len(names) <= 2
         if self.record_cov:
             self.cov_traj = np.empty((self.B, odo.T, self.N, 3, 3))
 
@@ -643,7 +442,7 @@ class Estimator:
         """Remember what the sender knew at transmission (for the reply and delay handling)."""
         s = np.ascontiguousarray(tx.sender, np.int64)
         mean, cov = np.empty((self.B, 3)), np.empty((self.B, 3, 3))
-        _on_tx_kernel(s, np.ascontiguousarray(tx.active, bool),
+        on_tx_kernel(s, np.ascontiguousarray(tx.active, bool),
                       0 if self.uplink is None else self.uplink.size, self.mean, self.cov,
                       self._fix_since_tx, self.bytes_sent, mean, cov)
         self._tx = {"index": tx.index, "sender": s.copy(), "mean": mean, "cov": cov}
@@ -699,14 +498,14 @@ class Estimator:
         """
         s = np.ascontiguousarray(ev.sender, np.int64)
         got = np.empty(self.B, bool)
-        n = _reply_runs_kernel(np.ascontiguousarray(ok, bool), s, self._fix_since_tx,
+        n = reply_runs_kernel(np.ascontiguousarray(ok, bool), s, self._fix_since_tx,
                                0 if self.downlink is None else self.downlink.size,
                                self.bytes_sent, got)
         ok = got
         mean_tx = np.array(mean_tx, float, copy=True)
         cov_tx = np.array(cov_tx, float, copy=True)
         if self.downlink is not None and self.quantize and n:
-            cov_tx = self._reply_roundtrip(ev, s, mean_tx, cov_tx)
+            cov_tx = reply_roundtrip(self.downlink, self.name, s, ev.time, mean_tx, cov_tx)
         # the sender only, from its transmit sub-step to now (OdometryBlock.window)
         B = self.B
         odo = self.odo
@@ -714,24 +513,8 @@ class Estimator:
         new_mean, d, S, (newP,) = odo.window_unchecked(
             mean_tx.reshape(B, 1, 3), ev.tx_index, self.k, self.q,
             (f64(cov_tx).reshape(B, 1, 3, 3),), odo.vehicles(s))
-        _put_vehicle_kernel(ok, s, new_mean[:, 0], newP[:, 0], self.mean, self.cov)
+        put_vehicle_kernel(ok, s, new_mean[:, 0], newP[:, 0], self.mean, self.cov)
         return {"ok": ok, "mean_tx": mean_tx, "cov_tx": cov_tx, "d": d[:, 0], "S": S[:, 0]}
-
-    def _reply_roundtrip(self, ev: RangeEvent, s: np.ndarray, mean_tx: np.ndarray,
-                         cov_tx: np.ndarray) -> np.ndarray:
-        """:meth:`reply_to_sender`'s downlink through its byte encoding (:func:`_reply_kernel`;
-        ``mean_tx`` in place): returns the received covariance (``cov_tx`` if the layout
-        carries none)."""
-        lay = self.downlink
-        src = lay.sources(_REPLY_NAMES, f"{self.name}'s reply")
-        values = np.empty((len(src), self.B))
-        data, vals, P, sd, need = bufs = lay.roundtrip_buffers(self.B)
-        pending = _reply_kernel(np.ascontiguousarray(s, np.int64), float(ev.time), mean_tx,
-                                cov_tx, src, *lay.kernel_plan, values, *bufs)
-        if pending < 0:  # the encoding names the field
-            lay.encode(lay.from_columns(values, {"cov": cov_tx}))
-        lay.finish_cov(pending, P, sd, need)
-        return P if lay.kernel_plan[2] >= 0 else cov_tx
 
     # ------------------------------------------------------------------ GPS
     def gps_fixes(self, events: list[GpsEvent]) -> None:
@@ -745,54 +528,37 @@ class Estimator:
         """
         E = len(events)
         index = [ev.index for ev in events]
-        mask = _by_run([ev.mask for ev in events], bool) if E else None
-        names = self.window_covs
+        mask = by_run([ev.mask for ev in events], bool) if E else None
         # (the hooks raise where the sub-steps are not in order, inside the block)
-        extras = self._gps_extras(mask) if E and self._gps_compiled and self.k <= index[0] \
-            and index[-1] <= self.odo.T and (E == 1 or index == sorted(index)) else None
+        extras = self._gps_extras(mask) if E and self._compiled_windows() and \
+            self.k <= index[0] and index[-1] <= self.odo.T and \
+            (E == 1 or index == sorted(index)) else None
         if extras is None:
             for ev in events:
                 self.advance(ev.index, runs=ev.mask.any(axis=1))
                 self.on_gps(ev)
                 self.mark()
             return
-        B, N = self.B, self.N
         acc_name, flags_name = extras
-        ks_at = np.array(index, np.int64)
-        R = events[0].R
-        R = f64(R).reshape(1, 3, 3) if all(ev.R is R for ev in events) else \
-            np.array([ev.R for ev in events], np.float64)
-        states = np.empty((B, E + 1, N, 3))
-        states[:, 0] = self.mean
+        names = self.window_covs
         covs = [getattr(self, n).copy() for n in names]
-        acc = _NO_ACC if acc_name is None else getattr(self, acc_name).copy()
-        js = np.empty((B, E), np.int64)
-        ks = np.empty((B, E), np.int64)
-        _gps_fixes_kernel(self.odo.raw, self.odo.q_terms(self.q)[0], ks_at, R, mask,
-                          _by_run([ev.z for ev in events], np.float64),
-                          np.full(B, self.k, np.int64) if self._lag is None else self._lag,
-                          states, len(covs), (covs[0], covs[-1]), acc,
-                          _NO_FLAGS if flags_name is None else getattr(self, flags_name),
-                          self._fix_since_tx, js, ks)
-        self.mean = np.ascontiguousarray(states[:, E])
+        acc = None if acc_name is None else getattr(self, acc_name).copy()
+        self.mean, self._lag = compiled_fixes(
+            self.odo, self.q, events, mask, self.mean, covs, acc,
+            None if flags_name is None else getattr(self, flags_name), self._fix_since_tx,
+            np.full(self.B, self.k, np.int64) if self._lag is None else self._lag, self.track)
         for name, P in zip(names, covs):
             setattr(self, name, P)
         if acc_name is not None:
             setattr(self, acc_name, acc)
-        # the windows and marks in the track, as the per-event hooks record them
-        plan = np.empty(E, np.int64)
-        _gps_track_plan(js, ks, ks_at, plan)
-        plan = plan.tolist()
-        track = self.track
-        for e, (k, how) in enumerate(zip(index, plan)):
-            if how & 3 == 1:
-                track.add(int(js[0, e]), k, states[:, e])
-            elif how & 3:
-                track.add(js[:, e], ks[:, e], states[:, e])
-            if k > 0:
-                track.mark(k, states[:, e + 1], None if how & 4 else ks[:, e] == k, copy=False)
         self.k = index[-1]
-        self._lag = None if plan[-1] & 4 else ks[:, -1].copy()
+
+    def _compiled_windows(self) -> bool:
+        """Whether :meth:`gps_fixes` may take the compiled path: first-order windows
+        carrying the local covariances ``cov`` and at most one more, no per-step record."""
+        names = self.window_covs
+        return not self.record_cov and type(self.window) is FirstOrderWindow \
+            and names[:1] == ("cov",) and len(names) <= 2
 
     def _gps_extras(self, mask: np.ndarray) -> tuple[str | None, str | None] | None:
         """What :meth:`gps_fixes`' compiled call updates beside the local pose fixes of the

@@ -21,7 +21,7 @@ import pytest
 from coopnav_env import World, preset
 from coopnav_env.runner import estimator_from_config
 from estimators import alg2_slam_ekf as alg2
-from estimators import base
+from estimators import base, exchange
 from estimators.alg2_slam_ekf import FLAG_ABSOLUTE
 from estimators.cona import CONA_REPLY
 from estimators.ekf import joseph_update, range_measurement, range_row
@@ -88,7 +88,7 @@ def ref_reply(est, ev, mean_tx, cov_tx, ok):
     new_mean, d, S, (newP,) = odo.window_unchecked(
         mean_tx.reshape(B, 1, 3), ev.tx_index, est.k, est.q, (f64(cov_tx).reshape(B, 1, 3, 3),),
         odo.vehicles(s))
-    base._put_vehicle_kernel(ok, s, new_mean[:, 0], newP[:, 0], est.mean, est.cov)
+    exchange.put_vehicle_kernel(ok, s, new_mean[:, 0], newP[:, 0], est.mean, est.cov)
     return {"ok": ok, "mean_tx": mean_tx, "cov_tx": cov_tx, "d": d[:, 0], "S": S[:, 0]}
 
 
@@ -249,4 +249,4 @@ def test_a_layout_with_a_field_the_kernel_cannot_fill_is_refused_by_name():
     odd = MessageLayout("odd_reply", (("id", "id"), ("x", "pos"), ("speed", "pos")))
     with pytest.raises(ValueError, match=r"alg1's reply: message 'odd_reply' has fields it "
                                          r"does not fill: \['speed'\]"):
-        odd.sources(base._REPLY_NAMES, "alg1's reply")
+        odd.sources(exchange.REPLY_NAMES, "alg1's reply")
