@@ -24,9 +24,9 @@ from .window_kernels import aniso_run, window_runs_kernel, window_sums_run
 
 __all__ = ["by_run", "compiled_fixes", "gps_fixes_kernel", "gps_track_plan"]
 
-#: the serial window kernel, called run by run inside :func:`gps_fixes_kernel`
+#: the serial window kernel, called run by run inside ``gps_fixes_kernel``
 _window_runs = window_runs_kernel.kernel
-#: no (B, N, 2) accumulator / (B, N) flags for :func:`gps_fixes_kernel`
+#: no (B, N, 2) accumulator / (B, N) flags for ``gps_fixes_kernel``
 _NO_ACC = np.zeros((0, 1, 2))
 _NO_FLAGS = np.zeros((0, 1), bool)
 
@@ -108,7 +108,7 @@ def gps_fixes_kernel(raw, qterms, index, R, mask, z, pos, states, ncov, covs, ac
 
 @njit(cache=True)
 def gps_track_plan(js, ks, index, plan):
-    """How the track records event e of :func:`gps_fixes_kernel` (its windows ``js`` to
+    """How the track records event e of ``gps_fixes_kernel`` (its windows ``js`` to
     ``ks`` (B, E)): ``plan[e]`` = 0 (no run moved), 1 (every run moved from one sub-step:
     int bounds) or 2 (per-run bounds), plus 4 when every run is at ``index[e]`` (the mark
     applies to all)."""
